@@ -1,0 +1,1 @@
+//! fiblet-codec (being built).

@@ -1,0 +1,1 @@
+//! fiblet-format (being built).

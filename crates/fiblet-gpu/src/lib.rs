@@ -1,0 +1,1 @@
+//! fiblet-gpu (being built).

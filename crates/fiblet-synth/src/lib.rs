@@ -1,0 +1,1 @@
+//! fiblet-synth (being built).
