@@ -5,6 +5,13 @@
 //! output).
 
 mod cli_error;
+mod cmd_bench_codec;
+mod cmd_bench_render;
+mod cmd_compare;
+mod cmd_convert;
+mod cmd_info;
+mod cmd_render;
+mod cmd_synth;
 
 use clap::{Parser, Subcommand};
 use cli_error::CliError;
@@ -17,10 +24,40 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Describe a tractogram: format, counts, bounding box, step, angles, header.
+    Info(cmd_info::Args),
+    /// Convert between tck, trk, vtk, trx and fiblet (format chosen by extension).
+    Convert(cmd_convert::Args),
+    /// Point error between two tractograms of the same topology.
+    Compare(cmd_compare::Args),
+    /// Make a synthetic brain-like tractogram.
+    Synth(cmd_synth::Args),
+    /// Render a tractogram headless to a PNG.
+    Render(cmd_render::Args),
+    /// Benchmarks (not tests): codec run time against error, GPU frame times.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Bytes per point, error and throughput of every codec mode and setting.
+    Codec(cmd_bench_codec::Args),
+    /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
+    Render(cmd_bench_render::Args),
+}
 
 fn run(cli: Cli) -> Result<(), CliError> {
-    match cli.command {}
+    match cli.command {
+        Command::Info(args) => cmd_info::run(args),
+        Command::Convert(args) => cmd_convert::run(args),
+        Command::Compare(args) => cmd_compare::run(args),
+        Command::Synth(args) => cmd_synth::run(args),
+        Command::Render(args) => cmd_render::run(args),
+        Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
+        Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(args),
+    }
 }
 
 fn main() {

@@ -1,0 +1,10 @@
+//! `fiblet synth` (placeholder until its owner lands it; see docs/TEAM.md).
+
+use crate::cli_error::CliError;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> Result<(), CliError> {
+    Err(CliError::usage("`fiblet synth` is not built yet"))
+}
