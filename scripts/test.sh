@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The whole test suite, from a fresh Debian bookworm machine: installs what it needs (lavapipe,
+# Vulkan loader + validation layers, glslang, the Python readers used as independent checks),
+# then runs formatting, lints, the Rust tests (GPU tests on lavapipe) and the Python cross-checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [ "$(id -u)" = 0 ]; then
+  bash .ci/install-system.sh
+elif ! command -v glslangValidator >/dev/null || ! ldconfig -p | grep -q libvulkan.so.1; then
+  echo "run as root once (or: sudo bash .ci/install-system.sh) to install lavapipe and glslang" >&2
+  exit 1
+fi
+
+export FIBLET_VALIDATION=1   # any Vulkan validation message fails the GPU tests
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets -- -D warnings
+cargo test --workspace
+
+if [ -f tests/crosscheck/requirements.txt ]; then
+  venv=${FIBLET_VENV:-target/crosscheck-venv}
+  [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+  "$venv/bin/pip" install -q -r tests/crosscheck/requirements.txt
+  cargo build --release -p fiblet-viewer
+  "$venv/bin/python" tests/crosscheck/check_written.py --fiblet target/release/fiblet --workdir target/crosscheck
+fi
