@@ -1,1 +1,21 @@
-//! fiblet-gpu (being built).
+//! fiblet-gpu: headless Vulkan rendering of tractograms, with fiblets decoded by mesh shaders.
+//!
+//! Open a device with [`Context::new`], upload a tractogram with [`scene::Scene`], draw it into
+//! the shared [`gbuffer::GBuffer`] with one of the pipelines in [`raster`], shade it with
+//! [`shade`], read back the fiber ids or the colours.
+//!
+//! Layout: the thin `unsafe` layer over ash lives in `context`, `buffer`, `image`, `pipeline`,
+//! `command` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
+
+pub mod buffer;
+pub mod command;
+pub mod context;
+pub mod error;
+pub mod image;
+pub mod map;
+pub mod pipeline;
+pub mod testing;
+pub mod timestamps;
+
+pub use context::{Context, ContextDesc, DeviceInfo};
+pub use error::{GpuError, Result};
