@@ -5,7 +5,7 @@
 
 use glam::{Mat4, Vec3, Vec4, Vec4Swizzles};
 
-use super::pack::{self, EMPTY};
+use super::pack::{self, Packing, EMPTY};
 
 /// A decoded fiblet, as the rasterizer sees it.
 #[derive(Clone, Debug)]
@@ -70,10 +70,10 @@ impl Visibility {
     }
 
     /// The fiber-id image the resolve pass writes: 0 = background, fiber index + 1.
-    pub fn fiber_ids(&self, fiber_of_fiblet: impl Fn(u32) -> u32) -> Vec<u32> {
+    pub fn fiber_ids(&self, packing: Packing, fiber_of_fiblet: impl Fn(u32) -> u32) -> Vec<u32> {
         self.words
             .iter()
-            .map(|&w| pack::unpack(w).map_or(0, |s| fiber_of_fiblet(s.fiblet) + 1))
+            .map(|&w| packing.unpack(w).map_or(0, |s| fiber_of_fiblet(s.fiblet) + 1))
             .collect()
     }
 }
@@ -151,11 +151,17 @@ pub fn raster_segment(vis: &mut Visibility, a: Vec4, b: Vec4, word_of: impl Fn(f
 }
 
 /// Rasterises a whole fiblet (every segment, the join included).
-pub fn raster_fiblet(vis: &mut Visibility, view_proj: &Mat4, index: u32, fiblet: &ModelFiblet) {
+pub fn raster_fiblet(
+    vis: &mut Visibility,
+    view_proj: &Mat4,
+    packing: Packing,
+    index: u32,
+    fiblet: &ModelFiblet,
+) {
     for (k, seg) in fiblet.points.windows(2).enumerate() {
         let a = *view_proj * seg[0].extend(1.0);
         let b = *view_proj * seg[1].extend(1.0);
-        raster_segment(vis, a, b, |z| pack::pack(z, index, k as u32));
+        raster_segment(vis, a, b, |z| packing.pack(z, index, k as u32));
     }
 }
 
@@ -290,12 +296,13 @@ pub fn render_frame(
     visible: &mut [bool],
 ) -> (Visibility, Counters) {
     let planes = frustum_planes(view_proj);
+    let packing = Packing::for_points_per_fiblet(64);
     let mut vis = Visibility::new(width, height);
     let mut n = Counters::default();
-    let mut draw = |vis: &mut Visibility, n: &mut Counters, i: usize| {
+    let draw = |vis: &mut Visibility, n: &mut Counters, i: usize| {
         n.decoded += 1;
         n.segments += fiblets[i].points.len().saturating_sub(1) as u32;
-        raster_fiblet(vis, view_proj, i as u32, &fiblets[i]);
+        raster_fiblet(vis, view_proj, packing, i as u32, &fiblets[i]);
     };
     let in_frustum = |i: usize| {
         culling == Culling::None || sphere_in_frustum(&planes, fiblets[i].points[0], radius)
@@ -343,6 +350,8 @@ pub fn render_frame(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const P: Packing = Packing { segment_bits: 6 };
 
     /// A small deterministic generator (xorshift), so the tests need no extra crate.
     struct Rng(u64);
@@ -406,13 +415,13 @@ mod tests {
         // Screen x from 1.2 to 5.7 on row 2 (NDC: x = px/4 − 1, y = py/2 − 1).
         let a = Vec4::new(1.2 / 4.0 - 1.0, 2.5 / 2.0 - 1.0, 0.5, 1.0);
         let b = Vec4::new(5.7 / 4.0 - 1.0, 2.5 / 2.0 - 1.0, 0.5, 1.0);
-        raster_segment(&mut vis, a, b, |z| pack::pack(z, 7, 3));
+        raster_segment(&mut vis, a, b, |z| P.pack(z, 7, 3));
         let lit: Vec<(u32, u32)> = (0..32u32)
             .filter(|&i| vis.words[i as usize] != EMPTY)
             .map(|i| (i % 8, i / 8))
             .collect();
         assert_eq!(lit, vec![(1, 2), (2, 2), (3, 2), (4, 2), (5, 2)]);
-        let s = pack::unpack(vis.words[2 * 8 + 3]).expect("lit");
+        let s = P.unpack(vis.words[2 * 8 + 3]).expect("lit");
         assert_eq!((s.fiblet, s.segment), (7, 3));
         assert!((s.depth - 0.5).abs() < 1e-6);
     }
@@ -426,9 +435,9 @@ mod tests {
                 let (z, id) = segs[k];
                 let a = Vec4::new(-0.9, 0.0, z, 1.0);
                 let b = Vec4::new(0.9, 0.1, z, 1.0);
-                raster_segment(&mut vis, a, b, |z| pack::pack(z, id, 0));
+                raster_segment(&mut vis, a, b, |z| P.pack(z, id, 0));
             }
-            let ids: Vec<u32> = vis.fiber_ids(|f| f);
+            let ids: Vec<u32> = vis.fiber_ids(P, |f| f);
             assert!(ids.iter().all(|&i| i == 0 || i == 2), "fiblet 1 (+1) must win everywhere");
             assert!(ids.iter().filter(|&&i| i == 2).count() >= 14);
         }
@@ -440,17 +449,17 @@ mod tests {
         // One end behind the camera (w < 0): the visible half still draws.
         let a = Vec4::new(0.0, 0.0, 0.5, 1.0);
         let b = Vec4::new(0.5, 0.2, -1.5, -1.0);
-        raster_segment(&mut vis, a, b, |z| pack::pack(z, 0, 0));
+        raster_segment(&mut vis, a, b, |z| P.pack(z, 0, 0));
         let lit = vis.words.iter().filter(|&&w| w != EMPTY).count();
         assert!(lit > 0);
         for w in &vis.words {
-            if let Some(s) = pack::unpack(*w) {
+            if let Some(s) = P.unpack(*w) {
                 assert!((0.0..=1.0).contains(&s.depth));
             }
         }
         // Entirely behind: nothing.
         let mut none = Visibility::new(32, 32);
-        raster_segment(&mut none, -a, b, |z| pack::pack(z, 0, 0));
+        raster_segment(&mut none, -a, b, |z| P.pack(z, 0, 0));
         assert!(none.words.iter().all(|&w| w == EMPTY));
     }
 
@@ -459,7 +468,7 @@ mod tests {
         let mut vis = Visibility::new(10, 10);
         let a = Vec4::new(-3.0, -0.95, 0.5, 1.0);
         let b = Vec4::new(3.0, 0.95, 0.5, 1.0);
-        raster_segment(&mut vis, a, b, |z| pack::pack(z, 0, 0));
+        raster_segment(&mut vis, a, b, |z| P.pack(z, 0, 0));
         // On screen the line spans every column once, within the middle rows (y ∈ ±0.32 NDC),
         // with nothing wrapped around from the off-screen parts.
         for x in 0..10 {
@@ -529,8 +538,8 @@ mod tests {
     #[test]
     fn pyramid_is_a_conservative_max() {
         let mut vis = Visibility::new(5, 3);
-        vis.words.fill(pack::pack(0.2, 0, 0));
-        vis.words[14] = pack::pack(0.9, 0, 0);
+        vis.words.fill(P.pack(0.2, 0, 0));
+        vis.words[14] = P.pack(0.9, 0, 0);
         vis.words[0] = EMPTY;
         let p = Pyramid::build(&vis);
         assert_eq!(p.levels.len(), 4); // 5×3, 3×2, 2×1, 1×1
