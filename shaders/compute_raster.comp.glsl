@@ -1,0 +1,286 @@
+#version 460
+// Compute rasterizer, one frame pass (crates/fiblet-gpu/src/compute/; docs/compute-raster.md).
+//
+// Each subgroup takes a batch of LANES fiblets: every lane tests one (frustum; occlusion in
+// pass 2), a ballot collects the survivors, then the whole subgroup decodes each survivor in the
+// parallel-prefix order of fiblet-codec `decode_parallel_prefix(.., LANES)` (K codes per lane,
+// Hillis-Steele scan over lanes with shuffles) and every lane draws its K segments with a DDA,
+// writing 64-bit (depth, fiblet, segment) words: plain read, then atomicMin when nearer.
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_KHR_shader_subgroup_shuffle : require
+#extension GL_KHR_shader_subgroup_shuffle_relative : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_GOOGLE_include_directive : require
+
+// Subgroup width the decode order is written for; must equal gl_SubgroupSize (checked below).
+layout(constant_id = 0) const uint LANES = 32;
+// N, points per fiblet.
+layout(constant_id = 1) const uint POINTS = 60;
+// Codes per lane: ceil((N - 2) / LANES), as decode.rs.
+const uint K = (POINTS - 2u + LANES - 1u) / LANES;
+
+layout(local_size_x = 64) in;
+
+#include "compute_common.glsl"
+
+layout(std430, binding = 4) buffer Vis { uint64_t vis[]; };
+layout(std430, binding = 5) buffer VisBits { uint visbits[]; };
+layout(std430, binding = 6) readonly buffer Pyramid { float pyramid[]; };
+// Indices of common.glsl (COUNTER_*), plus COUNTER_COMPUTE_ERROR.
+layout(std430, binding = 7) buffer Counters { uint counters[]; };
+
+layout(push_constant) uniform Push {
+    uint pass_;        // 0: one pass, everything that passes the frustum; 1, 2: two-pass culling
+    uint frustum_on;   // 0: no frustum test (culling none)
+    uint group_count;  // workgroups dispatched (the loop strides by it)
+    uint pad;
+} pc;
+
+// ---- culling ----
+
+bool sphere_in_frustum(vec3 c, float r) {
+    for (int i = 0; i < 6; i++) {
+        if (dot(P.planes[i].xyz, c) + P.planes[i].w < -r) return false;
+    }
+    return true;
+}
+
+uint level_offset(uint l) {
+    return P.level_offset[l >> 2][l & 3u];
+}
+
+// Farthest pyramid depth over the inclusive pixel rectangle, from the coarsest level where it
+// spans at most 2x2 texels (compute/model.rs Pyramid::max_over).
+float pyramid_max(uvec2 lo, uvec2 hi) {
+    uint level = 0u;
+    while (level + 1u < P.pyramid_levels &&
+           (((hi.x >> level) - (lo.x >> level)) > 1u || ((hi.y >> level) - (lo.y >> level)) > 1u)) {
+        level++;
+    }
+    uint w = (uint(P.viewport.x) + (1u << level) - 1u) >> level;
+    uint base = level_offset(level);
+    float m = 0.0;
+    for (uint ty = lo.y >> level; ty <= (hi.y >> level); ty++) {
+        for (uint tx = lo.x >> level; tx <= (hi.x >> level); tx++) {
+            m = max(m, pyramid[base + ty * w + tx]);
+        }
+    }
+    return m;
+}
+
+// compute/model.rs sphere_occluded: the bounding cube's corners bound the sphere's screen
+// rectangle and nearest depth (x/w, y/w, z/w are linear-fractional: extremes at corners).
+bool sphere_occluded(vec3 c, float r) {
+    vec2 size = P.viewport.xy;
+    vec3 lo = vec3(1e30);
+    vec3 hi = vec3(-1e30);
+    for (uint k = 0u; k < 8u; k++) {
+        vec3 s = vec3((k & 1u) != 0u ? 1.0 : -1.0, (k & 2u) != 0u ? 1.0 : -1.0,
+                      (k & 4u) != 0u ? 1.0 : -1.0);
+        vec4 h = P.box_to_clip * vec4(c + s * r, 1.0);
+        if (h.w <= 0.0 || h.z < 0.0) return false;
+        vec3 n = h.xyz / h.w;
+        vec3 p = vec3((n.x * 0.5 + 0.5) * size.x, (n.y * 0.5 + 0.5) * size.y, n.z);
+        lo = min(lo, p);
+        hi = max(hi, p);
+    }
+    float x0 = max(floor(lo.x) - 1.0, 0.0);
+    float y0 = max(floor(lo.y) - 1.0, 0.0);
+    float x1 = min(floor(hi.x) + 1.0, size.x - 1.0);
+    float y1 = min(floor(hi.y) + 1.0, size.y - 1.0);
+    if (x0 > x1 || y0 > y1) return true;
+    return lo.z > pyramid_max(uvec2(x0, y0), uvec2(x1, y1));
+}
+
+// ---- rasterization (compute/model.rs raster_segment) ----
+
+void vis_write(uint x, uint y, uint64_t word) {
+    uint i = y * uint(P.viewport.x) + x;
+    // The plain read skips the atomic for most pixels once the near surface is drawn.
+    if (word < vis[i]) atomicMin(vis[i], word);
+}
+
+// Clips to 0 <= z <= w; returns false when nothing is left.
+bool clip_depth(inout vec4 a, inout vec4 b) {
+    for (int k = 0; k < 2; k++) {
+        float da = k == 0 ? a.z : a.w - a.z;
+        float db = k == 0 ? b.z : b.w - b.z;
+        if (da < 0.0 && db < 0.0) return false;
+        if (da < 0.0) {
+            a = a + (b - a) * (da / (da - db));
+        } else if (db < 0.0) {
+            b = a + (b - a) * (da / (da - db));
+        }
+    }
+    return true;
+}
+
+void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
+    if (!clip_depth(a, b)) return;
+    if (a.w <= 0.0 || b.w <= 0.0) return;
+    vec2 size = P.viewport.xy;
+    vec3 pa = vec3((a.xy / a.w) * 0.5 + 0.5, a.z / a.w) * vec3(size, 1.0);
+    vec3 pb = vec3((b.xy / b.w) * 0.5 + 0.5, b.z / b.w) * vec3(size, 1.0);
+    vec3 d = pb - pa;
+    bool x_major = abs(d.x) >= abs(d.y);
+    float major_a = x_major ? pa.x : pa.y;
+    float major_d = x_major ? d.x : d.y;
+    float limit_major = x_major ? size.x : size.y;
+    float limit_minor = x_major ? size.y : size.x;
+    if (major_d == 0.0) return;
+    float lo = min(major_a, major_a + major_d);
+    float hi = max(major_a, major_a + major_d);
+    float first = max(ceil(lo - 0.5), 0.0);
+    float last = min(ceil(hi - 0.5) - 1.0, limit_major - 1.0);
+    for (float i = first; i <= last; i += 1.0) {
+        float t = (i + 0.5 - major_a) / major_d;
+        vec3 p = pa + d * t;
+        float m = floor(x_major ? p.y : p.x);
+        if (m >= 0.0 && m < limit_minor) {
+            uvec2 xy = x_major ? uvec2(i, m) : uvec2(m, i);
+            vis_write(xy.x, xy.y, vis_pack(p.z, fiblet, segment, P.segment_bits));
+        }
+    }
+}
+
+vec4 clip_of(vec3 p) {
+    return P.box_to_clip * vec4(p, 1.0);
+}
+
+// ---- one fiblet, decoded and drawn by the whole subgroup (uniform control flow) ----
+
+void draw_fiblet(uint f) {
+    uint lane = gl_SubgroupInvocationID;
+    Block b = read_block(f, P.block_words, P.mode);
+    float step = uintBitsToFloat(fibers[b.fiber * 4u + 2u]);
+    uint count = b.count;
+    // Last point of the fiblet (for the join), known to the lane that decodes it.
+    vec3 last_point = count >= 2u ? b.p1 : b.p0;
+    uint last_lane = 0u;
+    if (count >= 3u) {
+        uint m = count - 2u;
+        Rot g1 = anchor_frame(P.mode, b.p0, b.p1);
+        Rot r[K];
+        uint base = f * P.block_words;
+        for (uint i = 0u; i < K; i++) {
+            uint e = lane * K + i;
+            Rot le = e < m ? lut_rot(b.cap, c_block_byte(base, 18u + e)) : ROT_IDENTITY;
+            if (i > 0u) {
+                r[i] = rot_mul(r[i - 1u], le);
+            } else if (lane == 0u) {
+                r[i] = rot_mul(g1, le);
+            } else {
+                r[i] = le;
+            }
+        }
+        // Inclusive scan of the lane products: t[l] = t[l - off] * t[l].
+        Rot t = r[K - 1u];
+        for (uint off = 1u; off < LANES; off *= 2u) {
+            Rot o = Rot(subgroupShuffleUp(t.r0, off), subgroupShuffleUp(t.r1, off),
+                        subgroupShuffleUp(t.r2, off));
+            if (lane >= off) t = rot_mul(o, t);
+        }
+        Rot tx = Rot(subgroupShuffleUp(t.r0, 1u), subgroupShuffleUp(t.r1, 1u),
+                     subgroupShuffleUp(t.r2, 1u));
+        vec3 s[K];
+        for (uint i = 0u; i < K; i++) {
+            vec3 g = lane == 0u ? col0(r[i]) : rot_mul_col0(tx, r[i]);
+            precise vec3 u = step * g;
+            precise vec3 acc = i == 0u ? u : s[i - 1u] + u;
+            s[i] = acc;
+        }
+        precise vec3 ts = s[K - 1u];
+        for (uint off = 1u; off < LANES; off *= 2u) {
+            vec3 o = subgroupShuffleUp(ts, off);
+            precise vec3 sum = o + ts;
+            if (lane >= off) ts = sum;
+        }
+        vec3 tsx = subgroupShuffleUp(ts, 1u);
+        // Points 2 + lane*K + i; the segment ending at point j is segment j - 1.
+        vec3 prev_last = subgroupShuffleUp(b.p1 + (lane == 0u ? s[K - 1u] : tsx + s[K - 1u]), 1u);
+        vec4 prev = clip_of(lane == 0u ? b.p1 : prev_last);
+        for (uint i = 0u; i < K; i++) {
+            uint e = lane * K + i;
+            precise vec3 o = lane == 0u ? s[i] : tsx + s[i];
+            precise vec3 p = b.p1 + o;
+            vec4 c = clip_of(p);
+            if (e < m) {
+                raster_segment(prev, c, f, e + 1u);
+                if (e == m - 1u) last_point = p;
+            }
+            prev = c;
+        }
+        last_lane = (m - 1u) / K;
+        last_point = subgroupShuffle(last_point, last_lane);
+    }
+    if (lane == 0u && count >= 2u) {
+        raster_segment(clip_of(b.p0), clip_of(b.p1), f, 0u);
+    }
+    if (lane == last_lane && !b.end_) {
+        raster_segment(clip_of(last_point), clip_of(next_anchor(f, P.block_words)), f, count - 1u);
+    }
+}
+
+void main() {
+    if (gl_SubgroupSize != LANES) {
+        // The decode order (and K) was specialised for another width: say so, draw nothing.
+        if (subgroupElect()) atomicOr(counters[COUNTER_COMPUTE_ERROR], 1u);
+        return;
+    }
+    uint sub_per_group = gl_WorkGroupSize.x / LANES;
+    uint batch_size = gl_WorkGroupSize.x;
+    uint batches = (P.fiblet_count + batch_size - 1u) / batch_size;
+    for (uint batch = gl_WorkGroupID.x; batch < batches; batch += pc.group_count) {
+        uint f = batch * batch_size + gl_SubgroupID * LANES + gl_SubgroupInvocationID;
+        bool draw = false;
+        bool tested = false;
+        bool frustum_culled = false;
+        bool occlusion_culled = false;
+        if (f < P.fiblet_count) {
+            Block b = read_block(f, P.block_words, P.mode);
+            vec3 centre = b.p0;
+            bool in_frustum = pc.frustum_on == 0u || sphere_in_frustum(centre, P.radius);
+            if (pc.pass_ == 0u) {
+                tested = true;
+                frustum_culled = !in_frustum;
+                draw = in_frustum;
+            } else if (pc.pass_ == 1u) {
+                bool was_visible = (visbits[f >> 5] & (1u << (f & 31u))) != 0u;
+                draw = was_visible && in_frustum;
+            } else {
+                tested = true;
+                uint bit = 1u << (f & 31u);
+                bool occluded = !in_frustum || sphere_occluded(centre, P.radius);
+                uint old = occluded ? atomicAnd(visbits[f >> 5], ~bit) : atomicOr(visbits[f >> 5], bit);
+                bool drawn_in_pass1 = (old & bit) != 0u && in_frustum;
+                frustum_culled = !in_frustum;
+                occlusion_culled = in_frustum && occluded;
+                draw = !occluded && !drawn_in_pass1;
+            }
+        }
+        uint n_tested = subgroupAdd(tested ? 1u : 0u);
+        uint n_frustum = subgroupAdd(frustum_culled ? 1u : 0u);
+        uint n_occluded = subgroupAdd(occlusion_culled ? 1u : 0u);
+        uvec4 todo = subgroupBallot(draw);
+        uint n_draw = subgroupBallotBitCount(todo);
+        uint n_segments = 0u;
+        while (subgroupBallotBitCount(todo) > 0u) {
+            uint lane = subgroupBallotFindLSB(todo);
+            uint g = subgroupBroadcastFirst(batch * batch_size + gl_SubgroupID * LANES + lane);
+            todo[lane >> 5] &= ~(1u << (lane & 31u));
+            Block b = read_block(g, P.block_words, P.mode);
+            n_segments += (max(b.count, 1u) - 1u) + (b.end_ ? 0u : 1u);
+            draw_fiblet(g);
+        }
+        if (subgroupElect()) {
+            if (n_tested > 0u) atomicAdd(counters[COUNTER_TESTED], n_tested);
+            if (n_frustum > 0u) atomicAdd(counters[COUNTER_CULLED_FRUSTUM], n_frustum);
+            if (n_occluded > 0u) atomicAdd(counters[COUNTER_CULLED_OCCLUSION], n_occluded);
+            if (n_draw > 0u) atomicAdd(counters[COUNTER_DECODED], n_draw);
+            if (n_segments > 0u) atomicAdd(counters[COUNTER_SEGMENTS], n_segments);
+        }
+    }
+}
