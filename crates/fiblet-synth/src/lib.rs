@@ -455,15 +455,15 @@ impl Rng {
     fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.unit()
     }
-    /// Three values uniform in [-1, 1) from one draw (21 bits each is plenty for jitter).
+    /// Three values uniform in [-1, 1) from one draw (21 bits each is plenty for jitter),
+    /// built by placing the bits in the mantissa of a number in [2, 4), which is cheaper than
+    /// integer-to-float conversions.
+    #[inline(always)]
     fn cube(&mut self) -> [f64; 3] {
         let r = self.next_u64();
-        let s = 1.0 / (1u64 << 20) as f64;
-        [
-            (r & 0x1F_FFFF) as f64 * s - 1.0,
-            ((r >> 21) & 0x1F_FFFF) as f64 * s - 1.0,
-            ((r >> 42) & 0x1F_FFFF) as f64 * s - 1.0,
-        ]
+        let two = 0x4000_0000_0000_0000u64;
+        let f = |bits: u64| f64::from_bits(two | ((bits & 0x1F_FFFF) << 31)) - 3.0;
+        [f(r), f(r >> 21), f(r >> 42)]
     }
 }
 
@@ -563,6 +563,8 @@ struct Tracker {
     min_steps: usize,
     max_steps: usize,
     inv_axes2: V3,
+    /// Steps between field evaluations.
+    field_block: usize,
 }
 
 /// Seeds lie within this fraction of the ellipsoid, so at least (1 - 0.75) × 60 = 15 mm from its
@@ -588,6 +590,7 @@ impl Tracker {
             min_steps: (MIN_LENGTH_MM / step).ceil() as usize,
             max_steps: (MAX_LENGTH_MM / step).floor() as usize,
             inv_axes2: SEMI_AXES.map(|a| 1.0 / (a * a)),
+            field_block: ((0.4 / step) as usize).clamp(1, 8),
         }
     }
 
@@ -682,41 +685,52 @@ impl Tracker {
         out: &mut Vec<[f32; 3]>,
     ) -> (usize, V3) {
         let mut first_dir = dir;
-        for taken in 0..steps {
-            let mut t = normalize(scale(field.at(p), sign));
-            if self.jitter > 0.0 {
-                t = normalize(add(t, scale(rng.cube(), self.jitter)));
-            }
-            let c = dot(dir, t);
-            let d = if c >= self.cos_max {
-                t
-            } else {
-                // Turn by exactly the bound, towards t: cos·dir + sin·(unit part of t ⟂ dir).
-                let mut w = add(t, scale(dir, -c));
-                let w2 = dot(w, w);
-                if w2 < 1e-24 {
-                    // t is opposite to dir: any perpendicular will do.
-                    w = if dir[0].abs() < 0.9 {
-                        [0.0, -dir[2], dir[1]]
-                    } else {
-                        [dir[2], 0.0, -dir[0]]
-                    };
+        // The field is evaluated once per block of `field_block` steps (≤ 0.4 mm) and used in
+        // the next block: that spares its cost on most steps and takes the long chain (field,
+        // normalisation) off the path from one point to the next, so the CPU overlaps steps.
+        // The lag stays far under the fields' radii of curvature (≥ 28 mm).
+        let mut field_dir = normalize(scale(field.at(p), sign));
+        let mut taken = 0;
+        while taken < steps {
+            let next_field_dir = normalize(scale(field.at(p), sign));
+            let block_end = (taken + self.field_block).min(steps);
+            while taken < block_end {
+                let mut t = field_dir;
+                if self.jitter > 0.0 {
+                    t = normalize(add(t, scale(rng.cube(), self.jitter)));
                 }
-                normalize(add(
-                    scale(dir, self.cos_max),
-                    scale(normalize(w), self.sin_max),
-                ))
-            };
-            let q = round_f32(add(p, scale(d, self.step)));
-            if !self.inside(q) {
-                return (taken, first_dir);
+                let c = dot(dir, t);
+                let d = if c >= self.cos_max {
+                    t
+                } else {
+                    // Turn by exactly the bound, towards t: cos·dir + sin·(unit part of t ⟂ dir).
+                    let mut w = add(t, scale(dir, -c));
+                    let w2 = dot(w, w);
+                    if w2 < 1e-24 {
+                        // t is opposite to dir: any perpendicular will do.
+                        w = if dir[0].abs() < 0.9 {
+                            [0.0, -dir[2], dir[1]]
+                        } else {
+                            [dir[2], 0.0, -dir[0]]
+                        };
+                    }
+                    // Unit already (dir ⟂ ŵ, cos² + sin² = 1) to f64 rounding, which does not
+                    // accumulate: the next clamp rebuilds from cos·dir, shrinking any error.
+                    add(scale(dir, self.cos_max), scale(normalize(w), self.sin_max))
+                };
+                let q = round_f32(add(p, scale(d, self.step)));
+                if !self.inside(q) {
+                    return (taken, first_dir);
+                }
+                out.push(q.map(|c| c as f32));
+                if taken == 0 {
+                    first_dir = d;
+                }
+                p = q;
+                dir = d;
+                taken += 1;
             }
-            out.push(q.map(|c| c as f32));
-            if taken == 0 {
-                first_dir = d;
-            }
-            p = q;
-            dir = d;
+            field_dir = next_field_dir;
         }
         (steps, first_dir)
     }
