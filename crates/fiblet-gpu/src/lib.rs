@@ -8,12 +8,20 @@
 //! `command` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
 
 pub mod buffer;
+pub mod camera;
 pub mod command;
+pub mod compute;
 pub mod context;
+pub mod cpu_raster;
 pub mod error;
+pub mod gbuffer;
 pub mod image;
+pub mod layout;
+pub mod limits;
 pub mod map;
 pub mod pipeline;
+pub mod shade;
+pub mod shaders;
 pub mod testing;
 pub mod timestamps;
 

@@ -1,0 +1,89 @@
+//! GPU data layouts mirrored from `shaders/common.glsl`, with size and offset asserts.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Bits of [`FrameParams::flags`] (low 16 bits; the high 16 hold the codec mode byte).
+pub const FLAG_FRUSTUM_CULL: u32 = 1;
+pub const FLAG_CAPTURE: u32 = 2;
+
+/// Indices into the counters buffer.
+pub const COUNTER_TESTED: usize = 0;
+pub const COUNTER_CULLED_FRUSTUM: usize = 1;
+pub const COUNTER_CULLED_OCCLUSION: usize = 2;
+pub const COUNTER_CULLED_LOD: usize = 3;
+pub const COUNTER_DECODED: usize = 4;
+pub const COUNTER_SEGMENTS: usize = 5;
+
+/// `FrameParams` of common.glsl (std430).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct FrameParams {
+    pub view_proj: [[f32; 4]; 4],
+    pub view: [[f32; 4]; 4],
+    pub box_: [f32; 4],
+    pub viewport: [f32; 4],
+    pub cull: [f32; 4],
+    pub fiblet_count: u32,
+    pub points_per_fiblet: u32,
+    pub flags: u32,
+    pub prefix_width: u32,
+    pub fiber_count: u32,
+    pub block_words: u32,
+    pub sphere_radius_mm: f32,
+    pub pad0: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<FrameParams>() == 208);
+const _: () = assert!(std::mem::offset_of!(FrameParams, box_) == 128);
+const _: () = assert!(std::mem::offset_of!(FrameParams, cull) == 160);
+const _: () = assert!(std::mem::offset_of!(FrameParams, fiblet_count) == 176);
+const _: () = assert!(std::mem::offset_of!(FrameParams, sphere_radius_mm) == 200);
+
+/// Push constants of shade.comp.glsl.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ShadePush {
+    pub solid: [f32; 4],
+    pub background: [f32; 4],
+    pub mode: u32,
+    pub width: u32,
+    pub height: u32,
+    pub pad: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<ShadePush>() == 48);
+
+#[cfg(test)]
+mod tests {
+    /// The GLSL struct lists the same fields in the same order as the Rust one.
+    #[test]
+    fn glsl_frame_params_fields_match() {
+        let glsl = include_str!("../../../shaders/common.glsl");
+        let start = glsl.find("struct FrameParams {").expect("struct in common.glsl");
+        let body = &glsl[start..start + glsl[start..].find("};").expect("struct end")];
+        let names: Vec<&str> = body
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(';').next())
+            .filter_map(|d| d.split_whitespace().nth(1))
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "view_proj",
+                "view",
+                "box",
+                "viewport",
+                "cull",
+                "fiblet_count",
+                "points_per_fiblet",
+                "flags",
+                "prefix_width",
+                "fiber_count",
+                "block_words",
+                "sphere_radius_mm",
+                "pad0"
+            ]
+        );
+    }
+}

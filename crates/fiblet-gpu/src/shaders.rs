@@ -1,0 +1,11 @@
+//! The committed SPIR-V of `shaders/` (built by `shaders/build.sh`; a test checks it is fresh).
+
+pub const LINES_VERT: &[u8] = include_bytes!("../../../shaders/spv/lines.vert.spv");
+pub const GBUFFER_FRAG: &[u8] = include_bytes!("../../../shaders/spv/gbuffer.frag.spv");
+pub const GBUFFER_PERPRIM_FRAG: &[u8] =
+    include_bytes!("../../../shaders/spv/gbuffer_perprim.frag.spv");
+pub const FIBLET_TASK: &[u8] = include_bytes!("../../../shaders/spv/fiblet.task.spv");
+pub const FIBLET_MESH: &[u8] = include_bytes!("../../../shaders/spv/fiblet.mesh.spv");
+pub const FIBLET_SERIAL_MESH: &[u8] =
+    include_bytes!("../../../shaders/spv/fiblet_serial.mesh.spv");
+pub const SHADE_COMP: &[u8] = include_bytes!("../../../shaders/spv/shade.comp.spv");
