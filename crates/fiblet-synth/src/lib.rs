@@ -499,6 +499,7 @@ fn round_f32(a: V3) -> V3 {
 /// An arch: the fiber advances along axis `main`, its `height` coordinate curving down on both
 /// sides of `main == apex` with radius `radius` (negative: curving up), and it fans out along
 /// axis `side` away from `side_centre` the further it gets from the apex.
+/// Fields are per fiber (drawn from the bundle's ranges), so fibers of a bundle differ.
 #[derive(Clone, Copy)]
 struct Arch {
     main: usize,
@@ -508,6 +509,8 @@ struct Arch {
     inv_radius: f64,
     side_centre: f64,
     fan: f64,
+    /// Drift along `side`, growing linearly away from the apex (the bundle bows).
+    bow: f64,
 }
 
 /// A fan: the fiber moves away from `focus` (below the envelope: the brainstem's continuation),
@@ -530,7 +533,8 @@ impl Field for Arch {
         let mut d = [0.0; 3];
         d[self.main] = 1.0;
         d[self.height] = -along;
-        d[self.side] = self.fan * (p[self.side] - self.side_centre) * along * along;
+        d[self.side] =
+            self.fan * (p[self.side] - self.side_centre) * along * along + self.bow * along;
         d
     }
 }
@@ -758,39 +762,47 @@ fn pick_bundle(rng: &mut Rng) -> (AnyField, V3) {
             inv_radius: 1.0 / rng.range(28.0, 40.0),
             side_centre: -1.0,
             fan: 0.012,
+            bow: 0.0,
         };
         (AnyField::Arch(field), [0.0, y, z])
     } else if which < 0.62 {
         let kind = rng.unit();
-        let (x, z, apex, radius, fan) = if kind < 0.4 {
-            // Superior longitudinal fasciculus / arcuate: lateral, high, strongly arched.
+        // (x, z, apex y, radius of the arch, fan, bow): seeds anywhere along the bundle, so
+        // no cross-section is denser than the rest.
+        let (x, z, apex, radius, fan, bow) = if kind < 0.4 {
+            // Superior longitudinal fasciculus / arcuate: lateral, high, strongly arched, its
+            // ends turning inward.
             (
-                hemi * rng.range(28.0, 40.0),
-                rng.range(15.0, 32.0),
+                hemi * rng.range(24.0, 44.0),
+                rng.range(10.0, 36.0),
                 -15.0,
                 rng.range(70.0, 110.0),
-                0.01,
+                0.015,
+                -0.35,
             )
         } else if kind < 0.8 {
-            // Inferior longitudinal / fronto-occipital: low, long, nearly flat, slightly sagging.
+            // Inferior longitudinal / fronto-occipital: low, long, nearly flat, slightly
+            // sagging, bowing outward.
             (
-                hemi * rng.range(26.0, 40.0),
-                rng.range(-22.0, -4.0),
+                hemi * rng.range(22.0, 46.0),
+                rng.range(-28.0, -2.0),
                 -5.0,
                 -rng.range(180.0, 300.0),
-                0.008,
+                0.012,
+                0.2,
             )
         } else {
             // Cingulum: close to the midline, above the callosum.
             (
-                hemi * rng.range(6.0, 12.0),
-                rng.range(32.0, 40.0),
+                hemi * rng.range(4.0, 13.0),
+                rng.range(30.0, 42.0),
                 -5.0,
                 rng.range(55.0, 70.0),
-                0.005,
+                0.004,
+                0.0,
             )
         };
-        let y = rng.range(-25.0, 20.0);
+        let y = rng.range(-60.0, 45.0);
         let field = Arch {
             main: 1,
             side: 0,
@@ -799,6 +811,7 @@ fn pick_bundle(rng: &mut Rng) -> (AnyField, V3) {
             inv_radius: 1.0 / radius,
             side_centre: hemi * 18.0,
             fan,
+            bow: hemi * bow,
         };
         (AnyField::Arch(field), [x, y, z])
     } else {
