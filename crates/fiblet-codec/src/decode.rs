@@ -1,0 +1,630 @@
+//! Decoders: sequential (the reference order, also simulated by the encoder), parallel-prefix
+//! (the GPU subgroup order) and f64. All check what they read and never panic on bad data.
+
+use crate::{
+    check_points_per_fiblet, rotation_table, CodecError, FiberEntry, Mode, StreamHeader,
+    ANCHOR_SCALE, PAPER_FRAME_VECTOR,
+};
+use rayon::prelude::*;
+use std::ops::{Add, Mul, Sub};
+
+/// The float type a decoder runs in (f32 is the bitstream's arithmetic; f64 the reference).
+pub(crate) trait Real:
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + PartialOrd + Send + Sync
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn from_f32(v: f32) -> Self;
+    fn from_f64(v: f64) -> Self;
+    fn sqrt(self) -> Self;
+    fn recip(self) -> Self;
+}
+
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    const ONE: f32 = 1.0;
+    fn from_f32(v: f32) -> f32 {
+        v
+    }
+    fn from_f64(v: f64) -> f32 {
+        v as f32
+    }
+    fn sqrt(self) -> f32 {
+        f32::sqrt(self)
+    }
+    fn recip(self) -> f32 {
+        1.0 / self
+    }
+}
+
+impl Real for f64 {
+    const ZERO: f64 = 0.0;
+    const ONE: f64 = 1.0;
+    fn from_f32(v: f32) -> f64 {
+        v as f64
+    }
+    fn from_f64(v: f64) -> f64 {
+        v
+    }
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
+    }
+    fn recip(self) -> f64 {
+        1.0 / self
+    }
+}
+
+pub(crate) type Mat<F> = [F; 9];
+
+/// (A·B)[r][c] = (A[r][0]·B[0][c] + A[r][1]·B[1][c]) + A[r][2]·B[2][c], no fused multiply-add.
+#[inline(always)]
+pub(crate) fn matmul<F: Real>(a: &Mat<F>, b: &Mat<F>) -> Mat<F> {
+    let mut c = [F::ZERO; 9];
+    for r in 0..3 {
+        for k in 0..3 {
+            c[3 * r + k] = (a[3 * r] * b[k] + a[3 * r + 1] * b[3 + k]) + a[3 * r + 2] * b[6 + k];
+        }
+    }
+    c
+}
+
+/// First column of A·B, bit-identical to `matmul(a, b)` column 0.
+#[inline(always)]
+pub(crate) fn matmul_col0<F: Real>(a: &Mat<F>, b: &Mat<F>) -> [F; 3] {
+    let mut c = [F::ZERO; 3];
+    for r in 0..3 {
+        c[r] = (a[3 * r] * b[0] + a[3 * r + 1] * b[3]) + a[3 * r + 2] * b[6];
+    }
+    c
+}
+
+#[inline(always)]
+fn cross<F: Real>(a: [F; 3], b: [F; 3]) -> [F; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[inline(always)]
+fn dot<F: Real>(a: [F; 3], b: [F; 3]) -> F {
+    (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]
+}
+
+#[inline(always)]
+fn scale3<F: Real>(a: [F; 3], s: F) -> [F; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// The first frame of a block, from its two anchors (box units). See docs/bitstream.md §Frames.
+pub(crate) fn anchor_frame<F: Real>(mode: Mode, p0: [F; 3], p1: [F; 3]) -> Mat<F> {
+    let d = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
+    let l2 = dot(d, d);
+    // anchors lie on the 16-bit grid: l2 is 0 or at least one grid step squared
+    let a = if l2 > F::ZERO {
+        scale3(d, l2.sqrt().recip())
+    } else {
+        [F::ONE, F::ZERO, F::ZERO]
+    };
+    match mode {
+        Mode::Paper => {
+            let c = PAPER_FRAME_VECTOR.map(F::from_f32);
+            let mut b = cross(a, c);
+            let mut bl2 = dot(b, b);
+            if !(bl2 > F::from_f64(1e-12)) {
+                // a ∥ C: the reference divides by zero here; z is far from C
+                b = cross(a, [F::ZERO, F::ZERO, F::ONE]);
+                bl2 = dot(b, b);
+            }
+            let b = scale3(b, bl2.sqrt().recip());
+            let e = cross(a, b);
+            let e = scale3(e, dot(e, e).sqrt().recip());
+            [a[0], b[0], e[0], a[1], b[1], e[1], a[2], b[2], e[2]]
+        }
+        Mode::Best => {
+            let opx = F::ONE + a[0];
+            if !(opx > F::from_f64(1e-6)) {
+                // a = −X: the rotation by π about z
+                let m = F::ZERO - F::ONE;
+                return [
+                    m,
+                    F::ZERO,
+                    F::ZERO,
+                    F::ZERO,
+                    m,
+                    F::ZERO,
+                    F::ZERO,
+                    F::ZERO,
+                    F::ONE,
+                ];
+            }
+            let h = opx.recip();
+            let yz = a[1] * a[2] * h;
+            [
+                a[0],
+                F::ZERO - a[1],
+                F::ZERO - a[2],
+                a[1],
+                F::ONE - a[1] * a[1] * h,
+                F::ZERO - yz,
+                a[2],
+                F::ZERO - yz,
+                F::ONE - a[2] * a[2] * h,
+            ]
+        }
+    }
+}
+
+/// Rotation tables of every cap of a header: `tables[cap][code]`.
+#[derive(Clone, Debug)]
+pub struct DecodeTables {
+    pub(crate) mode: Mode,
+    pub(crate) words: usize,
+    pub(crate) luts: Vec<Vec<Mat<f32>>>,
+}
+
+impl DecodeTables {
+    /// Builds the tables of `header` (validates it first).
+    pub fn new(header: &StreamHeader) -> Result<DecodeTables, CodecError> {
+        header.validate()?;
+        let luts = header
+            .caps_deg
+            .iter()
+            .map(|&c| rotation_table(header.mode, c, header.compander_gamma))
+            .collect();
+        Ok(DecodeTables {
+            mode: header.mode,
+            words: header.block_words as usize,
+            luts,
+        })
+    }
+}
+
+/// What a block's fixed fields say.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct BlockInfo {
+    pub count: usize,
+    pub begin: bool,
+    pub end: bool,
+    pub spare: u8,
+    pub fiber: u32,
+    pub q0: [u16; 3],
+    pub q1: [u16; 3],
+}
+
+#[inline(always)]
+pub(crate) fn block_byte(words: &[u32], i: usize) -> u8 {
+    (words[i / 4] >> (8 * (i % 4))) as u8
+}
+
+pub(crate) fn parse_block(words: &[u32], n: u16) -> BlockInfo {
+    let meta = block_byte(words, 16);
+    let spare = block_byte(words, 17);
+    let count = (meta & 63) as usize | (((spare >> 7) as usize) << 6);
+    let _ = n;
+    BlockInfo {
+        count,
+        begin: meta & 0x80 != 0,
+        end: meta & 0x40 != 0,
+        spare,
+        fiber: words[3],
+        q0: [words[0] as u16, (words[0] >> 16) as u16, words[1] as u16],
+        q1: [
+            (words[1] >> 16) as u16,
+            words[2] as u16,
+            (words[2] >> 16) as u16,
+        ],
+    }
+}
+
+fn dequant<F: Real>(q: [u16; 3]) -> [F; 3] {
+    // the bitstream's value is the f32 product; f64 widens that exact value
+    q.map(|v| F::from_f32(v as f32 * ANCHOR_SCALE))
+}
+
+/// Checks one block against the fiber entry that claims it; returns its cap index.
+fn check_block(
+    t: &DecodeTables,
+    info: &BlockInfo,
+    fiber: u64,
+    index_in_fiber: u32,
+    blocks_in_fiber: u32,
+    expect_count: usize,
+    block_index: u64,
+) -> Result<usize, CodecError> {
+    let fail = |what: String| {
+        Err(CodecError::Format {
+            offset: block_index * t.words as u64 * 4,
+            what,
+        })
+    };
+    if info.fiber as u64 != fiber {
+        return fail(format!(
+            "block {block_index} says fiber {} but the table says {fiber}",
+            info.fiber
+        ));
+    }
+    if info.count != expect_count {
+        return fail(format!(
+            "block {block_index} holds {} points, fiber {fiber} needs {expect_count} there",
+            info.count
+        ));
+    }
+    if info.begin != (index_in_fiber == 0) || info.end != (index_in_fiber + 1 == blocks_in_fiber) {
+        return fail(format!(
+            "block {block_index}: begin/end flags disagree with fiber {fiber}"
+        ));
+    }
+    let cap = match t.mode {
+        Mode::Paper => 0,
+        Mode::Best => (info.spare & 127) as usize,
+    };
+    if cap >= t.luts.len() {
+        return fail(format!(
+            "block {block_index}: cap index {cap} beyond {} caps",
+            t.luts.len()
+        ));
+    }
+    Ok(cap)
+}
+
+/// Sequential decode of one block into `out[..count]` (box units).
+pub(crate) fn decode_block_seq<F: Real>(
+    mode: Mode,
+    lut: &[Mat<F>],
+    step: F,
+    words: &[u32],
+    info: &BlockInfo,
+    out: &mut [[F; 3]],
+) {
+    let p0 = dequant::<F>(info.q0);
+    out[0] = p0;
+    if info.count < 2 {
+        return;
+    }
+    let p1 = dequant::<F>(info.q1);
+    out[1] = p1;
+    let mut g = anchor_frame(mode, p0, p1);
+    let mut o = [F::ZERO; 3];
+    for (j, slot) in out.iter_mut().enumerate().take(info.count).skip(2) {
+        let l = &lut[block_byte(words, 16 + j) as usize];
+        g = matmul(&g, l);
+        o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
+        *slot = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
+    }
+}
+
+const IDENTITY: Mat<f32> = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+
+/// Parallel-prefix decode of one block (f32), emulating a subgroup of `width` lanes; see
+/// docs/bitstream.md §Parallel-prefix order.
+pub(crate) fn decode_block_prefix(
+    mode: Mode,
+    n: u16,
+    lut: &[Mat<f32>],
+    step: f32,
+    words: &[u32],
+    info: &BlockInfo,
+    width: usize,
+    out: &mut [[f32; 3]],
+) {
+    let p0 = dequant::<f32>(info.q0);
+    out[0] = p0;
+    if info.count < 2 {
+        return;
+    }
+    let p1 = dequant::<f32>(info.q1);
+    out[1] = p1;
+    if info.count < 3 {
+        return;
+    }
+    let m = info.count - 2;
+    let slots = n as usize - 2;
+    let k = slots.div_ceil(width);
+    let total = k * width;
+    let g1 = anchor_frame(mode, p0, p1);
+    let mut r = vec![IDENTITY; total];
+    for l in 0..width {
+        for i in 0..k {
+            let e = l * k + i;
+            let le = if e < m {
+                &lut[block_byte(words, 18 + e) as usize]
+            } else {
+                &IDENTITY
+            };
+            r[e] = if i > 0 {
+                matmul(&r[e - 1], le)
+            } else if l == 0 {
+                matmul(&g1, le)
+            } else {
+                *le
+            };
+        }
+    }
+    let mut t: Vec<Mat<f32>> = (0..width).map(|l| r[l * k + k - 1]).collect();
+    let mut off = 1;
+    while off < width {
+        let prev = t.clone();
+        for l in off..width {
+            t[l] = matmul(&prev[l - off], &prev[l]);
+        }
+        off *= 2;
+    }
+    let mut s = vec![[0.0f32; 3]; total];
+    for l in 0..width {
+        for i in 0..k {
+            let e = l * k + i;
+            let g = if l == 0 {
+                [r[e][0], r[e][3], r[e][6]]
+            } else {
+                matmul_col0(&t[l - 1], &r[e])
+            };
+            let u = [step * g[0], step * g[1], step * g[2]];
+            s[e] = if i == 0 {
+                u
+            } else {
+                [s[e - 1][0] + u[0], s[e - 1][1] + u[1], s[e - 1][2] + u[2]]
+            };
+        }
+    }
+    let mut ts: Vec<[f32; 3]> = (0..width).map(|l| s[l * k + k - 1]).collect();
+    let mut off = 1;
+    while off < width {
+        let prev = ts.clone();
+        for l in off..width {
+            ts[l] = [
+                prev[l - off][0] + prev[l][0],
+                prev[l - off][1] + prev[l][1],
+                prev[l - off][2] + prev[l][2],
+            ];
+        }
+        off *= 2;
+    }
+    for e in 0..m {
+        let l = e / k;
+        let o = if l == 0 {
+            s[e]
+        } else {
+            [
+                ts[l - 1][0] + s[e][0],
+                ts[l - 1][1] + s[e][1],
+                ts[l - 1][2] + s[e][2],
+            ]
+        };
+        out[e + 2] = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
+    }
+}
+
+#[inline(always)]
+pub(crate) fn to_mm<F: Real>(h: &StreamHeader, p: [F; 3]) -> [F; 3] {
+    let s = F::from_f32(h.box_transform.scale_mm);
+    let o = h.box_transform.origin_mm;
+    [
+        F::from_f32(o[0]) + s * p[0],
+        F::from_f32(o[1]) + s * p[1],
+        F::from_f32(o[2]) + s * p[2],
+    ]
+}
+
+/// Which per-block decoder to run.
+#[derive(Clone, Copy)]
+enum Order {
+    Sequential,
+    Prefix(usize),
+}
+
+/// Validates the table against the block array; returns point offsets.
+fn check_table(
+    h: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+) -> Result<Vec<u64>, CodecError> {
+    h.validate()?;
+    let words = h.block_words as usize;
+    if blocks.len() % words != 0 {
+        return Err(CodecError::Format {
+            offset: blocks.len() as u64 * 4,
+            what: format!(
+                "block array of {} words is not a multiple of {words}",
+                blocks.len()
+            ),
+        });
+    }
+    let nblocks = (blocks.len() / words) as u64;
+    let mut offsets = Vec::with_capacity(fibers.len() + 1);
+    offsets.push(0u64);
+    let mut next_block = 0u64;
+    for (i, f) in fibers.iter().enumerate() {
+        let nb = f.block_count(h.points_per_fiblet) as u64;
+        if f.first_block as u64 != next_block && nb > 0 {
+            return Err(CodecError::Format {
+                offset: 0,
+                what: format!(
+                    "fiber {i} starts at block {} but block {next_block} is next; blocks must be in fiber order",
+                    f.first_block
+                ),
+            });
+        }
+        next_block += nb;
+        if next_block > nblocks {
+            return Err(CodecError::Format {
+                offset: 0,
+                what: format!(
+                    "fiber {i} needs blocks up to {next_block}, the array holds {nblocks}"
+                ),
+            });
+        }
+        if !(f.step.is_finite() && f.step >= 0.0) {
+            return Err(CodecError::Format {
+                offset: 0,
+                what: format!("fiber {i} step {} invalid", f.step),
+            });
+        }
+        let last = offsets[offsets.len() - 1];
+        offsets.push(last + f.point_count as u64);
+    }
+    Ok(offsets)
+}
+
+const GROUP: usize = 2048;
+
+fn decode_all<F: Real>(
+    h: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+    order: Order,
+) -> Result<(Vec<[F; 3]>, Vec<u64>), CodecError> {
+    check_points_per_fiblet(h.points_per_fiblet)?;
+    let tables = DecodeTables::new(h)?;
+    let luts: Vec<Vec<Mat<F>>> = tables
+        .luts
+        .iter()
+        .map(|l| l.iter().map(|m| m.map(F::from_f32)).collect())
+        .collect();
+    let offsets = check_table(h, blocks, fibers)?;
+    let total = offsets[offsets.len() - 1] as usize;
+    let mut points = vec![[F::ZERO; 3]; total];
+    // split the output per group of fibers, so the parallel work is fixed by the data alone
+    let mut parts: Vec<(usize, &mut [[F; 3]])> = Vec::new();
+    let mut rest: &mut [[F; 3]] = &mut points;
+    for g in (0..fibers.len()).step_by(GROUP) {
+        let end = (g + GROUP).min(fibers.len());
+        let len = (offsets[end] - offsets[g]) as usize;
+        let (a, b) = rest.split_at_mut(len);
+        parts.push((g, a));
+        rest = b;
+    }
+    let n = h.points_per_fiblet as usize;
+    let words = h.block_words as usize;
+    parts
+        .into_par_iter()
+        .try_for_each(|(g, out)| -> Result<(), CodecError> {
+            let end = (g + GROUP).min(fibers.len());
+            let mut pos = 0usize;
+            let mut scratch = vec![[0.0f32; 3]; n];
+            for (fi, f) in fibers.iter().enumerate().take(end).skip(g) {
+                let nb = f.block_count(h.points_per_fiblet);
+                let step = f.step;
+                for bi in 0..nb {
+                    let block_index = f.first_block as u64 + bi as u64;
+                    let w =
+                        &blocks[block_index as usize * words..(block_index as usize + 1) * words];
+                    let info = parse_block(w, h.points_per_fiblet);
+                    let expect = (f.point_count as usize - bi as usize * n).min(n);
+                    let cap = check_block(&tables, &info, fi as u64, bi, nb, expect, block_index)?;
+                    let dst = &mut out[pos..pos + expect];
+                    match order {
+                        Order::Sequential => {
+                            decode_block_seq(h.mode, &luts[cap], F::from_f32(step), w, &info, dst)
+                        }
+                        Order::Prefix(width) => {
+                            decode_block_prefix(
+                                h.mode,
+                                h.points_per_fiblet,
+                                &tables.luts[cap],
+                                step,
+                                w,
+                                &info,
+                                width,
+                                &mut scratch,
+                            );
+                            for (d, s) in dst.iter_mut().zip(&scratch) {
+                                *d = [F::from_f32(s[0]), F::from_f32(s[1]), F::from_f32(s[2])];
+                            }
+                        }
+                    }
+                    for p in dst.iter_mut() {
+                        *p = to_mm(h, *p);
+                    }
+                    pos += expect;
+                }
+            }
+            Ok(())
+        })?;
+    Ok((points, offsets))
+}
+
+/// Decodes the whole stream in the sequential order: points in mm and offsets (fibers + 1).
+pub fn decode_sequential(
+    header: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
+    decode_all::<f32>(header, blocks, fibers, Order::Sequential)
+}
+
+/// Decodes in the parallel-prefix order of a GPU subgroup of `subgroup_width` lanes
+/// (a power of two from 1 to 128; 8 on lavapipe, 32 on NVIDIA).
+pub fn decode_parallel_prefix(
+    header: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+    subgroup_width: u32,
+) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
+    if !subgroup_width.is_power_of_two() || subgroup_width > 128 {
+        return Err(CodecError::Parameter(format!(
+            "subgroup width {subgroup_width}: use a power of two up to 128 (8 or 32 in practice)"
+        )));
+    }
+    decode_all::<f32>(
+        header,
+        blocks,
+        fibers,
+        Order::Prefix(subgroup_width as usize),
+    )
+}
+
+/// Reference decode: the same codes and tables, every other operation in f64.
+pub fn decode_f64(
+    header: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+) -> Result<(Vec<[f64; 3]>, Vec<u64>), CodecError> {
+    decode_all::<f64>(header, blocks, fibers, Order::Sequential)
+}
+
+/// Decodes one block (`block_words` = exactly `header.block_words` words) of the fiber
+/// described by `fiber_entry`: the block's points in mm, sequential order.
+pub fn decode_block(
+    header: &StreamHeader,
+    block_words: &[u32],
+    fiber_entry: &FiberEntry,
+) -> Result<Vec<[f32; 3]>, CodecError> {
+    let tables = DecodeTables::new(header)?;
+    if block_words.len() != tables.words {
+        return Err(CodecError::Parameter(format!(
+            "a block is {} words, got {}",
+            tables.words,
+            block_words.len()
+        )));
+    }
+    let info = parse_block(block_words, header.points_per_fiblet);
+    if info.count == 0 || info.count > header.points_per_fiblet as usize {
+        return Err(CodecError::Format {
+            offset: 16,
+            what: format!(
+                "block holds {} points (1..={} allowed)",
+                info.count, header.points_per_fiblet
+            ),
+        });
+    }
+    let cap = match header.mode {
+        Mode::Paper => 0,
+        Mode::Best => (info.spare & 127) as usize,
+    };
+    let lut = tables.luts.get(cap).ok_or_else(|| CodecError::Format {
+        offset: 17,
+        what: format!("cap index {cap} beyond {} caps", tables.luts.len()),
+    })?;
+    let mut out = vec![[0.0f32; 3]; info.count];
+    decode_block_seq(
+        header.mode,
+        lut,
+        fiber_entry.step,
+        block_words,
+        &info,
+        &mut out,
+    );
+    Ok(out.into_iter().map(|p| to_mm(header, p)).collect())
+}

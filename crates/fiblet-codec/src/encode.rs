@@ -1,0 +1,704 @@
+//! Encoders: a closed loop that runs the sequential decoder's exact f32 arithmetic on every
+//! candidate code (greedy in paper mode, a beam search in best mode), in parallel over fibers.
+
+use crate::decode::{
+    anchor_frame, decode_block_seq, matmul, matmul_col0, parse_block, to_mm, DecodeTables, Mat,
+};
+use crate::input::{measure_fiber, FiberMeasure};
+use crate::map::{cap_map, octa_uv};
+use crate::{
+    block_words, check_offsets, check_points_per_fiblet, fiber_flags, BoxTransform, CodecError,
+    EncodeParams, EncodeReport, Encoded, EncodedChunk, FiberEntry, Irregular, Mode, StepChoice,
+    StreamHeader, StreamParams, BEST_CAPS_DEG, FIBER_ENTRY_BYTES, FORMAT_VERSION, MAX_CAP_DEG,
+    PAPER_MAX_CAP_DEG,
+};
+use rayon::prelude::*;
+
+/// The paper's cap: the sharpest turn plus the margin the 16-bit anchors need,
+/// atan(2E / (δ − 2E)) with E the grid step in mm (METHOD §7). Clamped to [1°, 150°].
+pub fn paper_cap_deg(max_turn_deg: f32, step_mm: f32, scale_mm: f32) -> f32 {
+    let e = scale_mm as f64 / 65535.0;
+    let d = step_mm as f64;
+    let margin = (2.0 * e / (d - 2.0 * e).max(d * 0.5).max(1e-12))
+        .atan()
+        .to_degrees();
+    ((max_turn_deg as f64 + margin) as f32).clamp(1.0, MAX_CAP_DEG)
+}
+
+/// Upper bound of the blocks for `points` points in `fibers` fibers at N points per fiblet.
+pub fn worst_case_blocks(points: u64, fibers: u64, points_per_fiblet: u16) -> u64 {
+    points / points_per_fiblet.max(1) as u64 + fibers
+}
+
+/// Upper bound of the encoded bytes (blocks + fiber table, header excluded).
+pub fn worst_case_bytes(points: u64, fibers: u64, points_per_fiblet: u16) -> u64 {
+    worst_case_blocks(points, fibers, points_per_fiblet) * 4 * block_words(points_per_fiblet) as u64
+        + fibers * FIBER_ENTRY_BYTES as u64
+}
+
+/// Measures, chooses the box, step and caps, then encodes everything (parallel over fibers;
+/// the output does not depend on the number of threads).
+pub fn encode(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    params: &EncodeParams,
+) -> Result<Encoded, CodecError> {
+    check_offsets(points, offsets)?;
+    check_points_per_fiblet(params.points_per_fiblet)?;
+    let bx = params
+        .box_transform
+        .unwrap_or_else(|| BoxTransform::around(points));
+    let m = crate::input::measure(points, offsets)?;
+    let step_choice = params.step.unwrap_or(match params.mode {
+        Mode::Paper => StepChoice::Global,
+        Mode::Best => StepChoice::PerFiber,
+    });
+    if params.irregular == Irregular::Refuse {
+        if let Some((fiber, spread)) = m.worst_spread {
+            if spread > params.step_tolerance {
+                let f = &m.fibers[fiber as usize];
+                return Err(CodecError::StepNotConstant {
+                    fiber,
+                    min_mm: f.min_step_mm,
+                    max_mm: f.max_step_mm,
+                    spread,
+                    tolerance: params.step_tolerance,
+                });
+            }
+        }
+    }
+    let global_mm = match step_choice {
+        StepChoice::Fixed(s) => s,
+        _ => m.mean_step_mm,
+    };
+    if matches!(step_choice, StepChoice::Global | StepChoice::Fixed(_))
+        && params.irregular == Irregular::Refuse
+    {
+        for (i, f) in m.fibers.iter().enumerate() {
+            if f.segments > 0
+                && ((f.mean_step_mm - global_mm).abs() / global_mm.max(1e-12))
+                    > params.step_tolerance
+            {
+                return Err(CodecError::MixedSteps {
+                    fiber: i as u64,
+                    fiber_step_mm: f.mean_step_mm,
+                    global_step_mm: global_mm,
+                });
+            }
+        }
+    }
+    let step = match step_choice {
+        StepChoice::PerFiber => StepChoice::PerFiber,
+        _ => StepChoice::Fixed(global_mm),
+    };
+    let max_cap = if params.mode == Mode::Paper {
+        PAPER_MAX_CAP_DEG
+    } else {
+        MAX_CAP_DEG
+    };
+    let per_fiblet = params.mode == Mode::Best && params.per_fiblet_caps;
+    let caps_deg = if per_fiblet {
+        BEST_CAPS_DEG.to_vec()
+    } else {
+        let turn = m.max_turn_deg;
+        // per-fiber steps: the shortest mean step needs the largest margin
+        let d = match step {
+            StepChoice::Fixed(s) => s,
+            _ => m
+                .fibers
+                .iter()
+                .filter(|f| f.segments > 0)
+                .map(|f| f.mean_step_mm)
+                .fold(f32::INFINITY, f32::min),
+        };
+        let d = if d.is_finite() && d > 0.0 { d } else { 1.0 };
+        vec![paper_cap_deg(turn, d, bx.scale_mm).min(max_cap)]
+    };
+    let sp = StreamParams {
+        mode: params.mode,
+        points_per_fiblet: params.points_per_fiblet,
+        box_transform: bx,
+        step,
+        caps_deg,
+        compander_gamma: if params.mode == Mode::Paper {
+            1.0
+        } else {
+            params.compander_gamma
+        },
+        per_fiblet_caps: per_fiblet,
+        beam_width: if params.mode == Mode::Paper {
+            1
+        } else {
+            params.beam_width
+        },
+        step_tolerance: params.step_tolerance,
+        // already checked above, with the global-step rule
+        irregular: Irregular::Encode,
+    };
+    let mut enc = Encoder::new(sp)?;
+    let chunk = enc.encode_fibers_measured(points, offsets, 0, Some(&m.fibers))?;
+    Ok(Encoded {
+        header: enc.header().clone(),
+        blocks: chunk.blocks,
+        fibers: chunk.fibers,
+        report: chunk.report,
+    })
+}
+
+/// Streaming encoder: fixed box, step policy and caps; feed chunks of fibers in id order.
+#[derive(Clone, Debug)]
+pub struct Encoder {
+    params: StreamParams,
+    tables: DecodeTables,
+    header: StreamHeader,
+    next_fiber: u64,
+    next_block: u64,
+}
+
+struct Ctx<'a> {
+    p: &'a StreamParams,
+    t: &'a DecodeTables,
+    h: &'a StreamHeader,
+}
+
+impl Encoder {
+    /// Checks the parameters and prepares the tables.
+    pub fn new(params: StreamParams) -> Result<Encoder, CodecError> {
+        check_points_per_fiblet(params.points_per_fiblet)?;
+        let step_box = match params.step {
+            StepChoice::Fixed(s) => {
+                if !(s.is_finite() && s > 0.0) {
+                    return Err(CodecError::Parameter(format!("step {s} mm: give a positive step")));
+                }
+                s / params.box_transform.scale_mm
+            }
+            StepChoice::PerFiber => 0.0,
+            StepChoice::Global => {
+                return Err(CodecError::Parameter(
+                    "a stream cannot measure the global step ahead: give StepChoice::Fixed(mm) or PerFiber"
+                        .into(),
+                ))
+            }
+        };
+        if params.mode == Mode::Paper && params.caps_deg.len() != 1 {
+            return Err(CodecError::Parameter(
+                "paper mode takes exactly one cap".into(),
+            ));
+        }
+        if params.beam_width == 0 || params.beam_width > 64 {
+            return Err(CodecError::Parameter(format!(
+                "beam width {}: use 1 (greedy) to 64",
+                params.beam_width
+            )));
+        }
+        let header = StreamHeader {
+            version: FORMAT_VERSION,
+            mode: params.mode,
+            points_per_fiblet: params.points_per_fiblet,
+            block_words: block_words(params.points_per_fiblet),
+            box_transform: params.box_transform,
+            step: step_box,
+            caps_deg: params.caps_deg.clone(),
+            compander_gamma: params.compander_gamma,
+            fiber_count: 0,
+            block_count: 0,
+            point_count: 0,
+        };
+        let tables =
+            DecodeTables::new(&header).map_err(|e| CodecError::Parameter(e.to_string()))?;
+        Ok(Encoder {
+            params,
+            tables,
+            header,
+            next_fiber: 0,
+            next_block: 0,
+        })
+    }
+
+    /// The header so far (counts cover the chunks encoded until now).
+    pub fn header(&self) -> &StreamHeader {
+        &self.header
+    }
+
+    /// Encodes the next chunk; `first_fiber_id` must continue the previous chunk.
+    pub fn encode_fibers(
+        &mut self,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        first_fiber_id: u64,
+    ) -> Result<EncodedChunk, CodecError> {
+        self.encode_fibers_measured(points, offsets, first_fiber_id, None)
+    }
+
+    fn encode_fibers_measured(
+        &mut self,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        first_fiber_id: u64,
+        measured: Option<&[FiberMeasure]>,
+    ) -> Result<EncodedChunk, CodecError> {
+        check_offsets(points, offsets)?;
+        if first_fiber_id != self.next_fiber {
+            return Err(CodecError::Parameter(format!(
+                "chunk starts at fiber {first_fiber_id} but fiber {} is next: feed chunks in order",
+                self.next_fiber
+            )));
+        }
+        let nf = offsets.len() - 1;
+        if first_fiber_id + nf as u64 > u32::MAX as u64 + 1 {
+            return Err(CodecError::Limit(
+                "more than 2³² fibers: split the tractogram".into(),
+            ));
+        }
+        let owned;
+        let meas: &[FiberMeasure] = match measured {
+            Some(m) => m,
+            None => {
+                owned = (0..nf)
+                    .into_par_iter()
+                    .map(|i| measure_fiber(&points[offsets[i] as usize..offsets[i + 1] as usize]))
+                    .collect::<Vec<_>>();
+                &owned
+            }
+        };
+        if self.params.irregular == Irregular::Refuse {
+            let mut worst: Option<(usize, f32)> = None;
+            for (i, f) in meas.iter().enumerate() {
+                if f.spread() > self.params.step_tolerance && worst.is_none_or(|w| f.spread() > w.1)
+                {
+                    worst = Some((i, f.spread()));
+                }
+            }
+            if let Some((i, spread)) = worst {
+                return Err(CodecError::StepNotConstant {
+                    fiber: first_fiber_id + i as u64,
+                    min_mm: meas[i].min_step_mm,
+                    max_mm: meas[i].max_step_mm,
+                    spread,
+                    tolerance: self.params.step_tolerance,
+                });
+            }
+        }
+        let ctx = Ctx {
+            p: &self.params,
+            t: &self.tables,
+            h: &self.header,
+        };
+        const GROUP: usize = 1024;
+        let groups: Vec<usize> = (0..nf).step_by(GROUP).collect();
+        let parts: Vec<(Vec<u32>, Vec<FiberEntry>, EncodeReport)> = groups
+            .into_par_iter()
+            .map(|g| {
+                let end = (g + GROUP).min(nf);
+                let mut blocks = Vec::new();
+                let mut entries = Vec::with_capacity(end - g);
+                let mut report = EncodeReport::default();
+                let mut scratch =
+                    Scratch::new(ctx.p.points_per_fiblet as usize, ctx.p.beam_width as usize);
+                for i in g..end {
+                    let pts = &points[offsets[i] as usize..offsets[i + 1] as usize];
+                    let e = encode_fiber(
+                        &ctx,
+                        pts,
+                        first_fiber_id + i as u64,
+                        &meas[i],
+                        &mut blocks,
+                        &mut report,
+                        &mut scratch,
+                    );
+                    entries.push(e);
+                }
+                (blocks, entries, report)
+            })
+            .collect();
+        drop(ctx);
+        let words = self.header.block_words as usize;
+        let mut blocks = Vec::new();
+        let mut fibers = Vec::with_capacity(nf);
+        let mut report = EncodeReport::default();
+        let mut base = self.next_block;
+        for (b, es, r) in parts {
+            for mut e in es {
+                let first = e.first_block as u64 + base;
+                if first + e.block_count(self.params.points_per_fiblet) as u64 > u32::MAX as u64 {
+                    return Err(CodecError::Limit(
+                        "more than 2³² blocks: split the tractogram into several files".into(),
+                    ));
+                }
+                e.first_block = first as u32;
+                fibers.push(e);
+            }
+            base += (b.len() / words) as u64;
+            blocks.extend_from_slice(&b);
+            report.merge(&r);
+        }
+        report.fibers = nf as u64;
+        report.bytes = blocks.len() as u64 * 4 + nf as u64 * FIBER_ENTRY_BYTES as u64;
+        self.next_fiber += nf as u64;
+        self.next_block = base;
+        self.header.fiber_count = self.next_fiber;
+        self.header.block_count = self.next_block;
+        self.header.point_count += points.len() as u64;
+        Ok(EncodedChunk {
+            first_fiber: first_fiber_id,
+            blocks,
+            fibers,
+            report,
+        })
+    }
+}
+
+struct Scratch {
+    target: Vec<[f64; 3]>,
+    decoded: Vec<[f32; 3]>,
+    codes: Vec<u8>,
+    beams: Vec<Beam>,
+    next: Vec<Beam>,
+    cands: Vec<Cand>,
+    hist: Vec<(u8, u8, bool)>,
+}
+
+#[derive(Clone, Copy)]
+struct Beam {
+    g: Mat<f32>,
+    o: [f32; 3],
+    cost: f64,
+}
+
+#[derive(Clone, Copy)]
+struct Cand {
+    cost: f64,
+    parent: u8,
+    code: u8,
+    clamped: bool,
+    o: [f32; 3],
+}
+
+impl Scratch {
+    fn new(n: usize, k: usize) -> Scratch {
+        Scratch {
+            target: vec![[0.0; 3]; n],
+            decoded: vec![[0.0; 3]; n],
+            codes: vec![0; n],
+            beams: Vec::with_capacity(k),
+            next: Vec::with_capacity(k),
+            cands: Vec::with_capacity(9 * k),
+            hist: Vec::with_capacity(n * k),
+        }
+    }
+}
+
+fn quantize(p: [f64; 3]) -> ([u16; 3], bool) {
+    let mut out = [0u16; 3];
+    let mut outside = false;
+    for k in 0..3 {
+        let v = p[k];
+        let c = if v.is_finite() {
+            v.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        if c != v {
+            outside = true;
+        }
+        out[k] = (c * 65535.0).round() as u16;
+    }
+    (out, outside)
+}
+
+/// The local direction the decoder at frame `g`, point `cur` must take to reach `target`.
+#[inline(always)]
+fn local_target(g: &Mat<f32>, cur: [f32; 3], target: [f64; 3]) -> [f64; 3] {
+    let t = [
+        target[0] - cur[0] as f64,
+        target[1] - cur[1] as f64,
+        target[2] - cur[2] as f64,
+    ];
+    let mut l = [0.0f64; 3];
+    for c in 0..3 {
+        l[c] = g[c] as f64 * t[0] + g[3 + c] as f64 * t[1] + g[6 + c] as f64 * t[2];
+    }
+    let n = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
+    if n > 0.0 {
+        [l[0] / n, l[1] / n, l[2] / n]
+    } else {
+        [1.0, 0.0, 0.0]
+    }
+}
+
+fn turn_deg(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - b[0], c[1] - b[1], c[2] - b[2]];
+    let nu = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+    let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if nu == 0.0 || nv == 0.0 {
+        return 0.0;
+    }
+    ((u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) / (nu * nv))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn encode_fiber(
+    ctx: &Ctx,
+    pts: &[[f32; 3]],
+    fiber: u64,
+    meas: &FiberMeasure,
+    blocks: &mut Vec<u32>,
+    report: &mut EncodeReport,
+    s: &mut Scratch,
+) -> FiberEntry {
+    let n = ctx.p.points_per_fiblet as usize;
+    let words = ctx.h.block_words as usize;
+    let bx = ctx.p.box_transform;
+    let scale = bx.scale_mm as f64;
+    let step = match ctx.p.step {
+        StepChoice::Fixed(mm) => mm / bx.scale_mm,
+        _ => (meas.mean_step_mm as f64 / scale) as f32,
+    };
+    let mut flags = 0u32;
+    if meas.spread() > ctx.p.step_tolerance {
+        flags |= fiber_flags::IRREGULAR_STEP;
+    }
+    if pts.len() < 2 || meas.zero_segments > 0 {
+        flags |= fiber_flags::DEGENERATE;
+    }
+    let first_block = (blocks.len() / words) as u32;
+    let nb = pts.len().div_ceil(n);
+    let grid_mm = scale / 65535.0;
+    let margin_deg = {
+        let d = (step as f64 * scale).max(1e-9);
+        (2.0 * grid_mm / (d - 2.0 * grid_mm).max(d * 0.5))
+            .atan()
+            .to_degrees()
+    };
+    for bi in 0..nb {
+        let start = bi * n;
+        let count = (pts.len() - start).min(n);
+        for j in 0..count {
+            let p = pts[start + j];
+            s.target[j] = [
+                (p[0] as f64 - bx.origin_mm[0] as f64) / scale,
+                (p[1] as f64 - bx.origin_mm[1] as f64) / scale,
+                (p[2] as f64 - bx.origin_mm[2] as f64) / scale,
+            ];
+        }
+        let (q0, out0) = quantize(s.target[0]);
+        let (q1, out1) = if count >= 2 {
+            quantize(s.target[1])
+        } else {
+            (q0, false)
+        };
+        if out0
+            || out1
+            || s.target[..count]
+                .iter()
+                .any(|t| t.iter().any(|v| !(0.0..=1.0).contains(v)))
+        {
+            flags |= fiber_flags::OUTSIDE_BOX;
+        }
+        let cap = if ctx.p.per_fiblet_caps {
+            let mut need = 0.0f64;
+            for j in 2..count {
+                need = need.max(turn_deg(s.target[j - 2], s.target[j - 1], s.target[j]));
+            }
+            let need = need + margin_deg;
+            ctx.p
+                .caps_deg
+                .iter()
+                .position(|&c| c as f64 >= need)
+                .unwrap_or(ctx.p.caps_deg.len() - 1)
+        } else {
+            0
+        };
+        let mut words_out = vec![0u32; words];
+        words_out[0] = q0[0] as u32 | (q0[1] as u32) << 16;
+        words_out[1] = q0[2] as u32 | (q1[0] as u32) << 16;
+        words_out[2] = q1[1] as u32 | (q1[2] as u32) << 16;
+        words_out[3] = fiber as u32;
+        let begin = bi == 0;
+        let end = bi + 1 == nb;
+        let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
+        let low7 = match ctx.p.mode {
+            Mode::Paper => (bi & 127) as u32,
+            Mode::Best => cap as u32,
+        };
+        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
+        words_out[4] = meta | spare << 8;
+        let info = parse_block(&words_out, ctx.p.points_per_fiblet);
+        let lut = &ctx.t.luts[cap];
+        let p0 = info.q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        let p1 = info.q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        if count >= 3 {
+            let g1 = anchor_frame(ctx.p.mode, p0, p1);
+            let clamped = if ctx.p.beam_width <= 1 {
+                greedy(ctx, lut, cap, step, g1, p1, count, s)
+            } else {
+                beam(ctx, lut, cap, step, g1, p1, count, s)
+            };
+            if clamped > 0 {
+                flags |= fiber_flags::CLAMPED;
+                report.clamped_codes += clamped as u64;
+            }
+            for j in 2..count {
+                let b = 16 + j;
+                words_out[b / 4] |= (s.codes[j] as u32) << (8 * (b % 4));
+            }
+        }
+        // the reported error is that of the sequential decoder on the very words written
+        decode_block_seq(ctx.p.mode, lut, step, &words_out, &info, &mut s.decoded);
+        for j in 0..count {
+            let d = to_mm(ctx.h, s.decoded[j]);
+            let p = pts[start + j];
+            let e = ((d[0] as f64 - p[0] as f64).powi(2)
+                + (d[1] as f64 - p[1] as f64).powi(2)
+                + (d[2] as f64 - p[2] as f64).powi(2))
+            .sqrt();
+            report.record_error(e * 1000.0, fiber);
+        }
+        blocks.extend_from_slice(&words_out);
+    }
+    report.points += pts.len() as u64;
+    report.blocks += nb as u64;
+    report.flag(fiber, flags);
+    FiberEntry {
+        first_block,
+        point_count: pts.len() as u32,
+        step,
+        flags,
+    }
+}
+
+#[inline(always)]
+fn code_for(
+    ctx: &Ctx,
+    cap: usize,
+    g: &Mat<f32>,
+    cur: [f32; 3],
+    target: [f64; 3],
+) -> (u8, u8, bool) {
+    let l = local_target(g, cur, target);
+    let (v, clamped) = cap_map(l, ctx.p.caps_deg[cap] as f64, ctx.p.compander_gamma as f64);
+    let (u, w) = octa_uv(v);
+    (u, w, clamped)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn greedy(
+    ctx: &Ctx,
+    lut: &[Mat<f32>],
+    cap: usize,
+    step: f32,
+    mut g: Mat<f32>,
+    p1: [f32; 3],
+    count: usize,
+    s: &mut Scratch,
+) -> u32 {
+    let mut o = [0.0f32; 3];
+    let mut clamped = 0;
+    for j in 2..count {
+        let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
+        let (u, w, c) = code_for(ctx, cap, &g, cur, s.target[j]);
+        clamped += c as u32;
+        let code = u + 16 * w;
+        s.codes[j] = code;
+        g = matmul(&g, &lut[code as usize]);
+        o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
+    }
+    clamped
+}
+
+#[allow(clippy::too_many_arguments)]
+fn beam(
+    ctx: &Ctx,
+    lut: &[Mat<f32>],
+    cap: usize,
+    step: f32,
+    g1: Mat<f32>,
+    p1: [f32; 3],
+    count: usize,
+    s: &mut Scratch,
+) -> u32 {
+    let k = ctx.p.beam_width as usize;
+    s.beams.clear();
+    s.beams.push(Beam {
+        g: g1,
+        o: [0.0; 3],
+        cost: 0.0,
+    });
+    s.hist.clear();
+    let mut hist_start = Vec::with_capacity(count);
+    for j in 2..count {
+        s.cands.clear();
+        let target = s.target[j];
+        for (bi, b) in s.beams.iter().enumerate() {
+            let cur = [p1[0] + b.o[0], p1[1] + b.o[1], p1[2] + b.o[2]];
+            let (u, w, clamped) = code_for(ctx, cap, &b.g, cur, target);
+            for du in -1i32..=1 {
+                for dw in -1i32..=1 {
+                    let uu = u as i32 + du;
+                    let ww = w as i32 + dw;
+                    if !(0..16).contains(&uu) || !(0..16).contains(&ww) {
+                        continue;
+                    }
+                    let code = (uu + 16 * ww) as u8;
+                    let col = matmul_col0(&b.g, &lut[code as usize]);
+                    let o = [
+                        b.o[0] + step * col[0],
+                        b.o[1] + step * col[1],
+                        b.o[2] + step * col[2],
+                    ];
+                    let p = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
+                    let e2 = (p[0] as f64 - target[0]).powi(2)
+                        + (p[1] as f64 - target[1]).powi(2)
+                        + (p[2] as f64 - target[2]).powi(2);
+                    s.cands.push(Cand {
+                        cost: b.cost + e2,
+                        parent: bi as u8,
+                        code,
+                        clamped,
+                        o,
+                    });
+                }
+            }
+        }
+        let keep = k.min(s.cands.len());
+        if s.cands.len() > keep {
+            s.cands
+                .select_nth_unstable_by(keep - 1, |a, b| a.cost.total_cmp(&b.cost));
+            s.cands.truncate(keep);
+        }
+        // a total order keeps the choice independent of the selection algorithm's internals
+        s.cands.sort_by(|a, b| {
+            a.cost
+                .total_cmp(&b.cost)
+                .then(a.parent.cmp(&b.parent))
+                .then(a.code.cmp(&b.code))
+        });
+        s.next.clear();
+        hist_start.push(s.hist.len());
+        for c in &s.cands {
+            let pb = &s.beams[c.parent as usize];
+            let g = matmul(&pb.g, &lut[c.code as usize]);
+            s.next.push(Beam {
+                g,
+                o: c.o,
+                cost: c.cost,
+            });
+            s.hist.push((c.parent, c.code, c.clamped));
+        }
+        std::mem::swap(&mut s.beams, &mut s.next);
+    }
+    // backtrack from the best final beam (index 0 after sorting)
+    let mut idx = 0usize;
+    let mut clamped = 0;
+    for j in (2..count).rev() {
+        let (parent, code, c) = s.hist[hist_start[j - 2] + idx];
+        s.codes[j] = code;
+        clamped += c as u32;
+        idx = parent as usize;
+    }
+    clamped
+}

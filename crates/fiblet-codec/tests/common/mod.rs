@@ -1,0 +1,82 @@
+//! Shared test helpers: smooth random fibers with a constant step.
+#![allow(dead_code)]
+
+/// A deterministic smooth fiber: constant step, turning at most `max_turn_deg` per step.
+pub fn smooth_fiber(
+    seed: u64,
+    n: usize,
+    step: f32,
+    max_turn_deg: f32,
+    start: [f32; 3],
+) -> Vec<[f32; 3]> {
+    let mut rng = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = || {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((rng >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let mut d = [next(), next(), next()];
+    let nd = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+    d = [d[0] / nd, d[1] / nd, d[2] / nd];
+    let mut p = [start[0] as f64, start[1] as f64, start[2] as f64];
+    let mut out = Vec::with_capacity(n);
+    let mut w = [0.0f64; 3];
+    let k = (max_turn_deg as f64).to_radians();
+    for _ in 0..n {
+        out.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+        // smoothly varying curvature
+        for c in &mut w {
+            *c = 0.9 * *c + 0.1 * next();
+        }
+        let mut nd = [d[0] + k * w[0], d[1] + k * w[1], d[2] + k * w[2]];
+        let l = (nd[0] * nd[0] + nd[1] * nd[1] + nd[2] * nd[2]).sqrt();
+        nd = [nd[0] / l, nd[1] / l, nd[2] / l];
+        d = nd;
+        for c in 0..3 {
+            p[c] += step as f64 * d[c];
+        }
+    }
+    // re-snap to exact constant chord in f32 as well as possible
+    out
+}
+
+pub fn tractogram(
+    seed: u64,
+    fibers: usize,
+    len: std::ops::Range<usize>,
+    step: f32,
+    turn: f32,
+) -> (Vec<[f32; 3]>, Vec<u64>) {
+    let mut pts = Vec::new();
+    let mut offs = vec![0u64];
+    for i in 0..fibers {
+        let h = seed.wrapping_add(i as u64).wrapping_mul(0x9E3779B97F4A7C15);
+        let n = len.start + (h >> 33) as usize % (len.end - len.start).max(1);
+        let start = [
+            ((h >> 8) % 40) as f32,
+            ((h >> 16) % 40) as f32,
+            ((h >> 24) % 40) as f32,
+        ];
+        pts.extend(smooth_fiber(h, n, step, turn, start));
+        offs.push(pts.len() as u64);
+    }
+    (pts, offs)
+}
+
+pub fn errors_um(a: &[[f32; 3]], b: &[[f32; 3]]) -> (f64, f64) {
+    let mut sum = 0.0;
+    let mut max = 0.0f64;
+    for (p, q) in a.iter().zip(b) {
+        let e = (0..3)
+            .map(|k| (p[k] as f64 - q[k] as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            * 1000.0;
+        sum += e;
+        max = max.max(e);
+    }
+    (sum / a.len().max(1) as f64, max)
+}
