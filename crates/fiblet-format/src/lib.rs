@@ -1,1 +1,513 @@
-//! fiblet-format (being built).
+//! fiblet-format: read and write tractograms (`.tck`, `.trk`, legacy `.vtk`, `.trx`) as one
+//! [`Tractogram`] type with points in RAS+ mm.
+//!
+//! Whole files:
+//! ```no_run
+//! # fn main() -> Result<(), fiblet_format::FormatError> {
+//! use std::path::Path;
+//! let t = fiblet_format::read(Path::new("in.trk"))?;
+//! let warnings = fiblet_format::write(Path::new("out.tck"), &t, &Default::default())?;
+//! for w in warnings { eprintln!("warning: {w}"); }
+//! # Ok(()) }
+//! ```
+//! Bounded memory: [`TractogramReader::open`] yields chunks of whole streamlines and
+//! [`TractogramWriter::create`] takes them with `write_chunk`, ending with an explicit
+//! `finish()` (nothing is written or renamed in `Drop`).
+//!
+//! Outputs are written to a temporary file in the target folder and renamed on success.
+//! Errors say whose fault they are ([`FormatError`]) and name the file and the byte offset or
+//! streamline. No input makes the readers panic.
+#![deny(unsafe_code)]
+
+mod error;
+mod mmap;
+mod nifti;
+mod source;
+pub mod space;
+mod tck;
+mod tractogram;
+mod trk;
+mod trx;
+mod vtk;
+
+pub use error::{FormatError, Location, Warning};
+pub use tractogram::{DataArray, SpatialHeader, Tractogram};
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The file formats, chosen by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Tck,
+    Trk,
+    Vtk,
+    Trx,
+    /// The fiblets compressed container; read/write live in `fiblet-codec`'s integration.
+    Fiblet,
+}
+
+impl Format {
+    /// The format named by a path's extension (case-insensitive); `None` if unknown.
+    pub fn from_path(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "tck" => Some(Format::Tck),
+            "trk" => Some(Format::Trk),
+            "vtk" => Some(Format::Vtk),
+            "trx" => Some(Format::Trx),
+            "fiblet" => Some(Format::Fiblet),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Tck => "tck",
+            Format::Trk => "trk",
+            Format::Vtk => "vtk",
+            Format::Trx => "trx",
+            Format::Fiblet => "fiblet",
+        }
+    }
+
+    /// Whether the format stores the reference grid (needed to write it).
+    pub fn needs_spatial_header(self) -> bool {
+        matches!(self, Format::Trk | Format::Trx)
+    }
+}
+
+/// Choices for writers.
+#[derive(Debug, Clone, Default)]
+pub struct WriteOptions {
+    /// The spatial header to write into formats that need one (`.trk`, `.trx`) when the
+    /// tractogram has none, e.g. from `--reference`. A tractogram's own header wins.
+    pub reference: Option<SpatialHeader>,
+    /// Write legacy VTK as ASCII instead of BINARY.
+    pub vtk_ascii: bool,
+}
+
+/// Everything about a tractogram except its streamlines: what a streaming reader knows
+/// before the first chunk and what a streaming writer needs up front.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Meta {
+    pub format: Format,
+    pub spatial: Option<SpatialHeader>,
+    pub header: Vec<(String, String)>,
+    /// (name, columns) of per-point data, in the order chunks carry them.
+    pub point_data: Vec<(String, usize)>,
+    /// (name, columns) of per-streamline data.
+    pub streamline_data: Vec<(String, usize)>,
+}
+
+impl Meta {
+    pub fn of(format: Format, t: &Tractogram) -> Meta {
+        Meta {
+            format,
+            spatial: t.spatial.clone(),
+            header: t.header.clone(),
+            point_data: t.point_data.iter().map(|a| (a.name.clone(), a.columns)).collect(),
+            streamline_data: t
+                .streamline_data
+                .iter()
+                .map(|a| (a.name.clone(), a.columns))
+                .collect(),
+        }
+    }
+
+    fn empty_chunk(&self) -> Tractogram {
+        let mut t = Tractogram::new();
+        t.point_data = self
+            .point_data
+            .iter()
+            .map(|(n, c)| DataArray {
+                name: n.clone(),
+                columns: *c,
+                data: Vec::new(),
+            })
+            .collect();
+        t.streamline_data = self
+            .streamline_data
+            .iter()
+            .map(|(n, c)| DataArray {
+                name: n.clone(),
+                columns: *c,
+                data: Vec::new(),
+            })
+            .collect();
+        t
+    }
+}
+
+fn format_of(path: &Path) -> Result<Format, FormatError> {
+    Format::from_path(path).ok_or_else(|| {
+        FormatError::parameter(
+            path,
+            "unknown extension; expected .tck, .trk, .vtk, .trx or .fiblet",
+        )
+    })
+}
+
+/// Reads a whole tractogram; warnings about tolerated oddities are dropped.
+pub fn read(path: &Path) -> Result<Tractogram, FormatError> {
+    read_with_warnings(path).map(|(t, _)| t)
+}
+
+/// Reads a whole tractogram and returns what the reader tolerated.
+pub fn read_with_warnings(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+    let format = format_of(path)?;
+    match format {
+        Format::Tck | Format::Trk => {
+            let mut r = TractogramReader::open_with(path, format, false)?;
+            let mut t = r.meta.empty_chunk();
+            while let Some(c) = r.next_chunk()? {
+                if t.points.is_empty() && t.n_streamlines() == 0 {
+                    t.points = c.points;
+                    t.offsets = c.offsets;
+                    t.point_data = c.point_data;
+                    t.streamline_data = c.streamline_data;
+                } else {
+                    t.append(&c);
+                }
+            }
+            t.spatial = r.meta.spatial.clone();
+            t.header = r.meta.header.clone();
+            Ok((t, r.warnings))
+        }
+        Format::Vtk => vtk::read(path),
+        Format::Trx => trx::read(path),
+        Format::Fiblet => Err(fiblet_unsupported(path)),
+    }
+}
+
+fn fiblet_unsupported(path: &Path) -> FormatError {
+    FormatError::unsupported(
+        path,
+        ".fiblet files are read and written through fiblet-codec, not fiblet-format",
+    )
+}
+
+/// Writes a whole tractogram; the format comes from the extension. Returns warnings that
+/// name everything the target format cannot hold.
+pub fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<Vec<Warning>, FormatError> {
+    t.check()
+        .map_err(|e| FormatError::parameter(path, format!("invalid tractogram: {e}")))?;
+    let format = format_of(path)?;
+    match format {
+        Format::Tck | Format::Trk => {
+            let mut w = TractogramWriter::create(path, &Meta::of(format, t), opts)?;
+            w.write_chunk(t)?;
+            if !t.groups.is_empty() {
+                w.warnings.push(Warning::new(
+                    path,
+                    format!(
+                        "{} cannot hold streamline groups; dropped: {}",
+                        format.name(),
+                        names(t.groups.iter().map(|g| &g.0))
+                    ),
+                ));
+            }
+            w.finish()
+        }
+        Format::Vtk => vtk::write(path, t, opts),
+        Format::Trx => trx::write(path, t, opts),
+        Format::Fiblet => Err(fiblet_unsupported(path)),
+    }
+}
+
+pub(crate) fn names<'a>(it: impl Iterator<Item = &'a String>) -> String {
+    it.map(|s| format!("`{s}`")).collect::<Vec<_>>().join(", ")
+}
+
+/// Reads the spatial header of a reference: a NIfTI-1 image (`.nii`, `.nii.gz`) or any
+/// tractogram that has one (`.trk`, `.trx`).
+pub fn read_reference(path: &Path) -> Result<SpatialHeader, FormatError> {
+    let lower = path.to_string_lossy().to_ascii_lowercase();
+    if lower.ends_with(".nii") || lower.ends_with(".nii.gz") {
+        return nifti::read_spatial(path);
+    }
+    let r = TractogramReader::open(path)?;
+    r.meta.spatial.clone().ok_or_else(|| {
+        FormatError::parameter(
+            path,
+            "this file has no spatial header (voxel-to-RAS affine, dimensions); use a .nii/.nii.gz image, .trk or .trx as reference",
+        )
+    })
+}
+
+/// Output goes to a temporary file next to the target, renamed by `persist`.
+pub(crate) fn temp_for(path: &Path) -> Result<tempfile::NamedTempFile, FormatError> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    tempfile::Builder::new()
+        .prefix(".fiblet-tmp-")
+        .tempfile_in(&dir)
+        .map_err(|e| FormatError::io(path, e))
+}
+
+pub(crate) fn persist(tmp: tempfile::NamedTempFile, path: &Path) -> Result<(), FormatError> {
+    tmp.as_file()
+        .sync_all()
+        .map_err(|e| FormatError::io(path, e))?;
+    tmp.persist(path)
+        .map(|_| ())
+        .map_err(|e| FormatError::io(path, e.error))
+}
+
+/// Streamlines in chunks, for bounded-memory work on files larger than RAM.
+pub struct TractogramReader {
+    meta: Meta,
+    inner: ReaderImpl,
+    warnings: Vec<Warning>,
+}
+
+enum ReaderImpl {
+    Tck(tck::TckReader),
+    Trk(trk::TrkReader),
+    Whole {
+        t: Tractogram,
+        next: usize,
+        len: u64,
+    },
+}
+
+/// A streaming chunk holds whole streamlines adding up to about this many points.
+pub const CHUNK_POINTS: usize = 1 << 20;
+
+impl TractogramReader {
+    /// Opens a file for chunked reading. `.tck` and `.trk` are read incrementally from the
+    /// file; `.vtk` and `.trx` are read whole and then handed out in chunks.
+    pub fn open(path: &Path) -> Result<TractogramReader, FormatError> {
+        let format = format_of(path)?;
+        Self::open_with(path, format, true)
+    }
+
+    fn open_with(
+        path: &Path,
+        format: Format,
+        streaming: bool,
+    ) -> Result<TractogramReader, FormatError> {
+        let mut warnings = Vec::new();
+        let (meta, inner) = match format {
+            Format::Tck => {
+                let (r, m) = tck::TckReader::open(path, streaming, &mut warnings)?;
+                (m, ReaderImpl::Tck(r))
+            }
+            Format::Trk => {
+                let (r, m) = trk::TrkReader::open(path, streaming, &mut warnings)?;
+                (m, ReaderImpl::Trk(r))
+            }
+            Format::Vtk | Format::Trx => {
+                let (t, w) = read_with_warnings(path)?;
+                warnings.extend(w);
+                let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+                let meta = Meta::of(format, &t);
+                (meta, ReaderImpl::Whole { t, next: 0, len })
+            }
+            Format::Fiblet => return Err(fiblet_unsupported(path)),
+        };
+        Ok(TractogramReader {
+            meta,
+            inner,
+            warnings,
+        })
+    }
+
+    pub fn meta(&self) -> &Meta {
+        &self.meta
+    }
+
+    /// Warnings so far (complete once `next_chunk` has returned `None`).
+    pub fn warnings(&self) -> &[Warning] {
+        &self.warnings
+    }
+
+    /// Groups (TRX only) as read; formats that stream have none.
+    pub fn groups(&self) -> &[(String, Vec<u32>)] {
+        match &self.inner {
+            ReaderImpl::Whole { t, .. } => &t.groups,
+            _ => &[],
+        }
+    }
+
+    /// (bytes consumed, total bytes), for progress display.
+    pub fn progress(&self) -> (u64, u64) {
+        match &self.inner {
+            ReaderImpl::Tck(r) => r.progress(),
+            ReaderImpl::Trk(r) => r.progress(),
+            ReaderImpl::Whole { t, next, len } => {
+                let n = t.n_streamlines().max(1) as u64;
+                (*len * (*next as u64) / n, *len)
+            }
+        }
+    }
+
+    /// The next chunk of whole streamlines (offsets start at 0, data arrays as in `meta`),
+    /// or `None` at the end.
+    pub fn next_chunk(&mut self) -> Result<Option<Tractogram>, FormatError> {
+        match &mut self.inner {
+            ReaderImpl::Tck(r) => r.next_chunk(&mut self.warnings),
+            ReaderImpl::Trk(r) => r.next_chunk(&mut self.warnings),
+            ReaderImpl::Whole { t, next, .. } => {
+                let n = t.n_streamlines();
+                if *next >= n {
+                    return Ok(None);
+                }
+                let a = *next;
+                let mut b = a;
+                while b < n && (t.offsets[b] - t.offsets[a]) < CHUNK_POINTS as u64 {
+                    b += 1;
+                }
+                *next = b;
+                Ok(Some(t.slice_streamlines(a, b)))
+            }
+        }
+    }
+}
+
+/// Writes chunks of streamlines; call [`TractogramWriter::finish`] to complete the file.
+/// Dropping it without `finish` deletes the temporary file and leaves any existing target
+/// untouched.
+pub struct TractogramWriter {
+    inner: WriterImpl,
+    path: PathBuf,
+    warnings: Vec<Warning>,
+}
+
+enum WriterImpl {
+    Tck(tck::TckWriter),
+    Trk(trk::TrkWriter),
+    /// Formats whose layout needs everything before writing (counts up front, arrays in
+    /// separate members) collect in memory.
+    Whole {
+        format: Format,
+        t: Tractogram,
+        opts: WriteOptions,
+    },
+}
+
+impl TractogramWriter {
+    pub fn create(
+        path: &Path,
+        meta: &Meta,
+        opts: &WriteOptions,
+    ) -> Result<TractogramWriter, FormatError> {
+        let format = format_of(path)?;
+        let mut warnings = Vec::new();
+        let inner = match format {
+            Format::Tck => WriterImpl::Tck(tck::TckWriter::create(path, meta, &mut warnings)?),
+            Format::Trk => {
+                WriterImpl::Trk(trk::TrkWriter::create(path, meta, opts, &mut warnings)?)
+            }
+            Format::Vtk | Format::Trx => {
+                if format == Format::Trx && meta.spatial.is_none() && opts.reference.is_none() {
+                    return Err(trx::needs_reference(path));
+                }
+                let mut t = meta.empty_chunk();
+                t.spatial = meta.spatial.clone();
+                t.header = meta.header.clone();
+                WriterImpl::Whole {
+                    format,
+                    t,
+                    opts: opts.clone(),
+                }
+            }
+            Format::Fiblet => return Err(fiblet_unsupported(path)),
+        };
+        Ok(TractogramWriter {
+            inner,
+            path: path.to_path_buf(),
+            warnings,
+        })
+    }
+
+    /// Appends whole streamlines. The chunk's data arrays must match the `Meta` given to
+    /// `create` (same order, same columns).
+    pub fn write_chunk(&mut self, chunk: &Tractogram) -> Result<(), FormatError> {
+        chunk
+            .check()
+            .map_err(|e| FormatError::parameter(&self.path, format!("invalid chunk: {e}")))?;
+        match &mut self.inner {
+            WriterImpl::Tck(w) => w.write_chunk(chunk),
+            WriterImpl::Trk(w) => w.write_chunk(chunk),
+            WriterImpl::Whole { t, .. } => {
+                let same = |a: &[DataArray], b: &[DataArray]| {
+                    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.columns == y.columns)
+                };
+                if !same(&t.point_data, &chunk.point_data)
+                    || !same(&t.streamline_data, &chunk.streamline_data)
+                {
+                    return Err(FormatError::parameter(
+                        &self.path,
+                        "chunk data arrays differ from the writer's layout",
+                    ));
+                }
+                t.append(chunk);
+                Ok(())
+            }
+        }
+    }
+
+    /// Adds streamline groups (only `.trx` keeps them; other formats warn).
+    pub fn set_groups(&mut self, groups: &[(String, Vec<u32>)]) {
+        if groups.is_empty() {
+            return;
+        }
+        match &mut self.inner {
+            WriterImpl::Whole {
+                format: Format::Trx,
+                t,
+                ..
+            } => t.groups = groups.to_vec(),
+            _ => {
+                let fmt = Format::from_path(&self.path).map(|f| f.name()).unwrap_or("?");
+                self.warnings.push(Warning::new(
+                    &self.path,
+                    format!(
+                        "{fmt} cannot hold streamline groups; dropped: {}",
+                        names(groups.iter().map(|g| &g.0))
+                    ),
+                ))
+            }
+        }
+    }
+
+    /// Completes the file (patches counts, flushes, renames the temporary file onto the
+    /// target) and returns the warnings.
+    pub fn finish(self) -> Result<Vec<Warning>, FormatError> {
+        let mut warnings = self.warnings;
+        match self.inner {
+            WriterImpl::Tck(w) => w.finish()?,
+            WriterImpl::Trk(w) => w.finish()?,
+            WriterImpl::Whole { format, t, opts } => {
+                let w = match format {
+                    Format::Vtk => vtk::write(&self.path, &t, &opts)?,
+                    _ => trx::write(&self.path, &t, &opts)?,
+                };
+                warnings.extend(w);
+            }
+        }
+        Ok(warnings)
+    }
+}
+
+/// Writes `bytes` at `pos` of a temp file (count fields patched after streaming).
+pub(crate) fn patch_at(
+    tmp: &mut tempfile::NamedTempFile,
+    pos: u64,
+    bytes: &[u8],
+    path: &Path,
+) -> Result<(), FormatError> {
+    use std::io::{Seek, SeekFrom};
+    let f = tmp.as_file_mut();
+    f.seek(SeekFrom::Start(pos))
+        .and_then(|_| f.write_all(bytes))
+        .map_err(|e| FormatError::io(path, e))
+}
+
+pub(crate) fn open_input(path: &Path) -> Result<File, FormatError> {
+    File::open(path).map_err(|e| FormatError::io(path, e))
+}

@@ -1,0 +1,12 @@
+//! TRX (placeholder while being written).
+use crate::{FormatError, Tractogram, Warning, WriteOptions};
+use std::path::Path;
+pub(crate) fn needs_reference(path: &Path) -> FormatError {
+    crate::trk::needs_reference(path, "writing .trx")
+}
+pub(crate) fn read(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+    Err(FormatError::unsupported(path, "trx not yet"))
+}
+pub(crate) fn write(path: &Path, _t: &Tractogram, _o: &WriteOptions) -> Result<Vec<Warning>, FormatError> {
+    Err(FormatError::unsupported(path, "trx not yet"))
+}
