@@ -19,7 +19,6 @@ layout(std430, binding = 0) readonly buffer Frame { FrameParams frame; };
 layout(std430, binding = 1) readonly buffer Blocks { uint blocks[]; };
 // One f32 step (box units) per fiber: word 2 of each 4-word fiber entry.
 layout(std430, binding = 2) readonly buffer Fibers { uint fibers[]; };
-layout(std430, binding = 3) buffer Counters { uint counters[]; };
 // Rotation tables: 256 row-major 3×3 f32 matrices per cap.
 layout(std430, binding = 4) readonly buffer Rotations { float rotations[]; };
 // Decoded points in mm, MAX_POINTS_PER_FIBLET per fiblet, written when FLAG_CAPTURE is set.
@@ -276,8 +275,5 @@ void main() {
         vec3 d = s_points[j + 1u] - s_points[j];
         o_fiber[j] = fiber + 1u;
         o_tangent[j] = pack_direction(dot(d, d) > 0.0 ? d : vec3(1.0, 0.0, 0.0));
-    }
-    if (t == 0u) {
-        atomicAdd(counters[COUNTER_SEGMENTS], prims);
     }
 }

@@ -20,6 +20,7 @@ struct Payload { uint fiblet[TASK_WORKGROUP]; };
 taskPayloadSharedEXT Payload payload;
 
 shared uint s_kept;
+shared uint s_segments;
 
 // METHOD §4: the fiblet lies in a sphere of radius R around its first point; keep it when the
 // centre lies in the frustum dilated by R.
@@ -36,6 +37,7 @@ bool in_dilated_frustum(vec3 p_mm) {
 void main() {
     if (gl_LocalInvocationIndex == 0u) {
         s_kept = 0u;
+        s_segments = 0u;
     }
     barrier();
     uint group = gl_WorkGroupID.x + gl_WorkGroupID.y * gl_NumWorkGroups.x;
@@ -47,6 +49,12 @@ void main() {
         }
         if (keep) {
             payload.fiblet[atomicAdd(s_kept, 1u)] = f;
+            // The mesh shader draws count − 1 segments, plus the join unless the fiber ends.
+            uint base = f * frame.block_words;
+            uint meta = block_byte(base, 16u);
+            uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
+            uint segments = max(count, 1u) - 1u + ((meta & 0x40u) != 0u ? 0u : 1u);
+            atomicAdd(s_segments, segments);
         }
     }
     barrier();
@@ -54,9 +62,11 @@ void main() {
     if (gl_LocalInvocationIndex == 0u) {
         uint first = pc.first_fiblet + group * TASK_WORKGROUP;
         uint tested = first < frame.fiblet_count ? min(TASK_WORKGROUP, frame.fiblet_count - first) : 0u;
-        atomicAdd(counters[COUNTER_TESTED], tested);
-        atomicAdd(counters[COUNTER_CULLED_FRUSTUM], tested - kept);
-        atomicAdd(counters[COUNTER_DECODED], kept);
+        uint c = (group % COUNTER_COPIES) * COUNTER_WORDS;
+        atomicAdd(counters[c + COUNTER_TESTED], tested);
+        atomicAdd(counters[c + COUNTER_CULLED_FRUSTUM], tested - kept);
+        atomicAdd(counters[c + COUNTER_DECODED], kept);
+        atomicAdd(counters[c + COUNTER_SEGMENTS], s_segments);
     }
     EmitMeshTasksEXT(kept, 1, 1);
 }

@@ -19,7 +19,9 @@
 #define FIBLETS_PER_DRAW 1048576
 // Workgroup of screen passes (shading, resolves): 8 × 8 pixels.
 #define SCREEN_WORKGROUP 8
-// Counters written by the task and mesh shaders (see `Counters` in common.glsl).
+// Counters written by the task shaders: COUNTER_WORDS words, repeated COUNTER_COPIES times
+// (workgroup w adds to copy w mod COUNTER_COPIES) so that the atomics do not all hit one address.
 #define COUNTER_WORDS 8
+#define COUNTER_COPIES 32
 
 #endif

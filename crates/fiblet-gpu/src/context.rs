@@ -315,6 +315,7 @@ impl Context {
 
             let base = vk::PhysicalDeviceFeatures::default()
                 .multi_draw_indirect(true)
+                .draw_indirect_first_instance(base_supported.draw_indirect_first_instance != 0)
                 .shader_int64(base_supported.shader_int64 != 0)
                 .fragment_stores_and_atomics(base_supported.fragment_stores_and_atomics != 0)
                 .vertex_pipeline_stores_and_atomics(

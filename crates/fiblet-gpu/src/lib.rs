@@ -20,6 +20,8 @@ pub mod layout;
 pub mod limits;
 pub mod map;
 pub mod pipeline;
+pub mod raster;
+pub mod scene;
 pub mod shade;
 pub mod shaders;
 pub mod testing;

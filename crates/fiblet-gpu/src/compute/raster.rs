@@ -1,0 +1,477 @@
+//! [`ComputeRasterizer`]: the GPU side of the compute backend (buffers, pipelines, one frame's
+//! commands). See the module doc of [`crate::compute`] for the passes.
+
+use std::sync::Arc;
+
+use ash::vk;
+use fiblet_codec::{rotation_table, FiberEntry, Mode, StreamHeader};
+use glam::Mat4;
+
+use super::model::Culling;
+use super::pack::Packing;
+use super::params::{
+    self, ComputeParams, PyramidLayout, PyramidPush, RasterPush, MAX_PYRAMID_LEVELS,
+};
+use super::{shaders, spirv};
+use crate::buffer::{Buffer, BufferDesc, MemoryLocation};
+use crate::command;
+use crate::context::Context;
+use crate::error::{GpuError, Result};
+use crate::gbuffer::GBuffer;
+use crate::layout::{
+    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED, COUNTER_SEGMENTS,
+    COUNTER_TESTED,
+};
+use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
+use crate::pipeline::{Binding, Descriptor, Pipeline};
+
+/// Threads of a raster workgroup (`local_size_x` of compute_raster.comp.glsl): fiblets per batch.
+const RASTER_WORKGROUP: u32 = 64;
+/// Counter word the raster shader sets when it runs with another subgroup width than the one
+/// it was specialised for (COUNTER_COMPUTE_ERROR in compute_common.glsl).
+const COUNTER_COMPUTE_ERROR: usize = 7;
+/// Largest points per fiblet the decode is specialised for (fiblet-codec's limit).
+const MAX_POINTS: u32 = 124;
+/// Workgroups of one raster dispatch at most (the shader loops over the rest).
+const MAX_GROUPS: u32 = 65_535;
+
+/// The stream the rasterizer draws, already in device memory.
+pub struct ComputeScene<'a> {
+    pub header: &'a StreamHeader,
+    /// The block array as the codec wrote it (`header.block_words` words per block).
+    pub blocks: &'a Buffer,
+    /// The per-fiber table, 16 bytes per fiber ([`FiberEntry::to_bytes`]).
+    pub fibers: &'a Buffer,
+    /// Number of blocks (fiblets).
+    pub fiblet_count: u64,
+    /// Largest fiber step δ in box units (bounds every fiblet's sphere).
+    pub max_step: f32,
+}
+
+impl ComputeScene<'_> {
+    /// The largest step of a fiber table, for [`ComputeScene::max_step`].
+    pub fn max_step_of(header: &StreamHeader, fibers: &[FiberEntry]) -> f32 {
+        fibers
+            .iter()
+            .map(|f| f.step)
+            .fold(header.step, f32::max)
+    }
+}
+
+/// Per-frame counters of the compute backend (the same meaning as the mesh pipeline's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ComputeCounters {
+    /// Fiblets tested (once per frame, whatever the culling).
+    pub tested: u32,
+    pub frustum_culled: u32,
+    pub occlusion_culled: u32,
+    /// Fiblets decoded and drawn (pass 1 + pass 2).
+    pub decoded: u32,
+    /// Segments rasterized.
+    pub segments: u32,
+}
+
+/// The compute rasterizer of one scene into one G-buffer.
+pub struct ComputeRasterizer<'a> {
+    ctx: Arc<Context>,
+    scene: ComputeScene<'a>,
+    gbuffer: &'a GBuffer,
+    packing: Packing,
+    lanes: u32,
+    luts: Buffer,
+    vis: Buffer,
+    visbits: Buffer,
+    pyramid: Buffer,
+    pyramid_layout: PyramidLayout,
+    depth: Buffer,
+    counters: Buffer,
+    params: Buffer,
+    raster: Pipeline,
+    build_pyramid: Pipeline,
+    resolve: Pipeline,
+}
+
+fn storage(ctx: &Arc<Context>, name: &str, size: u64, location: MemoryLocation) -> Result<Buffer> {
+    Buffer::new(
+        ctx,
+        &BufferDesc {
+            name,
+            size: size.max(4),
+            usage: vk::BufferUsageFlags::STORAGE_BUFFER
+                | vk::BufferUsageFlags::TRANSFER_DST
+                | vk::BufferUsageFlags::TRANSFER_SRC,
+            location,
+        },
+    )
+}
+
+impl<'a> ComputeRasterizer<'a> {
+    /// Checks the device and the stream, makes the buffers and pipelines.
+    pub fn new(
+        ctx: &Arc<Context>,
+        scene: ComputeScene<'a>,
+        gbuffer: &'a GBuffer,
+    ) -> Result<ComputeRasterizer<'a>> {
+        let missing = |feature: &str| GpuError::MissingFeature {
+            device: ctx.info.name.clone(),
+            feature: feature.into(),
+        };
+        if !ctx.info.buffer_int64_atomics {
+            return Err(missing("64-bit storage-buffer atomics (shaderBufferInt64Atomics)"));
+        }
+        let lanes = ctx.info.subgroup_size;
+        if !lanes.is_power_of_two() || lanes > RASTER_WORKGROUP {
+            return Err(missing(&format!(
+                "a power-of-two subgroup width up to {RASTER_WORKGROUP} (it has {lanes})"
+            )));
+        }
+        let h = scene.header;
+        let n = u32::from(h.points_per_fiblet);
+        if !(4..=MAX_POINTS).contains(&n) {
+            return Err(GpuError::Scene(format!(
+                "{n} points per fiblet; the compute backend decodes 4 to {MAX_POINTS}"
+            )));
+        }
+        let packing = Packing::for_points_per_fiblet(n);
+        if scene.fiblet_count > packing.max_fiblets() || scene.fiblet_count > u64::from(u32::MAX) {
+            return Err(GpuError::Scene(format!(
+                "{} fiblets; the compute backend's 64-bit visibility word names at most {} \
+                 with {n} points per fiblet (render a subset)",
+                scene.fiblet_count,
+                packing.max_fiblets()
+            )));
+        }
+        let lut_data: Vec<f32> = h
+            .caps_deg
+            .iter()
+            .flat_map(|&cap| rotation_table(h.mode, cap, h.compander_gamma))
+            .flatten()
+            .collect();
+        let luts = Buffer::device_local_with_data(
+            ctx,
+            "compute rotation tables",
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            bytemuck::cast_slice(&lut_data),
+        )?;
+        let (w, hgt) = (gbuffer.width, gbuffer.height);
+        let pixels = u64::from(w) * u64::from(hgt);
+        let pyramid_layout = PyramidLayout::new(w, hgt);
+        if pyramid_layout.levels.len() > MAX_PYRAMID_LEVELS {
+            return Err(GpuError::Parameter(format!("a {w}×{hgt} target is too large")));
+        }
+        let gpu = MemoryLocation::GpuOnly;
+        let vis = storage(ctx, "compute visibility", pixels * 8, gpu)?;
+        let visbits = storage(ctx, "compute visibility bits", scene.fiblet_count.div_ceil(32) * 4, gpu)?;
+        let pyramid = storage(ctx, "compute depth pyramid", pyramid_layout.total_floats * 4, gpu)?;
+        let depth = storage(ctx, "compute resolved depth", pixels * 4, gpu)?;
+        let counters = storage(
+            ctx,
+            "compute counters",
+            u64::from(COUNTER_WORDS) * 4,
+            MemoryLocation::GpuToCpu,
+        )?;
+        let params = storage(
+            ctx,
+            "compute params",
+            std::mem::size_of::<ComputeParams>() as u64,
+            gpu,
+        )?;
+        let raster_spv = spirv::specialize(shaders::COMPUTE_RASTER, &[(0, lanes), (1, n)])?;
+        let raster = Pipeline::compute(
+            ctx,
+            &raster_spv,
+            &(0..8).map(Binding::storage_buffer).collect::<Vec<_>>(),
+            std::mem::size_of::<RasterPush>() as u32,
+        )?;
+        let build_pyramid = Pipeline::compute(
+            ctx,
+            shaders::COMPUTE_PYRAMID,
+            &[Binding::storage_buffer(0), Binding::storage_buffer(1)],
+            std::mem::size_of::<PyramidPush>() as u32,
+        )?;
+        let resolve = Pipeline::compute(
+            ctx,
+            shaders::COMPUTE_RESOLVE,
+            &[
+                Binding::storage_buffer(0),
+                Binding::storage_buffer(1),
+                Binding::storage_buffer(2),
+                Binding::storage_buffer(3),
+                Binding::storage_buffer(4),
+                Binding::storage_buffer(5),
+                Binding::storage_image(6),
+                Binding::storage_image(7),
+            ],
+            0,
+        )?;
+        // Nothing was visible before the first frame: pass 1 draws nothing, pass 2 everything.
+        command::submit(ctx, |cmd| {
+            command::fill_buffer(ctx, cmd, visbits.raw, 0);
+            Ok(())
+        })?;
+        Ok(ComputeRasterizer {
+            ctx: ctx.clone(),
+            scene,
+            gbuffer,
+            packing,
+            lanes,
+            luts,
+            vis,
+            visbits,
+            pyramid,
+            pyramid_layout,
+            depth,
+            counters,
+            params,
+            raster,
+            build_pyramid,
+            resolve,
+        })
+    }
+
+    /// The subgroup width the decode runs with (its operation order is fiblet-codec's
+    /// `decode_parallel_prefix(.., lanes)`).
+    pub fn lanes(&self) -> u32 {
+        self.lanes
+    }
+
+    /// How depth and id share the visibility word for this stream.
+    pub fn packing(&self) -> Packing {
+        self.packing
+    }
+
+    /// Device memory of the backend's own buffers (beyond the scene and the G-buffer).
+    pub fn bytes(&self) -> u64 {
+        [
+            &self.luts,
+            &self.vis,
+            &self.visbits,
+            &self.pyramid,
+            &self.depth,
+            &self.counters,
+            &self.params,
+        ]
+        .iter()
+        .map(|b| b.size)
+        .sum()
+    }
+
+    fn frame_params(&self, view_proj_mm: &Mat4) -> ComputeParams {
+        let h = self.scene.header;
+        let b2c = params::box_to_clip(view_proj_mm, h.box_transform.origin_mm, h.box_transform.scale_mm);
+        let n = u32::from(h.points_per_fiblet);
+        let mut level_offset = [0u32; 16];
+        for (slot, level) in level_offset.iter_mut().zip(&self.pyramid_layout.levels) {
+            *slot = level.2;
+        }
+        // Every point of a fiblet, and the next fiblet's first, lies within (N + 1)·δ of its
+        // first point (the first segment is δ plus two anchor grid steps, the join δ plus the
+        // encoder's error, under a step): a margin of one δ and four grid steps.
+        let radius = (n as f32 + 1.0) * self.scene.max_step + 4.0 / 65535.0;
+        ComputeParams {
+            box_to_clip: b2c.to_cols_array_2d(),
+            planes: params::planes(&b2c),
+            viewport: [self.gbuffer.width as f32, self.gbuffer.height as f32, 0.0, 0.0],
+            fiblet_count: self.scene.fiblet_count as u32,
+            points_per_fiblet: n,
+            block_words: u32::from(h.block_words),
+            segment_bits: self.packing.segment_bits,
+            radius,
+            mode: match h.mode {
+                Mode::Paper => 0,
+                Mode::Best => 1,
+            },
+            pyramid_levels: self.pyramid_layout.levels.len() as u32,
+            pad0: 0,
+            level_offset,
+        }
+    }
+
+    fn dispatch_raster(&self, cmd: vk::CommandBuffer, pass: u32, frustum_on: bool) {
+        let batches = (self.scene.fiblet_count.div_ceil(u64::from(RASTER_WORKGROUP))).max(1);
+        let groups = batches.min(u64::from(MAX_GROUPS)) as u32;
+        let push = RasterPush {
+            pass,
+            frustum_on: u32::from(frustum_on),
+            group_count: groups,
+            pad: 0,
+        };
+        self.raster.bind(cmd);
+        self.raster.push_descriptors(
+            cmd,
+            &[
+                Descriptor::Buffer(0, &self.params),
+                Descriptor::Buffer(1, self.scene.blocks),
+                Descriptor::Buffer(2, self.scene.fibers),
+                Descriptor::Buffer(3, &self.luts),
+                Descriptor::Buffer(4, &self.vis),
+                Descriptor::Buffer(5, &self.visbits),
+                Descriptor::Buffer(6, &self.pyramid),
+                Descriptor::Buffer(7, &self.counters),
+            ],
+        );
+        self.raster.push_constants(cmd, bytemuck::bytes_of(&push));
+        // SAFETY: `cmd` is recording with the pipeline bound and its descriptors pushed.
+        unsafe { self.ctx.device.cmd_dispatch(cmd, groups, 1, 1) };
+        command::full_barrier(&self.ctx, cmd);
+    }
+
+    fn dispatch_pyramid(&self, cmd: vk::CommandBuffer) {
+        self.build_pyramid.bind(cmd);
+        self.build_pyramid.push_descriptors(
+            cmd,
+            &[
+                Descriptor::Buffer(0, &self.vis),
+                Descriptor::Buffer(1, &self.pyramid),
+            ],
+        );
+        let levels = &self.pyramid_layout.levels;
+        for (l, &(w, h, offset)) in levels.iter().enumerate() {
+            let src = if l == 0 { (0, 0, 0) } else { levels[l - 1] };
+            let push = PyramidPush {
+                src_offset: src.2,
+                src_width: src.0,
+                src_height: src.1,
+                dst_offset: offset,
+                dst_width: w,
+                dst_height: h,
+                from_vis: u32::from(l == 0),
+                pad: 0,
+            };
+            self.build_pyramid.push_constants(cmd, bytemuck::bytes_of(&push));
+            // SAFETY: as in `dispatch_raster`.
+            unsafe {
+                self.ctx
+                    .device
+                    .cmd_dispatch(cmd, w.div_ceil(8), h.div_ceil(8), 1)
+            };
+            command::full_barrier(&self.ctx, cmd);
+        }
+    }
+
+    fn dispatch_resolve(&self, cmd: vk::CommandBuffer) {
+        let g = self.gbuffer;
+        self.resolve.bind(cmd);
+        self.resolve.push_descriptors(
+            cmd,
+            &[
+                Descriptor::Buffer(0, &self.params),
+                Descriptor::Buffer(1, self.scene.blocks),
+                Descriptor::Buffer(2, self.scene.fibers),
+                Descriptor::Buffer(3, &self.luts),
+                Descriptor::Buffer(4, &self.vis),
+                Descriptor::Buffer(5, &self.depth),
+                Descriptor::Image(6, &g.fiber_id),
+                Descriptor::Image(7, &g.tangent),
+            ],
+        );
+        let region = [vk::BufferImageCopy {
+            buffer_offset: 0,
+            buffer_row_length: 0,
+            buffer_image_height: 0,
+            image_subresource: vk::ImageSubresourceLayers {
+                aspect_mask: vk::ImageAspectFlags::DEPTH,
+                mip_level: 0,
+                base_array_layer: 0,
+                layer_count: 1,
+            },
+            image_offset: vk::Offset3D::default(),
+            image_extent: vk::Extent3D {
+                width: g.width,
+                height: g.height,
+                depth: 1,
+            },
+        }];
+        // SAFETY: `cmd` is recording; the resolve pipeline is bound with its descriptors; the
+        // depth buffer holds width × height f32 and the depth image is in GENERAL layout with
+        // TRANSFER_DST usage (gbuffer.rs).
+        unsafe {
+            self.ctx.device.cmd_dispatch(
+                cmd,
+                g.width.div_ceil(SCREEN_WORKGROUP),
+                g.height.div_ceil(SCREEN_WORKGROUP),
+                1,
+            );
+            command::full_barrier(&self.ctx, cmd);
+            self.ctx.device.cmd_copy_buffer_to_image(
+                cmd,
+                self.depth.raw,
+                g.depth.raw,
+                crate::gbuffer::LAYOUT,
+                &region,
+            );
+        }
+        command::full_barrier(&self.ctx, cmd);
+    }
+
+    /// Records one frame for the camera `view_proj_mm` (RAS+ mm → Vulkan clip): everything from
+    /// clearing the visibility buffer to the resolved G-buffer (ids, tangents and depth are all
+    /// overwritten, so no G-buffer clear is needed). Counters are reset at the start of the
+    /// frame; read them with [`Self::read_counters`] after the submission completes.
+    pub fn record_frame(&self, cmd: vk::CommandBuffer, view_proj_mm: &Mat4, culling: Culling) {
+        let p = self.frame_params(view_proj_mm);
+        // SAFETY: `cmd` is recording outside a render pass; the params buffer has TRANSFER_DST
+        // and is exactly size_of::<ComputeParams>() (≤ 65536, a multiple of 4) long.
+        unsafe {
+            self.ctx
+                .device
+                .cmd_update_buffer(cmd, self.params.raw, 0, bytemuck::bytes_of(&p))
+        };
+        command::fill_buffer(&self.ctx, cmd, self.vis.raw, u32::MAX);
+        command::fill_buffer(&self.ctx, cmd, self.counters.raw, 0);
+        command::full_barrier(&self.ctx, cmd);
+        match culling {
+            Culling::None => self.dispatch_raster(cmd, 0, false),
+            Culling::Frustum => self.dispatch_raster(cmd, 0, true),
+            Culling::TwoPass => {
+                self.dispatch_raster(cmd, 1, true);
+                self.dispatch_pyramid(cmd);
+                self.dispatch_raster(cmd, 2, true);
+            }
+        }
+        self.dispatch_resolve(cmd);
+    }
+
+    /// Records and submits one frame, waiting for it.
+    pub fn render(&self, view_proj_mm: &Mat4, culling: Culling) -> Result<ComputeCounters> {
+        command::submit(&self.ctx, |cmd| {
+            self.record_frame(cmd, view_proj_mm, culling);
+            Ok(())
+        })?;
+        self.read_counters()
+    }
+
+    /// The counters of the last completed frame.
+    pub fn read_counters(&self) -> Result<ComputeCounters> {
+        let bytes = self.counters.read()?;
+        let words: Vec<u32> = bytes
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if words[COUNTER_COMPUTE_ERROR] != 0 {
+            return Err(GpuError::MissingFeature {
+                device: self.ctx.info.name.clone(),
+                feature: format!(
+                    "a fixed compute subgroup width of {} (the raster shader saw another)",
+                    self.lanes
+                ),
+            });
+        }
+        Ok(ComputeCounters {
+            tested: words[COUNTER_TESTED],
+            frustum_culled: words[COUNTER_CULLED_FRUSTUM],
+            occlusion_culled: words[COUNTER_CULLED_OCCLUSION],
+            decoded: words[COUNTER_DECODED],
+            segments: words[COUNTER_SEGMENTS],
+        })
+    }
+
+    /// The visibility buffer of the last frame (for tests and debugging).
+    pub fn read_visibility(&self) -> Result<Vec<u64>> {
+        let bytes = self.vis.download()?;
+        Ok(bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect())
+    }
+}

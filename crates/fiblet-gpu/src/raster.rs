@@ -1,0 +1,450 @@
+//! The hardware-raster pipelines that fill the G-buffer: plain line strips from float32 points
+//! (`lines`) and task + mesh shaders decoding fiblets (`mesh`, `mesh-serial`).
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use crate::buffer::{Buffer, BufferDesc, MemoryLocation};
+use crate::camera::Camera;
+use crate::command;
+use crate::context::Context;
+use crate::error::{GpuError, Result};
+use crate::gbuffer::{GBuffer, COLOR_FORMATS, DEPTH_FORMAT};
+use crate::layout::{self, FrameParams};
+use crate::limits::{
+    COUNTER_WORDS, FIBLETS_PER_DRAW, MAX_POINTS_PER_FIBLET, TASK_WORKGROUP,
+};
+use crate::pipeline::{Binding, Descriptor, GraphicsDesc, Pipeline};
+use crate::scene::{FibletScene, LinesScene};
+use crate::shaders;
+use crate::timestamps::Timestamps;
+
+/// Copies of the counter words (see COUNTER_COPIES in shaders/limits.glsl).
+pub const COUNTER_COPIES: u32 = crate::limits::define(crate::limits::LIMITS_GLSL, "COUNTER_COPIES");
+
+/// Which pipeline draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PipelineKind {
+    /// Task + mesh shaders, parallel-prefix decode (the paper's pipeline).
+    Mesh,
+    /// Task + mesh shaders, one thread decodes each fiblet (the paper's "mesh, 1 thread").
+    MeshSerial,
+    /// Line strips of float32 points (what existing viewers do).
+    Lines,
+}
+
+impl PipelineKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PipelineKind::Mesh => "mesh",
+            PipelineKind::MeshSerial => "mesh-serial",
+            PipelineKind::Lines => "lines",
+        }
+    }
+    pub fn parse(s: &str) -> Option<PipelineKind> {
+        match s {
+            "mesh" => Some(PipelineKind::Mesh),
+            "mesh-serial" => Some(PipelineKind::MeshSerial),
+            "lines" => Some(PipelineKind::Lines),
+            _ => None,
+        }
+    }
+}
+
+/// Which fiblets the task shader skips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Culling {
+    /// Every fiblet is decoded.
+    None,
+    /// Bounding sphere against the dilated frustum (METHOD §4).
+    #[default]
+    Frustum,
+}
+
+/// What one frame did, from GPU timestamps and counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrameStats {
+    /// GPU time from the first to the last draw command, in milliseconds.
+    pub gpu_ms: f64,
+    pub fiblets_tested: u64,
+    pub culled_frustum: u64,
+    pub culled_occlusion: u64,
+    pub culled_lod: u64,
+    pub fiblets_decoded: u64,
+    pub segments: u64,
+}
+
+/// Per-frame options of the mesh pipelines.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MeshOptions {
+    pub culling: Culling,
+    /// Lanes of the parallel prefix; 0 = the device's subgroup size.
+    pub prefix_width: u32,
+}
+
+/// Draws scenes into its G-buffer. Holds the per-frame buffers and lazily built pipelines.
+pub struct Renderer {
+    pub gbuffer: GBuffer,
+    frame: Buffer,
+    counters: Buffer,
+    counters_host: Buffer,
+    timestamps: Timestamps,
+    /// Binding 5 when nothing is captured.
+    capture_dummy: Buffer,
+    lines: Option<Pipeline>,
+    mesh: Option<Pipeline>,
+    mesh_serial: Option<Pipeline>,
+    ctx: Arc<Context>,
+}
+
+const FRAME_BINDINGS: [Binding; 5] = [
+    Binding::storage_buffer(0),
+    Binding::storage_buffer(1),
+    Binding::storage_buffer(2),
+    Binding::storage_buffer(3),
+    Binding::storage_buffer(4),
+];
+
+impl Renderer {
+    pub fn new(ctx: &Arc<Context>, width: u32, height: u32) -> Result<Renderer> {
+        let gbuffer = GBuffer::new(ctx, width, height)?;
+        let counter_bytes = u64::from(COUNTER_WORDS * COUNTER_COPIES) * 4;
+        let frame = Buffer::new(
+            ctx,
+            &BufferDesc {
+                name: "frame params",
+                size: std::mem::size_of::<FrameParams>() as u64,
+                usage: vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+                location: MemoryLocation::GpuOnly,
+            },
+        )?;
+        let counters = Buffer::new(
+            ctx,
+            &BufferDesc {
+                name: "counters",
+                size: counter_bytes,
+                usage: vk::BufferUsageFlags::STORAGE_BUFFER
+                    | vk::BufferUsageFlags::TRANSFER_DST
+                    | vk::BufferUsageFlags::TRANSFER_SRC,
+                location: MemoryLocation::GpuOnly,
+            },
+        )?;
+        let counters_host = Buffer::new(
+            ctx,
+            &BufferDesc {
+                name: "counters readback",
+                size: counter_bytes,
+                usage: vk::BufferUsageFlags::TRANSFER_DST,
+                location: MemoryLocation::GpuToCpu,
+            },
+        )?;
+        let capture_dummy = Buffer::new(
+            ctx,
+            &BufferDesc {
+                name: "no capture",
+                size: 16,
+                usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                location: MemoryLocation::GpuOnly,
+            },
+        )?;
+        Ok(Renderer {
+            gbuffer,
+            frame,
+            counters,
+            counters_host,
+            timestamps: Timestamps::new(ctx, 2)?,
+            capture_dummy,
+            lines: None,
+            mesh: None,
+            mesh_serial: None,
+            ctx: ctx.clone(),
+        })
+    }
+
+    /// Device bytes of the render targets and per-frame buffers.
+    pub fn bytes(&self) -> u64 {
+        self.gbuffer.bytes() + self.frame.size + self.counters.size
+    }
+
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
+    }
+
+    fn lines_pipeline(&mut self) -> Result<&Pipeline> {
+        if self.lines.is_none() {
+            let stages = [
+                (vk::ShaderStageFlags::VERTEX, shaders::LINES_VERT),
+                (vk::ShaderStageFlags::FRAGMENT, shaders::GBUFFER_FRAG),
+            ];
+            self.lines = Some(Pipeline::graphics(
+                &self.ctx,
+                &GraphicsDesc {
+                    name: "lines",
+                    stages: &stages,
+                    bindings: &FRAME_BINDINGS[..2],
+                    push_constant_bytes: 0,
+                    topology: vk::PrimitiveTopology::LINE_STRIP,
+                    bresenham: true,
+                    color_formats: &COLOR_FORMATS,
+                    depth_format: Some(DEPTH_FORMAT),
+                },
+            )?);
+        }
+        self.lines
+            .as_ref()
+            .ok_or_else(|| GpuError::Parameter("lines pipeline".into()))
+    }
+
+    fn mesh_pipeline(&mut self, serial: bool) -> Result<&Pipeline> {
+        if !self.ctx.info.mesh_shader {
+            return Err(GpuError::MissingFeature {
+                device: self.ctx.info.name.clone(),
+                feature: "task and mesh shaders (VK_EXT_mesh_shader)".into(),
+            });
+        }
+        let slot = if serial {
+            &mut self.mesh_serial
+        } else {
+            &mut self.mesh
+        };
+        if slot.is_none() {
+            let mesh = if serial {
+                shaders::FIBLET_SERIAL_MESH
+            } else {
+                shaders::FIBLET_MESH
+            };
+            let stages = [
+                (vk::ShaderStageFlags::TASK_EXT, shaders::FIBLET_TASK),
+                (vk::ShaderStageFlags::MESH_EXT, mesh),
+                (vk::ShaderStageFlags::FRAGMENT, shaders::GBUFFER_PERPRIM_FRAG),
+            ];
+            let mut bindings = FRAME_BINDINGS.to_vec();
+            bindings.push(Binding::storage_buffer(5));
+            *slot = Some(Pipeline::graphics(
+                &self.ctx,
+                &GraphicsDesc {
+                    name: "fiblets",
+                    stages: &stages,
+                    bindings: &bindings,
+                    push_constant_bytes: 4,
+                    topology: vk::PrimitiveTopology::LINE_LIST,
+                    bresenham: true,
+                    color_formats: &COLOR_FORMATS,
+                    depth_format: Some(DEPTH_FORMAT),
+                },
+            )?);
+        }
+        slot.as_ref()
+            .ok_or_else(|| GpuError::Parameter("mesh pipeline".into()))
+    }
+
+    fn frame_params(&self, camera: &Camera) -> FrameParams {
+        let (hx, hy) = camera.half_fov();
+        FrameParams {
+            view_proj: camera.view_proj().to_cols_array_2d(),
+            view: camera.view.to_cols_array_2d(),
+            box_: [0.0, 0.0, 0.0, 1.0],
+            viewport: [
+                camera.width as f32,
+                camera.height as f32,
+                1.0 / camera.width as f32,
+                1.0 / camera.height as f32,
+            ],
+            cull: [1.0 / hx.sin(), 1.0 / hy.sin(), camera.z_near, camera.z_far],
+            fiblet_count: 0,
+            points_per_fiblet: 0,
+            flags: 0,
+            prefix_width: 0,
+            fiber_count: 0,
+            block_words: 0,
+            sphere_radius_mm: 0.0,
+            pad0: 0,
+        }
+    }
+
+    /// Records: upload params, clear counters and G-buffer, timestamp, `draw`, timestamp,
+    /// counters to the host. Then reads the stats.
+    fn frame<F>(&mut self, params: &FrameParams, draw: F) -> Result<FrameStats>
+    where
+        F: FnOnce(&Renderer, vk::CommandBuffer) -> Result<()>,
+    {
+        let ctx = self.ctx.clone();
+        command::submit(&ctx, |cmd| {
+            // SAFETY: `cmd` is recording; the frame buffer has TRANSFER_DST and is 208 bytes.
+            unsafe {
+                ctx.device
+                    .cmd_update_buffer(cmd, self.frame.raw, 0, bytemuck::bytes_of(params))
+            };
+            command::fill_buffer(&ctx, cmd, self.counters.raw, 0);
+            self.gbuffer.record_clear(cmd);
+            self.timestamps.reset(cmd);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
+            self.gbuffer.begin_rendering(cmd);
+            draw(self, cmd)?;
+            self.gbuffer.end_rendering(cmd);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 1);
+            let region = [vk::BufferCopy {
+                src_offset: 0,
+                dst_offset: 0,
+                size: self.counters.size,
+            }];
+            // SAFETY: both buffers are alive and of equal size; the barrier after rendering
+            // makes the shader atomics visible to the copy.
+            unsafe {
+                ctx.device
+                    .cmd_copy_buffer(cmd, self.counters.raw, self.counters_host.raw, &region)
+            };
+            command::full_barrier(&ctx, cmd);
+            Ok(())
+        })?;
+        let t = self.timestamps.read_ns()?;
+        let words: Vec<u32> = self
+            .counters_host
+            .read()?
+            .chunks_exact(4)
+            .map(bytemuck::pod_read_unaligned)
+            .collect();
+        let sum = |k: usize| -> u64 {
+            (0..COUNTER_COPIES as usize)
+                .map(|c| u64::from(words[c * COUNTER_WORDS as usize + k]))
+                .sum()
+        };
+        Ok(FrameStats {
+            gpu_ms: (t[1] - t[0]).max(0.0) / 1e6,
+            fiblets_tested: sum(layout::COUNTER_TESTED),
+            culled_frustum: sum(layout::COUNTER_CULLED_FRUSTUM),
+            culled_occlusion: sum(layout::COUNTER_CULLED_OCCLUSION),
+            culled_lod: sum(layout::COUNTER_CULLED_LOD),
+            fiblets_decoded: sum(layout::COUNTER_DECODED),
+            segments: sum(layout::COUNTER_SEGMENTS),
+        })
+    }
+
+    /// Draws float32 line strips.
+    pub fn draw_lines(&mut self, scene: &LinesScene, camera: &Camera) -> Result<FrameStats> {
+        self.gbuffer.check_size(camera.width, camera.height)?;
+        self.lines_pipeline()?;
+        let params = self.frame_params(camera);
+        let max_draws = 1u32 << 20;
+        let mut stats = self.frame(&params, |r, cmd| {
+            let Some(p) = r.lines.as_ref() else {
+                return Err(GpuError::Parameter("lines pipeline".into()));
+            };
+            p.bind(cmd);
+            p.push_descriptors(
+                cmd,
+                &[
+                    Descriptor::Buffer(0, &r.frame),
+                    Descriptor::Buffer(1, &scene.points),
+                ],
+            );
+            let mut first = 0u32;
+            while first < scene.draw_count {
+                let n = (scene.draw_count - first).min(max_draws);
+                // SAFETY: `cmd` is recording inside dynamic rendering with the pipeline bound;
+                // the draws buffer holds `draw_count` 16-byte commands.
+                unsafe {
+                    r.ctx.device.cmd_draw_indirect(
+                        cmd,
+                        scene.draws.raw,
+                        u64::from(first) * 16,
+                        n,
+                        16,
+                    )
+                };
+                first += n;
+            }
+            Ok(())
+        })?;
+        stats.segments = scene.segment_count;
+        Ok(stats)
+    }
+
+    /// Draws a fiblet scene with the task + mesh pipeline. With `capture`, the mesh shader also
+    /// writes every decoded point (mm) to it, `MAX_POINTS_PER_FIBLET` × 3 floats per fiblet
+    /// (culling is then off, so that every fiblet is decoded).
+    pub fn draw_fiblets(
+        &mut self,
+        scene: &FibletScene,
+        camera: &Camera,
+        kind: PipelineKind,
+        options: MeshOptions,
+        capture: Option<&Buffer>,
+    ) -> Result<FrameStats> {
+        self.gbuffer.check_size(camera.width, camera.height)?;
+        let serial = match kind {
+            PipelineKind::Mesh => false,
+            PipelineKind::MeshSerial => true,
+            PipelineKind::Lines => {
+                return Err(GpuError::Parameter(
+                    "draw_fiblets with the lines pipeline".into(),
+                ))
+            }
+        };
+        if let Some(c) = capture {
+            let need = scene.fiblet_count * u64::from(MAX_POINTS_PER_FIBLET) * 12;
+            if c.size < need {
+                return Err(GpuError::Parameter(format!(
+                    "capture buffer of {} bytes, {need} needed",
+                    c.size
+                )));
+            }
+        }
+        self.mesh_pipeline(serial)?;
+        let mut params = self.frame_params(camera);
+        params.box_ = scene.box_;
+        params.fiblet_count = scene.fiblet_count as u32;
+        params.points_per_fiblet = scene.points_per_fiblet;
+        params.block_words = scene.block_words;
+        params.fiber_count = scene.fiber_count as u32;
+        params.prefix_width = options.prefix_width;
+        params.sphere_radius_mm = scene.sphere_radius_mm();
+        let mut flags = scene.mode << 16;
+        if capture.is_some() {
+            flags |= layout::FLAG_CAPTURE;
+        } else if options.culling == Culling::Frustum {
+            flags |= layout::FLAG_FRUSTUM_CULL;
+        }
+        params.flags = flags;
+        let fiblets = scene.fiblet_count;
+        self.frame(&params, |r, cmd| {
+            let p = if serial {
+                r.mesh_serial.as_ref()
+            } else {
+                r.mesh.as_ref()
+            };
+            let Some(p) = p else {
+                return Err(GpuError::Parameter("mesh pipeline".into()));
+            };
+            let Some(mesh) = r.ctx.mesh.as_ref() else {
+                return Err(GpuError::Parameter("mesh shader functions".into()));
+            };
+            p.bind(cmd);
+            p.push_descriptors(
+                cmd,
+                &[
+                    Descriptor::Buffer(0, &r.frame),
+                    Descriptor::Buffer(1, &scene.blocks),
+                    Descriptor::Buffer(2, &scene.fibers),
+                    Descriptor::Buffer(3, &r.counters),
+                    Descriptor::Buffer(4, &scene.rotations),
+                    Descriptor::Buffer(5, capture.unwrap_or(&r.capture_dummy)),
+                ],
+            );
+            let mut first = 0u64;
+            while first < fiblets {
+                let n = (fiblets - first).min(u64::from(FIBLETS_PER_DRAW)) as u32;
+                p.push_constants(cmd, &(first as u32).to_le_bytes());
+                // SAFETY: `cmd` is recording inside dynamic rendering with the mesh pipeline
+                // bound and its descriptors pushed; the group count is within the limits
+                // (FIBLETS_PER_DRAW / TASK_WORKGROUP workgroups).
+                unsafe { mesh.cmd_draw_mesh_tasks(cmd, n.div_ceil(TASK_WORKGROUP), 1, 1) };
+                first += u64::from(n);
+            }
+            Ok(())
+        })
+    }
+}

@@ -1,0 +1,257 @@
+//! Tractograms in device memory: raw float32 polylines for the plain-lines pipeline, and the
+//! fiblet block array (uploaded exactly as stored) with its per-fiber table for the mesh and
+//! compute pipelines.
+
+use std::sync::Arc;
+
+use ash::vk;
+use fiblet_codec::{FiberEntry, StreamHeader};
+
+use crate::buffer::Buffer;
+use crate::context::Context;
+use crate::error::{GpuError, Result};
+use crate::limits::MAX_POINTS_PER_FIBLET;
+
+/// Device memory one may fill with scene data once render targets of `reserved` bytes exist.
+/// Leaves a tenth of the heap (at least 256 MiB) for the driver and staging.
+pub fn scene_budget(ctx: &Context, reserved: u64) -> u64 {
+    let heap = ctx.info.device_local_bytes;
+    let margin = (heap / 10).max(256 << 20);
+    heap.saturating_sub(margin).saturating_sub(reserved)
+}
+
+fn check_budget(ctx: &Context, what: &str, needed: u64, reserved: u64) -> Result<()> {
+    let budget = scene_budget(ctx, reserved);
+    if needed > budget {
+        return Err(GpuError::OverBudget {
+            what: what.into(),
+            needed,
+            budget,
+        });
+    }
+    Ok(())
+}
+
+/// Float32 points and one indirect draw per fiber (what existing viewers upload).
+pub struct LinesScene {
+    pub points: Buffer,
+    pub draws: Buffer,
+    pub draw_count: u32,
+    pub fiber_count: u64,
+    pub point_count: u64,
+    pub segment_count: u64,
+    /// Device bytes of this scene (points, padding point and draws).
+    pub bytes: u64,
+}
+
+impl LinesScene {
+    /// Uploads `points` (mm) of fibers `offsets` (fibers + 1 entries from 0).
+    /// `reserved`: bytes already taken by render targets, for the budget check.
+    pub fn new(
+        ctx: &Arc<Context>,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        reserved: u64,
+    ) -> Result<LinesScene> {
+        if offsets.is_empty() || offsets[offsets.len() - 1] != points.len() as u64 {
+            return Err(GpuError::Scene("offsets do not end at the point count".into()));
+        }
+        if points.len() as u64 >= u64::from(u32::MAX) {
+            return Err(GpuError::Scene(format!(
+                "{} points: the lines pipeline indexes vertices with 32 bits",
+                points.len()
+            )));
+        }
+        let fiber_count = (offsets.len() - 1) as u64;
+        let point_bytes = (points.len() as u64 + 1) * 12;
+        let draw_bytes = fiber_count.max(1) * 16;
+        check_budget(
+            ctx,
+            "the float32 polylines",
+            point_bytes + draw_bytes,
+            reserved,
+        )?;
+        let mut draws: Vec<u32> = Vec::with_capacity(fiber_count as usize * 4);
+        let mut segment_count = 0u64;
+        for (i, w) in offsets.windows(2).enumerate() {
+            if w[1] < w[0] {
+                return Err(GpuError::Scene(format!("offsets decrease at fiber {i}")));
+            }
+            let n = w[1] - w[0];
+            if n >= 2 {
+                // VkDrawIndirectCommand: vertexCount, instanceCount, firstVertex, firstInstance
+                draws.extend_from_slice(&[n as u32, 1, w[0] as u32, i as u32]);
+                segment_count += n - 1;
+            }
+        }
+        let draw_count = (draws.len() / 4) as u32;
+        let mut flat: Vec<f32> = Vec::with_capacity(points.len() * 3 + 3);
+        for p in points {
+            flat.extend_from_slice(p);
+        }
+        // the padding point read by the last vertex's tangent
+        flat.extend_from_slice(&points.last().copied().unwrap_or([0.0; 3]));
+        let points_buf = Buffer::device_local_with_data(
+            ctx,
+            "line points",
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            bytemuck::cast_slice(&flat),
+        )?;
+        if draws.is_empty() {
+            draws.extend_from_slice(&[0, 0, 0, 0]);
+        }
+        let draws_buf = Buffer::device_local_with_data(
+            ctx,
+            "line draws",
+            vk::BufferUsageFlags::INDIRECT_BUFFER,
+            bytemuck::cast_slice(&draws),
+        )?;
+        Ok(LinesScene {
+            bytes: points_buf.size + draws_buf.size,
+            points: points_buf,
+            draws: draws_buf,
+            draw_count,
+            fiber_count,
+            point_count: points.len() as u64,
+            segment_count,
+        })
+    }
+}
+
+/// A fiblet stream in device memory.
+pub struct FibletScene {
+    pub blocks: Buffer,
+    /// The per-fiber table, 4 words per fiber (first block, points, step, flags).
+    pub fibers: Buffer,
+    /// 256 row-major 3×3 f32 rotations per cap.
+    pub rotations: Buffer,
+    pub fiblet_count: u64,
+    pub fiber_count: u64,
+    pub point_count: u64,
+    pub segment_count: u64,
+    pub points_per_fiblet: u32,
+    pub block_words: u32,
+    /// Codec mode byte (0 paper, 1 best).
+    pub mode: u32,
+    /// Origin (mm) and mm per box unit.
+    pub box_: [f32; 4],
+    /// Largest step of any fiber, mm (for the bounding sphere N·δ).
+    pub max_step_mm: f32,
+    /// Device bytes of blocks + fiber table + rotation tables.
+    pub bytes: u64,
+    /// Bounding box of the anchors, mm (for the camera).
+    pub bounds: ([f32; 3], [f32; 3]),
+}
+
+impl FibletScene {
+    /// Uploads `blocks` as they are and the fiber table. `reserved`: bytes already taken by
+    /// render targets, for the budget check.
+    pub fn new(
+        ctx: &Arc<Context>,
+        header: &StreamHeader,
+        blocks: &[u32],
+        fibers: &[FiberEntry],
+        reserved: u64,
+    ) -> Result<FibletScene> {
+        header
+            .validate()
+            .map_err(|e| GpuError::Scene(e.to_string()))?;
+        let n = u32::from(header.points_per_fiblet);
+        if n > MAX_POINTS_PER_FIBLET {
+            return Err(GpuError::Scene(format!(
+                "{n} points per fiblet; the mesh pipeline decodes at most {MAX_POINTS_PER_FIBLET} \
+                 (re-encode with the paper's 60)"
+            )));
+        }
+        let words = header.block_words as usize;
+        if blocks.len() % words != 0 {
+            return Err(GpuError::Scene(format!(
+                "block array of {} words is not a multiple of {words}",
+                blocks.len()
+            )));
+        }
+        let fiblet_count = (blocks.len() / words) as u64;
+        if fiblet_count >= u64::from(u32::MAX) / words as u64 {
+            return Err(GpuError::Scene(format!(
+                "{fiblet_count} fiblets: block words are indexed with 32 bits"
+            )));
+        }
+        let rotations: Vec<f32> = header
+            .caps_deg
+            .iter()
+            .flat_map(|&c| fiblet_codec::rotation_table(header.mode, c, header.compander_gamma))
+            .flatten()
+            .collect();
+        let table: Vec<u8> = fibers.iter().flat_map(|f| f.to_bytes()).collect();
+        let needed = blocks.len() as u64 * 4 + table.len() as u64 + rotations.len() as u64 * 4;
+        check_budget(ctx, "the fiblet blocks and fiber table", needed, reserved)?;
+
+        let mut max_step = 0.0f32;
+        let mut segment_count = 0u64;
+        let mut point_count = 0u64;
+        for f in fibers {
+            if f.step.is_finite() {
+                max_step = max_step.max(f.step);
+            }
+            point_count += u64::from(f.point_count);
+            segment_count += u64::from(f.point_count.saturating_sub(1));
+        }
+        let scale = header.box_transform.scale_mm;
+        let origin = header.box_transform.origin_mm;
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for b in blocks.chunks_exact(words) {
+            let q = [b[0] & 0xFFFF, b[0] >> 16, b[1] & 0xFFFF];
+            for k in 0..3 {
+                let mm = origin[k] + scale * (q[k] as f32 * fiblet_codec::ANCHOR_SCALE);
+                lo[k] = lo[k].min(mm);
+                hi[k] = hi[k].max(mm);
+            }
+        }
+        if fiblet_count == 0 {
+            lo = origin;
+            hi = origin.map(|o| o + scale);
+        }
+        let blocks_buf = Buffer::device_local_with_data(
+            ctx,
+            "fiblet blocks",
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            bytemuck::cast_slice(blocks),
+        )?;
+        let fibers_buf = Buffer::device_local_with_data(
+            ctx,
+            "fiber table",
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            &table,
+        )?;
+        let rotations_buf = Buffer::device_local_with_data(
+            ctx,
+            "rotation tables",
+            vk::BufferUsageFlags::STORAGE_BUFFER,
+            bytemuck::cast_slice(&rotations),
+        )?;
+        Ok(FibletScene {
+            bytes: blocks_buf.size + fibers_buf.size + rotations_buf.size,
+            blocks: blocks_buf,
+            fibers: fibers_buf,
+            rotations: rotations_buf,
+            fiblet_count,
+            fiber_count: fibers.len() as u64,
+            point_count,
+            segment_count,
+            points_per_fiblet: n,
+            block_words: words as u32,
+            mode: u32::from(header.mode.to_byte()),
+            box_: [origin[0], origin[1], origin[2], scale],
+            max_step_mm: max_step * scale,
+            bounds: (lo, hi),
+        })
+    }
+
+    /// Radius (mm) of a sphere around a fiblet's first point that holds the whole fiblet and
+    /// the next fiblet's first point: N steps, with room for anchor rounding.
+    pub fn sphere_radius_mm(&self) -> f32 {
+        let grid = self.box_[3] / 65535.0;
+        self.points_per_fiblet as f32 * self.max_step_mm * 1.01 + 4.0 * grid
+    }
+}
