@@ -569,6 +569,10 @@ struct Tracker {
     inv_axes2: V3,
     /// Steps between field evaluations.
     field_block: usize,
+    /// [`Tracker::ellipsoid`] value under which a whole block of steps stays inside: a point
+    /// at level s < 1 is at least (1 − s) × 60 mm from the surface (the ellipsoid contains the
+    /// s-scaled one plus a ball of its smallest semi-axis, scaled by 1 − s).
+    deep_inside: f64,
 }
 
 /// Seeds lie within this fraction of the ellipsoid, so at least (1 - 0.75) × 60 = 15 mm from its
@@ -586,6 +590,7 @@ impl Tracker {
             Preset::Ifod => (0.75 * alpha).min(30f64.to_radians()).tan() / 3f64.sqrt(),
             Preset::SdStream => 0.0,
         };
+        let field_block = ((0.4 / step) as usize).clamp(1, 8);
         Tracker {
             step,
             cos_max: alpha.cos(),
@@ -594,7 +599,13 @@ impl Tracker {
             min_steps: (MIN_LENGTH_MM / step).ceil() as usize,
             max_steps: (MAX_LENGTH_MM / step).floor() as usize,
             inv_axes2: SEMI_AXES.map(|a| 1.0 / (a * a)),
-            field_block: ((0.4 / step) as usize).clamp(1, 8),
+            field_block,
+            deep_inside: {
+                // A block's points lie within block × step of its start, plus f32 rounding.
+                let reach = field_block as f64 * step * (1.0 + 1e-9) + 1e-4;
+                let level = 1.0 - reach / SEMI_AXES[2];
+                level * level
+            },
         }
     }
 
@@ -615,6 +626,14 @@ impl Tracker {
             self.fiber(seed, id, points);
             offsets.push(points.len() as u64);
         }
+    }
+
+    /// (x/a)² + (y/b)² + (z/c)²: ≤ 1 inside the envelope.
+    #[inline(always)]
+    fn ellipsoid(&self, p: V3) -> f64 {
+        p[0] * p[0] * self.inv_axes2[0]
+            + p[1] * p[1] * self.inv_axes2[1]
+            + p[2] * p[2] * self.inv_axes2[2]
     }
 
     #[inline(always)]
@@ -698,6 +717,8 @@ impl Tracker {
         while taken < steps {
             let next_field_dir = normalize(scale(field.at(p), sign));
             let block_end = (taken + self.field_block).min(steps);
+            // Deep inside, no point of this block can reach the surface: skip the test.
+            let near_surface = self.ellipsoid(p) > self.deep_inside;
             while taken < block_end {
                 let mut t = field_dir;
                 if self.jitter > 0.0 {
@@ -723,7 +744,7 @@ impl Tracker {
                     add(scale(dir, self.cos_max), scale(normalize(w), self.sin_max))
                 };
                 let q = round_f32(add(p, scale(d, self.step)));
-                if !self.inside(q) {
+                if near_surface && !self.inside(q) {
                     return (taken, first_dir);
                 }
                 out.push(q.map(|c| c as f32));
