@@ -279,6 +279,57 @@ pub fn generate_into(
     Ok(())
 }
 
+/// Like [`generate_range`] (the same bytes), but generated in parallel on the current rayon
+/// pool: sub-ranges are made concurrently, then copied into one buffer concurrently. For
+/// consumers that need one large contiguous chunk (an encoder that parallelises inside a chunk).
+pub fn generate_range_par(params: &SynthParams, fibers: Range<u64>) -> Result<Chunk, SynthError> {
+    params.validate()?;
+    if fibers.end > params.fibers || fibers.start > fibers.end {
+        return Err(SynthError::InvalidParams(format!(
+            "fiber range {fibers:?} outside 0..{}",
+            params.fibers
+        )));
+    }
+    const PART: u64 = 256;
+    let tracker = Tracker::new(params);
+    let parts: Vec<Chunk> = (0..(fibers.end - fibers.start).div_ceil(PART) as usize)
+        .into_par_iter()
+        .map(|k| {
+            let a = fibers.start + k as u64 * PART;
+            let b = (a + PART).min(fibers.end);
+            let mut c = Chunk {
+                first_fiber: a,
+                ..Chunk::default()
+            };
+            tracker.append(params.seed, a..b, &mut c.points, &mut c.offsets);
+            c
+        })
+        .collect();
+    let total: usize = parts.iter().map(|c| c.points.len()).sum();
+    let mut out = Chunk {
+        first_fiber: fibers.start,
+        // Zeroed allocation: fresh pages, first touched by the parallel copy below.
+        points: vec![[0f32; 3]; total],
+        offsets: Vec::with_capacity((fibers.end - fibers.start) as usize + 1),
+    };
+    out.offsets.push(0);
+    let mut slices = Vec::with_capacity(parts.len());
+    let mut rest: &mut [[f32; 3]] = &mut out.points;
+    for part in &parts {
+        let base = *out.offsets.last().unwrap_or(&0);
+        out.offsets
+            .extend(part.offsets.iter().skip(1).map(|&o| o + base));
+        let (head, tail) = rest.split_at_mut(part.points.len());
+        slices.push(head);
+        rest = tail;
+    }
+    slices
+        .into_par_iter()
+        .zip(parts.par_iter())
+        .for_each(|(dst, part)| dst.copy_from_slice(&part.points));
+    Ok(out)
+}
+
 /// Number of chunks of `chunk_fibers` fibers (the last may be shorter).
 pub fn chunk_count(params: &SynthParams, chunk_fibers: u64) -> u64 {
     params.fibers.div_ceil(chunk_fibers.max(1))
@@ -378,13 +429,11 @@ pub fn default_demo_params() -> SynthParams {
 
 /// Generates [`default_demo_params`] on the current rayon pool.
 pub fn default_demo() -> Chunk {
-    let params = default_demo_params();
-    // The demo parameters are constants inside the validated ranges.
-    let chunks: Vec<Chunk> = match par_chunks(&params, 1024) {
-        Ok(iter) => iter.collect(),
+    match generate_range_par(&default_demo_params(), 0..default_demo_params().fibers) {
+        Ok(chunk) => chunk,
+        // The demo parameters are constants inside the validated ranges.
         Err(_) => unreachable!("default_demo_params are valid"),
-    };
-    concat(chunks)
+    }
 }
 
 /// Joins consecutive chunks into one.

@@ -56,6 +56,14 @@ fn same_seed_same_bytes_for_1_and_2_threads_and_any_chunking() {
         let other_chunks = pool(2).install(|| streamed(&params, 37));
         let par: Vec<Chunk> = pool(2).install(|| par_chunks(&params, 5).unwrap().collect());
         let serial = generate_range(&params, 0..300).unwrap();
+        let par_one = pool(1).install(|| generate_range_par(&params, 0..300).unwrap());
+        let par_two = pool(2).install(|| generate_range_par(&params, 0..300).unwrap());
+        assert_eq!(par_one, serial);
+        assert_eq!(par_two, serial);
+        assert_eq!(
+            pool(2).install(|| generate_range_par(&params, 17..299).unwrap()),
+            generate_range(&params, 17..299).unwrap()
+        );
         assert_eq!(one, two);
         assert_eq!(one, other_chunks);
         assert_eq!(one, bytes(&concat(par)));
