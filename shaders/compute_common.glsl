@@ -13,7 +13,7 @@
 // Counter word set when a shader was specialised for another subgroup width than it runs with.
 #define COUNTER_COMPUTE_ERROR 7
 
-// Frame parameters (one storage buffer, std430, 288 bytes), written by
+// Frame parameters (one storage buffer, std430, 272 bytes), written by
 // ComputeRasterizer::record_frame; Rust mirror: compute/params.rs.
 struct ComputeParams {
     mat4 box_to_clip;        // box units -> Vulkan clip space (view * projection * box_to_mm)

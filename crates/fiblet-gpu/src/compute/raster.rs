@@ -4,7 +4,6 @@
 use std::sync::Arc;
 
 use ash::vk;
-use fiblet_codec::{rotation_table, FiberEntry, Mode, StreamHeader};
 use glam::Mat4;
 
 use super::model::Culling;
@@ -24,6 +23,7 @@ use crate::layout::{
 };
 use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
+use crate::scene::FibletScene;
 
 /// Threads of a raster workgroup (`local_size_x` of compute_raster.comp.glsl): fiblets per batch.
 const RASTER_WORKGROUP: u32 = 64;
@@ -34,29 +34,6 @@ const COUNTER_COMPUTE_ERROR: usize = 7;
 const MAX_POINTS: u32 = 124;
 /// Workgroups of one raster dispatch at most (the shader loops over the rest).
 const MAX_GROUPS: u32 = 65_535;
-
-/// The stream the rasterizer draws, already in device memory.
-pub struct ComputeScene<'a> {
-    pub header: &'a StreamHeader,
-    /// The block array as the codec wrote it (`header.block_words` words per block).
-    pub blocks: &'a Buffer,
-    /// The per-fiber table, 16 bytes per fiber ([`FiberEntry::to_bytes`]).
-    pub fibers: &'a Buffer,
-    /// Number of blocks (fiblets).
-    pub fiblet_count: u64,
-    /// Largest fiber step δ in box units (bounds every fiblet's sphere).
-    pub max_step: f32,
-}
-
-impl ComputeScene<'_> {
-    /// The largest step of a fiber table, for [`ComputeScene::max_step`].
-    pub fn max_step_of(header: &StreamHeader, fibers: &[FiberEntry]) -> f32 {
-        fibers
-            .iter()
-            .map(|f| f.step)
-            .fold(header.step, f32::max)
-    }
-}
 
 /// Per-frame counters of the compute backend (the same meaning as the mesh pipeline's).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -74,11 +51,10 @@ pub struct ComputeCounters {
 /// The compute rasterizer of one scene into one G-buffer.
 pub struct ComputeRasterizer<'a> {
     ctx: Arc<Context>,
-    scene: ComputeScene<'a>,
+    scene: &'a FibletScene,
     gbuffer: &'a GBuffer,
     packing: Packing,
     lanes: u32,
-    luts: Buffer,
     vis: Buffer,
     visbits: Buffer,
     pyramid: Buffer,
@@ -109,7 +85,7 @@ impl<'a> ComputeRasterizer<'a> {
     /// Checks the device and the stream, makes the buffers and pipelines.
     pub fn new(
         ctx: &Arc<Context>,
-        scene: ComputeScene<'a>,
+        scene: &'a FibletScene,
         gbuffer: &'a GBuffer,
     ) -> Result<ComputeRasterizer<'a>> {
         let missing = |feature: &str| GpuError::MissingFeature {
@@ -125,8 +101,7 @@ impl<'a> ComputeRasterizer<'a> {
                 "a power-of-two subgroup width up to {RASTER_WORKGROUP} (it has {lanes})"
             )));
         }
-        let h = scene.header;
-        let n = u32::from(h.points_per_fiblet);
+        let n = scene.points_per_fiblet;
         if !(4..=MAX_POINTS).contains(&n) {
             return Err(GpuError::Scene(format!(
                 "{n} points per fiblet; the compute backend decodes 4 to {MAX_POINTS}"
@@ -141,18 +116,6 @@ impl<'a> ComputeRasterizer<'a> {
                 packing.max_fiblets()
             )));
         }
-        let lut_data: Vec<f32> = h
-            .caps_deg
-            .iter()
-            .flat_map(|&cap| rotation_table(h.mode, cap, h.compander_gamma))
-            .flatten()
-            .collect();
-        let luts = Buffer::device_local_with_data(
-            ctx,
-            "compute rotation tables",
-            vk::BufferUsageFlags::STORAGE_BUFFER,
-            bytemuck::cast_slice(&lut_data),
-        )?;
         let (w, hgt) = (gbuffer.width, gbuffer.height);
         let pixels = u64::from(w) * u64::from(hgt);
         let pyramid_layout = PyramidLayout::new(w, hgt);
@@ -215,7 +178,6 @@ impl<'a> ComputeRasterizer<'a> {
             gbuffer,
             packing,
             lanes,
-            luts,
             vis,
             visbits,
             pyramid,
@@ -243,7 +205,6 @@ impl<'a> ComputeRasterizer<'a> {
     /// Device memory of the backend's own buffers (beyond the scene and the G-buffer).
     pub fn bytes(&self) -> u64 {
         [
-            &self.luts,
             &self.vis,
             &self.visbits,
             &self.pyramid,
@@ -257,9 +218,10 @@ impl<'a> ComputeRasterizer<'a> {
     }
 
     fn frame_params(&self, view_proj_mm: &Mat4) -> ComputeParams {
-        let h = self.scene.header;
-        let b2c = params::box_to_clip(view_proj_mm, h.box_transform.origin_mm, h.box_transform.scale_mm);
-        let n = u32::from(h.points_per_fiblet);
+        let s = self.scene;
+        let scale = s.box_[3];
+        let b2c = params::box_to_clip(view_proj_mm, [s.box_[0], s.box_[1], s.box_[2]], scale);
+        let n = s.points_per_fiblet;
         let mut level_offset = [0u32; 16];
         for (slot, level) in level_offset.iter_mut().zip(&self.pyramid_layout.levels) {
             *slot = level.2;
@@ -267,20 +229,17 @@ impl<'a> ComputeRasterizer<'a> {
         // Every point of a fiblet, and the next fiblet's first, lies within (N + 1)·δ of its
         // first point (the first segment is δ plus two anchor grid steps, the join δ plus the
         // encoder's error, under a step): a margin of one δ and four grid steps.
-        let radius = (n as f32 + 1.0) * self.scene.max_step + 4.0 / 65535.0;
+        let radius = (n as f32 + 1.0) * (s.max_step_mm / scale) + 4.0 / 65535.0;
         ComputeParams {
             box_to_clip: b2c.to_cols_array_2d(),
             planes: params::planes(&b2c),
             viewport: [self.gbuffer.width as f32, self.gbuffer.height as f32, 0.0, 0.0],
             fiblet_count: self.scene.fiblet_count as u32,
             points_per_fiblet: n,
-            block_words: u32::from(h.block_words),
+            block_words: s.block_words,
             segment_bits: self.packing.segment_bits,
             radius,
-            mode: match h.mode {
-                Mode::Paper => 0,
-                Mode::Best => 1,
-            },
+            mode: s.mode,
             pyramid_levels: self.pyramid_layout.levels.len() as u32,
             pad0: 0,
             level_offset,
@@ -301,9 +260,9 @@ impl<'a> ComputeRasterizer<'a> {
             cmd,
             &[
                 Descriptor::Buffer(0, &self.params),
-                Descriptor::Buffer(1, self.scene.blocks),
-                Descriptor::Buffer(2, self.scene.fibers),
-                Descriptor::Buffer(3, &self.luts),
+                Descriptor::Buffer(1, &self.scene.blocks),
+                Descriptor::Buffer(2, &self.scene.fibers),
+                Descriptor::Buffer(3, &self.scene.rotations),
                 Descriptor::Buffer(4, &self.vis),
                 Descriptor::Buffer(5, &self.visbits),
                 Descriptor::Buffer(6, &self.pyramid),
@@ -356,9 +315,9 @@ impl<'a> ComputeRasterizer<'a> {
             cmd,
             &[
                 Descriptor::Buffer(0, &self.params),
-                Descriptor::Buffer(1, self.scene.blocks),
-                Descriptor::Buffer(2, self.scene.fibers),
-                Descriptor::Buffer(3, &self.luts),
+                Descriptor::Buffer(1, &self.scene.blocks),
+                Descriptor::Buffer(2, &self.scene.fibers),
+                Descriptor::Buffer(3, &self.scene.rotations),
                 Descriptor::Buffer(4, &self.vis),
                 Descriptor::Buffer(5, &self.depth),
                 Descriptor::Image(6, &g.fiber_id),

@@ -1,0 +1,189 @@
+//! The compute rasterizer draws what the CPU reference draws, and two-pass culling never drops
+//! a visible pixel (lavapipe in CI, validation on; fails without a device under CI=true).
+
+use std::sync::Arc;
+
+use fiblet_gpu::camera::Camera;
+use fiblet_gpu::compute::{ComputeRasterizer, Culling};
+use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines};
+use fiblet_gpu::gbuffer::GBuffer;
+use fiblet_gpu::scene::FibletScene;
+use fiblet_gpu::{testing, Context};
+
+const W: u32 = 256;
+const H: u32 = 256;
+
+struct Tracts {
+    points: Vec<[f32; 3]>,
+    offsets: Vec<u64>,
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+fn tractogram(fibers: u64, step_mm: f64) -> Tracts {
+    let params = fiblet_synth::SynthParams::new(fibers, step_mm);
+    let chunk = fiblet_synth::generate_range(&params, 0..fibers).expect("synth");
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in &chunk.points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    Tracts {
+        points: chunk.points,
+        offsets: chunk.offsets,
+        lo,
+        hi,
+    }
+}
+
+/// An on-screen view and two that clip: close up (lines leave the sides) and inside the
+/// tractogram (lines cross the near plane).
+fn views(t: &Tracts) -> Vec<(&'static str, Camera)> {
+    vec![
+        ("on-screen", Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0)),
+        ("clipped sides", Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5)),
+        ("clipped near", Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0)),
+    ]
+}
+
+fn check(ctx: &Arc<Context>, what: &str, gpu: &[u32], cpu: &[u32]) {
+    let a = compare_ids(gpu, cpu);
+    eprintln!("{what}: {} covered, {:.3} % agree", a.covered, 100.0 * a.ratio());
+    assert!(a.covered > 2000, "{what}: only {} pixels covered", a.covered);
+    assert!(a.ratio() >= 0.98, "{what}: {:.4} of covered pixels agree", a.ratio());
+    testing::assert_no_validation_messages(ctx);
+}
+
+#[test]
+fn compute_pipeline_matches_cpu_reference() {
+    let Some(ctx) = testing::context() else { return };
+    let t = tractogram(200, 0.5);
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    for params in [fiblet_codec::EncodeParams::paper(), fiblet_codec::EncodeParams::best()] {
+        let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
+        let scene =
+            FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+        let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+        // The shader decodes in the parallel-prefix order of the device's subgroup width.
+        let (pts, offs) = fiblet_codec::decode_parallel_prefix(
+            &enc.header,
+            &enc.blocks,
+            &enc.fibers,
+            r.lanes(),
+        )
+        .unwrap();
+        for (name, cam) in views(&t) {
+            let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
+            for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
+                let n = r.render(&cam.view_proj(), culling).unwrap();
+                assert_eq!(n.tested as u64, scene.fiblet_count);
+                if culling == Culling::None {
+                    assert_eq!(n.decoded as u64, scene.fiblet_count);
+                    assert_eq!(n.segments as u64, scene.segment_count);
+                }
+                let gpu = gbuffer.read_fiber_ids().unwrap();
+                check(&ctx, &format!("{:?} {name} {culling:?}", params.mode), &gpu, &cpu);
+                // Depth and tangent are written exactly where a fiber is.
+                let depth = gbuffer.read_depth().unwrap();
+                let tangent = gbuffer.tangent.download(fiblet_gpu::gbuffer::LAYOUT).unwrap();
+                for (i, &id) in gpu.iter().enumerate() {
+                    let tw = u32::from_le_bytes(tangent[4 * i..4 * i + 4].try_into().unwrap());
+                    if id == 0 {
+                        assert_eq!((depth[i], tw), (1.0, 0), "pixel {i}");
+                    } else {
+                        assert!((0.0..=1.0).contains(&depth[i]) && tw != 0, "pixel {i}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The CPU twin of `unpack_direction` in shaders/common.glsl.
+fn unpack_direction(p: u32) -> glam::Vec3 {
+    let e = glam::Vec2::new(
+        ((p & 0xFFFF) as i16 as f32 / 32767.0).max(-1.0),
+        ((p >> 16) as i16 as f32 / 32767.0).max(-1.0),
+    );
+    let mut d = glam::Vec3::new(e.x, e.y, 1.0 - e.x.abs() - e.y.abs());
+    if d.z < 0.0 {
+        let sx = if d.x >= 0.0 { 1.0 } else { -1.0 };
+        let sy = if d.y >= 0.0 { 1.0 } else { -1.0 };
+        (d.x, d.y) = ((1.0 - e.y.abs()) * sx, (1.0 - e.x.abs()) * sy);
+    }
+    d.normalize()
+}
+
+#[test]
+fn compute_tangents_follow_the_fibers() {
+    let Some(ctx) = testing::context() else { return };
+    let t = tractogram(60, 0.5);
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::best())
+        .expect("encode");
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+    let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
+    r.render(&cam.view_proj(), Culling::None).unwrap();
+    let ids = gbuffer.read_fiber_ids().unwrap();
+    let tangent = gbuffer.tangent.download(fiblet_gpu::gbuffer::LAYOUT).unwrap();
+    // Every covered pixel's tangent is close to the direction of some segment of its fiber.
+    let mut checked = 0;
+    for (i, &id) in ids.iter().enumerate() {
+        if id == 0 {
+            continue;
+        }
+        let tw = u32::from_le_bytes(tangent[4 * i..4 * i + 4].try_into().unwrap());
+        let fiber = &t.points[t.offsets[id as usize - 1] as usize..t.offsets[id as usize] as usize];
+        let mine = unpack_direction(tw);
+        let best = fiber
+            .windows(2)
+            .map(|s| (glam::Vec3::from(s[1]) - glam::Vec3::from(s[0])).normalize_or_zero().dot(mine))
+            .fold(f32::NEG_INFINITY, f32::max);
+        // Within ~8° of a segment of the fiber (decoded vs original points, snorm16 packing).
+        assert!(best > 0.99, "pixel {i}: tangent {mine} far from fiber {} ({best})", id - 1);
+        checked += 1;
+    }
+    assert!(checked > 500, "{checked} pixels");
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn two_pass_culling_loses_no_pixel() {
+    let Some(ctx) = testing::context() else { return };
+    let t = tractogram(1500, 0.5);
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::best())
+        .expect("encode");
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+    // 1.14° steps (the paper's protocol), then 60° jumps (the paper's failure case), from a
+    // zoomed view where occlusion and the frustum both matter.
+    let mut azimuths: Vec<f32> = (0..12).map(|i| i as f32 * 1.14).collect();
+    azimuths.extend((1..=6).map(|i| 12.0 * 1.14 + i as f32 * 60.0));
+    let mut occluded = 0u64;
+    let mut decoded = 0u64;
+    for (frame, &az) in azimuths.iter().enumerate() {
+        let cam = Camera::orbit(t.lo, t.hi, W, H, az, 15.0, 1.3);
+        r.render(&cam.view_proj(), Culling::None).unwrap();
+        let full = gbuffer.read_fiber_ids().unwrap();
+        let n = r.render(&cam.view_proj(), Culling::TwoPass).unwrap();
+        let culled = gbuffer.read_fiber_ids().unwrap();
+        let wrong = full.iter().zip(&culled).filter(|(a, b)| a != b).count();
+        eprintln!("frame {frame} azimuth {az:.2}: {n:?}, {wrong} wrong pixels");
+        assert_eq!(wrong, 0, "frame {frame} (azimuth {az}): {wrong} pixels differ");
+        assert_eq!(n.tested as u64, scene.fiblet_count);
+        if frame > 0 {
+            occluded += u64::from(n.occlusion_culled);
+            decoded += u64::from(n.decoded);
+        }
+    }
+    assert!(occluded > 0, "occlusion culling never culled anything");
+    assert!(decoded < (azimuths.len() as u64 - 1) * scene.fiblet_count);
+    testing::assert_no_validation_messages(&ctx);
+}
