@@ -179,35 +179,6 @@ impl Tractogram {
         }
     }
 
-    /// An empty tractogram with the same metadata and data-array layout.
-    pub(crate) fn empty_like(&self) -> Tractogram {
-        Tractogram {
-            points: Vec::new(),
-            offsets: vec![0],
-            point_data: self
-                .point_data
-                .iter()
-                .map(|a| DataArray {
-                    name: a.name.clone(),
-                    columns: a.columns,
-                    data: Vec::new(),
-                })
-                .collect(),
-            streamline_data: self
-                .streamline_data
-                .iter()
-                .map(|a| DataArray {
-                    name: a.name.clone(),
-                    columns: a.columns,
-                    data: Vec::new(),
-                })
-                .collect(),
-            groups: Vec::new(),
-            spatial: self.spatial.clone(),
-            header: self.header.clone(),
-        }
-    }
-
     /// Streamlines `a..b` as a new tractogram with only the data (no metadata, no groups).
     pub(crate) fn slice_streamlines(&self, a: usize, b: usize) -> Tractogram {
         let p0 = self.offsets[a] as usize;
