@@ -123,35 +123,43 @@ pub(crate) fn anchor_frame<F: Real>(mode: Mode, p0: [F; 3], p1: [F; 3]) -> Mat<F
             [a[0], b[0], e[0], a[1], b[1], e[1], a[2], b[2], e[2]]
         }
         Mode::Best => {
-            let opx = F::ONE + a[0];
-            if !(opx > F::from_f64(1e-6)) {
-                // a = −X: the rotation by π about z
-                let m = F::ZERO - F::ONE;
-                return [
-                    m,
-                    F::ZERO,
-                    F::ZERO,
-                    F::ZERO,
-                    m,
-                    F::ZERO,
-                    F::ZERO,
-                    F::ZERO,
-                    F::ONE,
-                ];
+            // the minimal rotation X → a is ill-conditioned for a near −X (1 + a.x cancels):
+            // there, take the minimal rotation X → −a and turn it by π about its own x axis
+            let neg = a[0] < F::ZERO;
+            let b = if neg {
+                [F::ZERO - a[0], F::ZERO - a[1], F::ZERO - a[2]]
+            } else {
+                a
+            };
+            let h = (F::ONE + b[0]).recip();
+            let yz = b[1] * b[2] * h;
+            let m = [
+                b[0],
+                F::ZERO - b[1],
+                F::ZERO - b[2],
+                b[1],
+                F::ONE - b[1] * b[1] * h,
+                F::ZERO - yz,
+                b[2],
+                F::ZERO - yz,
+                F::ONE - b[2] * b[2] * h,
+            ];
+            if neg {
+                let z = F::ZERO;
+                [
+                    z - m[0],
+                    z - m[1],
+                    m[2],
+                    z - m[3],
+                    z - m[4],
+                    m[5],
+                    z - m[6],
+                    z - m[7],
+                    m[8],
+                ]
+            } else {
+                m
             }
-            let h = opx.recip();
-            let yz = a[1] * a[2] * h;
-            [
-                a[0],
-                F::ZERO - a[1],
-                F::ZERO - a[2],
-                a[1],
-                F::ONE - a[1] * a[1] * h,
-                F::ZERO - yz,
-                a[2],
-                F::ZERO - yz,
-                F::ONE - a[2] * a[2] * h,
-            ]
         }
     }
 }
@@ -627,4 +635,10 @@ pub fn decode_block(
         &mut out,
     );
     Ok(out.into_iter().map(|p| to_mm(header, p)).collect())
+}
+
+/// One frame update of the decoder, `frame · local` (row-major 3×3, f32, the bitstream's exact
+/// product order). Exposed so that GPU tests can compare single products.
+pub fn propagate_frame(frame: &[f32; 9], local: &[f32; 9]) -> [f32; 9] {
+    matmul(frame, local)
 }

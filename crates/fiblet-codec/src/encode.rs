@@ -69,22 +69,40 @@ pub fn encode(
     }
     let global_mm = match step_choice {
         StepChoice::Fixed(s) => s,
-        _ => m.mean_step_mm,
+        // no segment at all (only 0- or 1-point fibers): any step decodes them
+        _ if !(m.mean_step_mm > 0.0) => 1.0,
+        // the median fiber's step: one odd fiber must not move the step of all the others
+        _ => {
+            let mut steps: Vec<f32> = m
+                .fibers
+                .iter()
+                .filter(|f| f.segments > f.zero_segments)
+                .map(|f| f.mean_step_mm)
+                .collect();
+            steps.sort_by(f32::total_cmp);
+            steps[steps.len() / 2]
+        }
     };
     if matches!(step_choice, StepChoice::Global | StepChoice::Fixed(_))
         && params.irregular == Irregular::Refuse
     {
+        // name the fiber farthest from the step used, not the first one off
+        let mut worst: Option<(usize, f32)> = None;
         for (i, f) in m.fibers.iter().enumerate() {
-            if f.segments > 0
-                && ((f.mean_step_mm - global_mm).abs() / global_mm.max(1e-12))
-                    > params.step_tolerance
+            let dev = (f.mean_step_mm - global_mm).abs() / global_mm.max(1e-12);
+            if f.segments > f.zero_segments
+                && dev > params.step_tolerance
+                && worst.is_none_or(|w| dev > w.1)
             {
-                return Err(CodecError::MixedSteps {
-                    fiber: i as u64,
-                    fiber_step_mm: f.mean_step_mm,
-                    global_step_mm: global_mm,
-                });
+                worst = Some((i, dev));
             }
+        }
+        if let Some((i, _)) = worst {
+            return Err(CodecError::MixedSteps {
+                fiber: i as u64,
+                fiber_step_mm: m.fibers[i].mean_step_mm,
+                global_step_mm: global_mm,
+            });
         }
     }
     let step = match step_choice {
@@ -131,6 +149,7 @@ pub fn encode(
         } else {
             params.beam_width
         },
+        cap_search: params.cap_search,
         step_tolerance: params.step_tolerance,
         // already checked above, with the global-step rule
         irregular: Irregular::Encode,
@@ -352,6 +371,7 @@ struct Scratch {
     target: Vec<[f64; 3]>,
     decoded: Vec<[f32; 3]>,
     codes: Vec<u8>,
+    best_codes: Vec<u8>,
     beams: Vec<Beam>,
     next: Vec<Beam>,
     cands: Vec<Cand>,
@@ -363,11 +383,13 @@ struct Beam {
     g: Mat<f32>,
     o: [f32; 3],
     cost: f64,
+    max: f64,
 }
 
 #[derive(Clone, Copy)]
 struct Cand {
     cost: f64,
+    max: f64,
     parent: u8,
     code: u8,
     clamped: bool,
@@ -380,12 +402,20 @@ impl Scratch {
             target: vec![[0.0; 3]; n],
             decoded: vec![[0.0; 3]; n],
             codes: vec![0; n],
+            best_codes: vec![0; n],
             beams: Vec::with_capacity(k),
             next: Vec::with_capacity(k),
             cands: Vec::with_capacity(9 * k),
             hist: Vec::with_capacity(n * k),
         }
     }
+}
+
+fn cand_order(a: &Cand, b: &Cand) -> std::cmp::Ordering {
+    a.cost
+        .total_cmp(&b.cost)
+        .then(a.parent.cmp(&b.parent))
+        .then(a.code.cmp(&b.code))
 }
 
 fn quantize(p: [f64; 3]) -> ([u16; 3], bool) {
@@ -513,40 +543,72 @@ fn encode_fiber(
         } else {
             0
         };
+        let ncaps = ctx.p.caps_deg.len();
         let mut words_out = vec![0u32; words];
         words_out[0] = q0[0] as u32 | (q0[1] as u32) << 16;
         words_out[1] = q0[2] as u32 | (q1[0] as u32) << 16;
         words_out[2] = q1[1] as u32 | (q1[2] as u32) << 16;
         words_out[3] = fiber as u32;
+        let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        let p1 = q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        let mut chosen = cap;
+        if count >= 3 {
+            let g1 = anchor_frame(ctx.p.mode, p0, p1);
+            let run = |c: usize, s: &mut Scratch| -> (u32, f64) {
+                let lut = &ctx.t.luts[c];
+                if ctx.p.beam_width <= 1 {
+                    greedy(ctx, lut, c, step, g1, p1, count, s)
+                } else {
+                    beam(ctx, lut, c, step, g1, p1, count, s)
+                }
+            };
+            let lo = if ctx.p.per_fiblet_caps {
+                cap.saturating_sub(ctx.p.cap_search as usize)
+            } else {
+                cap
+            };
+            let mut best: Option<(f64, u32, usize)> = None;
+            let try_cap = |c: usize, s: &mut Scratch, best: &mut Option<(f64, u32, usize)>| {
+                let (clamped, score) = run(c, s);
+                if best.is_none_or(|b| score < b.0) {
+                    *best = Some((score, clamped, c));
+                    s.best_codes[..count].copy_from_slice(&s.codes[..count]);
+                }
+                clamped
+            };
+            let mut last_clamped = 0;
+            for c in lo..=cap {
+                last_clamped = try_cap(c, s, &mut best);
+            }
+            // a clamped turn (closed-loop corrections can exceed the input's turns): widen
+            let mut c = cap;
+            while ctx.p.per_fiblet_caps && last_clamped > 0 && c + 1 < ncaps {
+                c += 1;
+                last_clamped = try_cap(c, s, &mut best);
+            }
+            if let Some((_, clamped, c)) = best {
+                chosen = c;
+                if clamped > 0 {
+                    flags |= fiber_flags::CLAMPED;
+                    report.clamped_codes += clamped as u64;
+                }
+            }
+            for j in 2..count {
+                let b = 16 + j;
+                words_out[b / 4] |= (s.best_codes[j] as u32) << (8 * (b % 4));
+            }
+        }
         let begin = bi == 0;
         let end = bi + 1 == nb;
         let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
         let low7 = match ctx.p.mode {
             Mode::Paper => (bi & 127) as u32,
-            Mode::Best => cap as u32,
+            Mode::Best => chosen as u32,
         };
         let spare = low7 | ((count as u32 >> 6) & 1) << 7;
-        words_out[4] = meta | spare << 8;
+        words_out[4] |= meta | spare << 8;
         let info = parse_block(&words_out, ctx.p.points_per_fiblet);
-        let lut = &ctx.t.luts[cap];
-        let p0 = info.q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
-        let p1 = info.q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
-        if count >= 3 {
-            let g1 = anchor_frame(ctx.p.mode, p0, p1);
-            let clamped = if ctx.p.beam_width <= 1 {
-                greedy(ctx, lut, cap, step, g1, p1, count, s)
-            } else {
-                beam(ctx, lut, cap, step, g1, p1, count, s)
-            };
-            if clamped > 0 {
-                flags |= fiber_flags::CLAMPED;
-                report.clamped_codes += clamped as u64;
-            }
-            for j in 2..count {
-                let b = 16 + j;
-                words_out[b / 4] |= (s.codes[j] as u32) << (8 * (b % 4));
-            }
-        }
+        let lut = &ctx.t.luts[chosen];
         // the reported error is that of the sequential decoder on the very words written
         decode_block_seq(ctx.p.mode, lut, step, &words_out, &info, &mut s.decoded);
         for j in 0..count {
@@ -595,9 +657,11 @@ fn greedy(
     p1: [f32; 3],
     count: usize,
     s: &mut Scratch,
-) -> u32 {
+) -> (u32, f64) {
     let mut o = [0.0f32; 3];
     let mut clamped = 0;
+    let mut sum = 0.0f64;
+    let mut max = 0.0f64;
     for j in 2..count {
         let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
         let (u, w, c) = code_for(ctx, cap, &g, cur, s.target[j]);
@@ -606,8 +670,20 @@ fn greedy(
         s.codes[j] = code;
         g = matmul(&g, &lut[code as usize]);
         o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
+        let t = s.target[j];
+        let e2 = (p1[0] + o[0]) as f64 - t[0];
+        let e2 = e2 * e2
+            + ((p1[1] + o[1]) as f64 - t[1]).powi(2)
+            + ((p1[2] + o[2]) as f64 - t[2]).powi(2);
+        sum += e2;
+        max = max.max(e2);
     }
-    clamped
+    (clamped, score(sum, max, count))
+}
+
+/// How a block's code sequence is ranked across caps: mean square plus max square error.
+fn score(sum: f64, max: f64, count: usize) -> f64 {
+    sum / count.max(1) as f64 + max
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -620,13 +696,14 @@ fn beam(
     p1: [f32; 3],
     count: usize,
     s: &mut Scratch,
-) -> u32 {
+) -> (u32, f64) {
     let k = ctx.p.beam_width as usize;
     s.beams.clear();
     s.beams.push(Beam {
         g: g1,
         o: [0.0; 3],
         cost: 0.0,
+        max: 0.0,
     });
     s.hist.clear();
     let mut hist_start = Vec::with_capacity(count);
@@ -656,6 +733,7 @@ fn beam(
                         + (p[2] as f64 - target[2]).powi(2);
                     s.cands.push(Cand {
                         cost: b.cost + e2,
+                        max: b.max.max(e2),
                         parent: bi as u8,
                         code,
                         clamped,
@@ -666,17 +744,11 @@ fn beam(
         }
         let keep = k.min(s.cands.len());
         if s.cands.len() > keep {
-            s.cands
-                .select_nth_unstable_by(keep - 1, |a, b| a.cost.total_cmp(&b.cost));
+            s.cands.select_nth_unstable_by(keep - 1, cand_order);
             s.cands.truncate(keep);
         }
         // a total order keeps the choice independent of the selection algorithm's internals
-        s.cands.sort_by(|a, b| {
-            a.cost
-                .total_cmp(&b.cost)
-                .then(a.parent.cmp(&b.parent))
-                .then(a.code.cmp(&b.code))
-        });
+        s.cands.sort_by(cand_order);
         s.next.clear();
         hist_start.push(s.hist.len());
         for c in &s.cands {
@@ -686,6 +758,7 @@ fn beam(
                 g,
                 o: c.o,
                 cost: c.cost,
+                max: c.max,
             });
             s.hist.push((c.parent, c.code, c.clamped));
         }
@@ -700,5 +773,6 @@ fn beam(
         clamped += c as u32;
         idx = parent as usize;
     }
-    clamped
+    let b0 = s.beams[0];
+    (clamped, score(b0.cost, b0.max, count))
 }

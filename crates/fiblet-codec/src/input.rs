@@ -209,6 +209,7 @@ fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
     // position along the input: segment index and parameter
     let mut seg = 0usize;
     let mut t0 = 0.0f64;
+    let mut covered = 0usize;
     while seg + 1 < p.len() {
         let a = widen(p[seg]);
         let b = widen(p[seg + 1]);
@@ -233,6 +234,7 @@ fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
                 cur = [a[0] + t * d[0], a[1] + t * d[1], a[2] + t * d[2]];
                 out.push(cur);
                 t0 = t;
+                covered = seg;
             }
             None => {
                 seg += 1;
@@ -246,7 +248,8 @@ fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
     let mut maxe = 0.0f64;
     let mut sume = 0.0f64;
     let mut j = 0usize;
-    for q in p.iter().map(|&q| widen(q)) {
+    // input points past the last kept point are the dropped tail, reported on its own
+    for q in p[..=covered].iter().map(|&q| widen(q)) {
         let mut best = f64::INFINITY;
         let lo = j.saturating_sub(2);
         let hi = (j + 4).min(out.len().saturating_sub(1));

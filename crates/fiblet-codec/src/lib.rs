@@ -30,7 +30,8 @@ mod input;
 mod map;
 
 pub use decode::{
-    decode_block, decode_f64, decode_parallel_prefix, decode_sequential, DecodeTables,
+    decode_block, decode_f64, decode_parallel_prefix, decode_sequential, propagate_frame,
+    DecodeTables,
 };
 pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Encoder};
 pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};
@@ -178,6 +179,8 @@ pub struct EncodeParams {
     pub compander_gamma: f32,
     /// Best mode: choose a cap per fiblet from [`BEST_CAPS_DEG`] (off: one cap from the data).
     pub per_fiblet_caps: bool,
+    /// Best mode: also try this many smaller caps per fiblet and keep the best (costs encode time).
+    pub cap_search: u8,
     /// `None`: [`BoxTransform::around`] the points.
     pub box_transform: Option<BoxTransform>,
 }
@@ -200,6 +203,7 @@ impl EncodeParams {
             beam_width: 1,
             compander_gamma: 1.0,
             per_fiblet_caps: false,
+            cap_search: 0,
             box_transform: None,
         }
     }
@@ -214,6 +218,7 @@ impl EncodeParams {
             beam_width: 4,
             compander_gamma: BEST_COMPANDER_GAMMA,
             per_fiblet_caps: true,
+            cap_search: 1,
             box_transform: None,
         }
     }
@@ -232,6 +237,8 @@ pub struct StreamParams {
     pub compander_gamma: f32,
     /// Best mode: pick the cap per fiblet (else always index 0).
     pub per_fiblet_caps: bool,
+    /// See [`EncodeParams::cap_search`].
+    pub cap_search: u8,
     pub beam_width: u16,
     pub step_tolerance: f32,
     pub irregular: Irregular,
@@ -248,6 +255,7 @@ impl StreamParams {
             caps_deg: vec![paper_cap_deg(max_turn_deg, step_mm, box_transform.scale_mm)],
             compander_gamma: 1.0,
             per_fiblet_caps: false,
+            cap_search: 0,
             beam_width: 1,
             step_tolerance: 0.02,
             irregular: Irregular::Refuse,
@@ -263,6 +271,7 @@ impl StreamParams {
             caps_deg: BEST_CAPS_DEG.to_vec(),
             compander_gamma: BEST_COMPANDER_GAMMA,
             per_fiblet_caps: true,
+            cap_search: 1,
             beam_width: 4,
             step_tolerance: 0.02,
             irregular: Irregular::Refuse,

@@ -27,7 +27,7 @@ pub fn cap_map(d: [f64; 3], cap_deg: f64, gamma: f64) -> ([f64; 3], bool) {
     if clamped {
         t = 1.0;
     }
-    let one_minus_h = t.powf(1.0 / gamma);
+    let one_minus_h = if gamma == 1.0 { t } else { t.powf(1.0 / gamma) };
     let xh = 1.0 - one_minus_h;
     let s = (one_minus_h * (2.0 - one_minus_h)).max(0.0).sqrt();
     if perp > 0.0 {

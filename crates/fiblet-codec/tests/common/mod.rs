@@ -80,3 +80,46 @@ pub fn errors_um(a: &[[f32; 3]], b: &[[f32; 3]]) -> (f64, f64) {
     }
     (sum / a.len().max(1) as f64, max)
 }
+
+/// A tiny MRtrix .tck reader (Float32LE only), for measurements on peer tractograms.
+pub fn read_tck(path: &std::path::Path) -> Option<(Vec<[f32; 3]>, Vec<u64>)> {
+    let bytes = std::fs::read(path).ok()?;
+    let end = bytes.windows(4).position(|w| w == b"END\n")?;
+    let text = std::str::from_utf8(&bytes[..end]).ok()?;
+    let mut offset = None;
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("file:") {
+            offset = rest
+                .trim()
+                .trim_start_matches('.')
+                .trim()
+                .parse::<usize>()
+                .ok();
+        }
+        if let Some(rest) = line.strip_prefix("datatype:") {
+            if rest.trim() != "Float32LE" {
+                return None;
+            }
+        }
+    }
+    let data = &bytes[offset?..];
+    let mut pts = Vec::new();
+    let mut offs = vec![0u64];
+    for c in data.chunks_exact(12) {
+        let f = |o: usize| f32::from_le_bytes([c[o], c[o + 1], c[o + 2], c[o + 3]]);
+        let p = [f(0), f(4), f(8)];
+        if p[0].is_nan() {
+            if *offs.last()? != pts.len() as u64 {
+                offs.push(pts.len() as u64);
+            }
+        } else if p[0].is_infinite() {
+            break;
+        } else {
+            pts.push(p);
+        }
+    }
+    if *offs.last()? != pts.len() as u64 {
+        offs.push(pts.len() as u64);
+    }
+    Some((pts, offs))
+}
