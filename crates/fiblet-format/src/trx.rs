@@ -5,7 +5,6 @@ use crate::error::{FormatError, Location, Warning};
 use crate::mmap::map_file;
 use crate::tractogram::{DataArray, SpatialHeader, Tractogram};
 use crate::{open_input, persist, temp_for, WriteOptions};
-use std::collections::BTreeMap;
 use std::io::{Read, Write};
 use std::path::Path;
 
@@ -61,6 +60,9 @@ fn arr<const N: usize>(b: &[u8]) -> [u8; N] {
     a
 }
 
+/// Archive members in archive order, borrowed from the map when stored.
+type Members<'a> = Vec<(String, std::borrow::Cow<'a, [u8]>)>;
+
 fn to_f32(b: &[u8], dt: Dt) -> Vec<f32> {
     let sz = dt.size();
     b.chunks_exact(sz)
@@ -115,12 +117,12 @@ fn split_name(file: &str) -> Option<(String, usize, &str)> {
 fn members<'a>(
     map: &'a [u8],
     path: &Path,
-) -> Result<BTreeMap<String, std::borrow::Cow<'a, [u8]>>, FormatError> {
+) -> Result<Members<'a>, FormatError> {
     let zerr = |e: zip::result::ZipError| {
         FormatError::format(path, Location::Byte(0), format!("not a readable zip: {e}"))
     };
     let mut z = zip::ZipArchive::new(std::io::Cursor::new(map)).map_err(zerr)?;
-    let mut out = BTreeMap::new();
+    let mut out = Vec::new();
     for i in 0..z.len() {
         let mut f = z.by_index(i).map_err(zerr)?;
         if f.is_dir() {
@@ -142,7 +144,7 @@ fn members<'a>(
             })?;
             std::borrow::Cow::Owned(v)
         };
-        out.insert(name, bytes);
+        out.push((name, bytes));
     }
     Ok(out)
 }
@@ -150,8 +152,8 @@ fn members<'a>(
 fn dir_members(
     root: &Path,
     path: &Path,
-) -> Result<BTreeMap<String, std::borrow::Cow<'static, [u8]>>, FormatError> {
-    let mut out = BTreeMap::new();
+) -> Result<Members<'static>, FormatError> {
+    let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
     while let Some(d) = stack.pop() {
         let rd = std::fs::read_dir(&d).map_err(|e| FormatError::io(&d, e))?;
@@ -166,11 +168,13 @@ fn dir_members(
                     .map(|r| r.to_string_lossy().replace('\\', "/"))
                     .unwrap_or_default();
                 let b = std::fs::read(&p).map_err(|e| FormatError::io(&p, e))?;
-                out.insert(rel, std::borrow::Cow::Owned(b));
+                out.push((rel, std::borrow::Cow::Owned(b)));
             }
         }
     }
     let _ = path;
+    // A directory has no member order; sort so reads are reproducible.
+    out.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(out)
 }
 
@@ -186,12 +190,12 @@ pub(crate) fn read(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatErro
 }
 
 fn parse(
-    m: &BTreeMap<String, std::borrow::Cow<'_, [u8]>>,
+    m: &Members<'_>,
     path: &Path,
 ) -> Result<(Tractogram, Vec<Warning>), FormatError> {
     let mut warnings = Vec::new();
     let ferr = |member: &str, what: String| FormatError::format(path, Location::Member(member.to_string()), what);
-    let hj = m.get("header.json").ok_or_else(|| ferr("header.json", "missing".into()))?;
+    let hj = m.iter().find(|(k, _)| k == "header.json").map(|x| &x.1).ok_or_else(|| ferr("header.json", "missing".into()))?;
     let h: serde_json::Value = serde_json::from_slice(hj)
         .map_err(|e| ferr("header.json", format!("bad JSON: {e}")))?;
     let get_u64 = |k: &str| {
@@ -232,7 +236,7 @@ fn parse(
             .ok_or_else(|| ferr("header.json", "`DIMENSIONS` is not 3 integers".into()))?;
     }
     let find = |prefix: &str| -> Vec<(&String, &std::borrow::Cow<'_, [u8]>)> {
-        m.iter()
+        m.iter().map(|(k, v)| (k, v))
             .filter(|(k, _)| {
                 k.starts_with(prefix) && !k[prefix.len()..].contains('/')
             })
@@ -324,7 +328,7 @@ fn parse(
         }
         t.groups.push((name, v));
     }
-    let dpg: Vec<_> = m.keys().filter(|k| k.starts_with("dpg/")).cloned().collect();
+    let dpg: Vec<_> = m.iter().map(|x| &x.0).filter(|k| k.starts_with("dpg/")).cloned().collect();
     if !dpg.is_empty() {
         warnings.push(Warning::new(path, format!("per-group data ignored: {}", crate::names(dpg.iter()))));
     }
