@@ -130,7 +130,7 @@ impl<'a> Cur<'a> {
             _ => Err(FormatError::limits(
                 self.path,
                 Location::Byte(self.pos as u64),
-                format!("{what}: {count} values of {} bytes claimed but only {remaining} bytes remain", min),
+                format!("{what}: {count} values claimed but only {remaining} bytes remain: truncated or bad count"),
             )),
         }
     }
