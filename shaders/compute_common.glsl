@@ -151,15 +151,21 @@ Rot anchor_frame(uint mode, vec3 p0, vec3 p1) {
         precise vec3 en = e * (1.0 / sqrt(dot_seq(e, e)));
         return Rot(vec3(a.x, bn.x, en.x), vec3(a.y, bn.y, en.y), vec3(a.z, bn.z, en.z));
     }
-    precise float opx = 1.0 + a.x;
-    if (!(opx > 1e-6)) {
-        return Rot(vec3(-1, 0, 0), vec3(0, -1, 0), vec3(0, 0, 1));
+    // best: the minimal rotation X -> b with b = a or -a (b.x >= 0, well conditioned), turned by
+    // pi about its x axis when b = -a (its first two columns negated), so that G1 X = a.
+    bool neg = a.x < 0.0;
+    precise vec3 b = neg ? -a : a;
+    precise float h = 1.0 / (1.0 + b.x);
+    precise float yz = (b.y * b.z) * h;
+    precise float m11 = 1.0 - (b.y * b.y) * h;
+    precise float m22 = 1.0 - (b.z * b.z) * h;
+    Rot m = Rot(vec3(b.x, -b.y, -b.z), vec3(b.y, m11, -yz), vec3(b.z, -yz, m22));
+    if (neg) {
+        m.r0.xy = -m.r0.xy;
+        m.r1.xy = -m.r1.xy;
+        m.r2.xy = -m.r2.xy;
     }
-    precise float h = 1.0 / opx;
-    precise float yz = a.y * a.z * h;
-    precise float m11 = 1.0 - a.y * a.y * h;
-    precise float m22 = 1.0 - a.z * a.z * h;
-    return Rot(vec3(a.x, -a.y, -a.z), vec3(a.y, m11, -yz), vec3(a.z, -yz, m22));
+    return m;
 }
 
 // ---- the visibility word (compute/pack.rs) ----

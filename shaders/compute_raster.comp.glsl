@@ -95,7 +95,7 @@ bool sphere_occluded(vec3 c, float r) {
     return lo.z > pyramid_max(uvec2(x0, y0), uvec2(x1, y1));
 }
 
-// ---- rasterization (compute/model.rs raster_segment) ----
+// ---- rasterization ----
 
 void vis_write(uint x, uint y, uint64_t word) {
     uint i = y * uint(P.viewport.x) + x;
@@ -103,46 +103,81 @@ void vis_write(uint x, uint y, uint64_t word) {
     if (word < vis[i]) atomicMin(vis[i], word);
 }
 
-// Clips to 0 <= z <= w; returns false when nothing is left.
-bool clip_depth(inout vec4 a, inout vec4 b) {
-    for (int k = 0; k < 2; k++) {
-        float da = k == 0 ? a.z : a.w - a.z;
-        float db = k == 0 ? b.z : b.w - b.z;
-        if (da < 0.0 && db < 0.0) return false;
-        if (da < 0.0) {
-            a = a + (b - a) * (da / (da - db));
-        } else if (db < 0.0) {
-            b = a + (b - a) * (da / (da - db));
+// The rule of cpu_raster.rs (Vulkan's Bresenham "diamond-exit" rule), operation for operation:
+// Liang-Barsky clipping against the view volume, then along the major axis every pixel whose
+// diamond |x - xc| + |y - yc| < 1/2 the segment leaves within (0, 1] of its length, depth linear
+// in window space. compute/model.rs raster_segment is the same on the CPU.
+bool clip_segment(inout vec4 a, inout vec4 b) {
+    float da[6] = float[6](a.w + a.x, a.w - a.x, a.w + a.y, a.w - a.y, a.z, a.w - a.z);
+    float db[6] = float[6](b.w + b.x, b.w - b.x, b.w + b.y, b.w - b.y, b.z, b.w - b.z);
+    float t0 = 0.0;
+    float t1 = 1.0;
+    for (int k = 0; k < 6; k++) {
+        if (da[k] < 0.0 && db[k] < 0.0) return false;
+        if (da[k] < 0.0) {
+            t0 = max(t0, da[k] / (da[k] - db[k]));
+        } else if (db[k] < 0.0) {
+            t1 = min(t1, da[k] / (da[k] - db[k]));
         }
     }
+    if (t0 > t1) return false;
+    vec4 na = a + (b - a) * t0;
+    vec4 nb = a + (b - a) * t1;
+    a = na;
+    b = nb;
     return true;
 }
 
-void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
-    if (!clip_depth(a, b)) return;
-    if (a.w <= 0.0 || b.w <= 0.0) return;
-    vec2 size = P.viewport.xy;
-    vec3 pa = vec3((a.xy / a.w) * 0.5 + 0.5, a.z / a.w) * vec3(size, 1.0);
-    vec3 pb = vec3((b.xy / b.w) * 0.5 + 0.5, b.z / b.w) * vec3(size, 1.0);
-    vec3 d = pb - pa;
-    bool x_major = abs(d.x) >= abs(d.y);
-    float major_a = x_major ? pa.x : pa.y;
-    float major_d = x_major ? d.x : d.y;
-    float limit_major = x_major ? size.x : size.y;
-    float limit_minor = x_major ? size.y : size.x;
-    if (major_d == 0.0) return;
-    float lo = min(major_a, major_a + major_d);
-    float hi = max(major_a, major_a + major_d);
-    float first = max(ceil(lo - 0.5), 0.0);
-    float last = min(ceil(hi - 0.5) - 1.0, limit_major - 1.0);
-    for (float i = first; i <= last; i += 1.0) {
-        float t = (i + 0.5 - major_a) / major_d;
-        vec3 p = pa + d * t;
-        float m = floor(x_major ? p.y : p.x);
-        if (m >= 0.0 && m < limit_minor) {
-            uvec2 xy = x_major ? uvec2(i, m) : uvec2(m, i);
-            vis_write(xy.x, xy.y, vis_pack(p.z, fiblet, segment, P.segment_bits));
+// Largest s with |p0 + s d - c|_1 = 1/2, where the line leaves the diamond around c.
+bool diamond_exit(vec2 p0, vec2 d, vec2 c, out float best) {
+    vec2 a = p0 - c;
+    bool found = false;
+    best = 0.0;
+    for (int q = 0; q < 4; q++) {
+        float sx = (q & 2) == 0 ? -1.0 : 1.0;
+        float sy = (q & 1) == 0 ? -1.0 : 1.0;
+        float den = sx * d.x + sy * d.y;
+        if (abs(den) < 1e-12) continue;
+        float s = (0.5 - sx * a.x - sy * a.y) / den;
+        float x = a.x + s * d.x;
+        float y = a.y + s * d.y;
+        if (x * sx >= -1e-5 && y * sy >= -1e-5) {
+            best = found ? max(best, s) : s;
+            found = true;
         }
+    }
+    return found;
+}
+
+void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
+    if (!clip_segment(a, b)) return;
+    if (!(a.w > 0.0 && b.w > 0.0)) return;
+    vec2 size = P.viewport.xy;
+    vec3 pa = vec3((a.x / a.w + 1.0) * 0.5 * size.x, (a.y / a.w + 1.0) * 0.5 * size.y, a.z / a.w);
+    vec3 pb = vec3((b.x / b.w + 1.0) * 0.5 * size.x, (b.y / b.w + 1.0) * 0.5 * size.y, b.z / b.w);
+    vec3 d = pb - pa;
+    if (abs(d.x) < 1e-9 && abs(d.y) < 1e-9) return;
+    bool x_major = abs(d.x) >= abs(d.y);
+    float a0 = x_major ? pa.x : pa.y;
+    float b0 = x_major ? pa.y : pa.x;
+    float da = x_major ? d.x : d.y;
+    float db = x_major ? d.y : d.x;
+    int n_major = int(x_major ? size.x : size.y);
+    int n_minor = int(x_major ? size.y : size.x);
+    int lo = max(int(floor(min(a0, a0 + da))) - 1, 0);
+    int hi = min(int(floor(max(a0, a0 + da))) + 1, n_major - 1);
+    for (int i = lo; i <= hi; i++) {
+        float centre = float(i) + 0.5;
+        float t = (centre - a0) / da;
+        float minor = b0 + t * db;
+        int j = int(floor(minor));
+        if (j < 0 || j >= n_minor) continue;
+        float s;
+        if (!diamond_exit(vec2(a0, b0), vec2(da, db), vec2(centre, float(j) + 0.5), s)) continue;
+        if (!(s > 0.0 && s <= 1.0)) continue;
+        float z = pa.z + clamp(t, 0.0, 1.0) * d.z;
+        uvec2 xy = x_major ? uvec2(i, j) : uvec2(j, i);
+        vis_write(xy.x, xy.y, vis_pack(z, fiblet, segment, P.segment_bits));
     }
 }
 

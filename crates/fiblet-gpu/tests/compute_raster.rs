@@ -155,9 +155,11 @@ fn compute_tangents_follow_the_fibers() {
 #[test]
 fn two_pass_culling_loses_no_pixel() {
     let Some(ctx) = testing::context() else { return };
-    let t = tractogram(1500, 0.5);
-    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
-    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::best())
+    // Dense enough at 128 × 128 that fiblets hide behind others (short steps: small spheres).
+    let (w, h) = (128, 128);
+    let t = tractogram(2000, 0.25);
+    let gbuffer = GBuffer::new(&ctx, w, h).unwrap();
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper())
         .expect("encode");
     let scene =
         FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
@@ -169,7 +171,7 @@ fn two_pass_culling_loses_no_pixel() {
     let mut occluded = 0u64;
     let mut decoded = 0u64;
     for (frame, &az) in azimuths.iter().enumerate() {
-        let cam = Camera::orbit(t.lo, t.hi, W, H, az, 15.0, 1.3);
+        let cam = Camera::orbit(t.lo, t.hi, w, h, az, 15.0, 1.3);
         r.render(&cam.view_proj(), Culling::None).unwrap();
         let full = gbuffer.read_fiber_ids().unwrap();
         let n = r.render(&cam.view_proj(), Culling::TwoPass).unwrap();

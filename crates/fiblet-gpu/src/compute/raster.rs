@@ -16,7 +16,7 @@ use crate::buffer::{Buffer, BufferDesc, MemoryLocation};
 use crate::command;
 use crate::context::Context;
 use crate::error::{GpuError, Result};
-use crate::gbuffer::GBuffer;
+use crate::gbuffer::{GBuffer, LAYOUT};
 use crate::layout::{
     COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED, COUNTER_SEGMENTS,
     COUNTER_TESTED,
@@ -341,9 +341,8 @@ impl<'a> ComputeRasterizer<'a> {
                 depth: 1,
             },
         }];
-        // SAFETY: `cmd` is recording; the resolve pipeline is bound with its descriptors; the
-        // depth buffer holds width × height f32 and the depth image is in GENERAL layout with
-        // TRANSFER_DST usage (gbuffer.rs).
+        // SAFETY: `cmd` is recording; the resolve pipeline is bound with its descriptors, the
+        // storage images are in GENERAL layout (gbuffer.rs).
         unsafe {
             self.ctx.device.cmd_dispatch(
                 cmd,
@@ -351,16 +350,19 @@ impl<'a> ComputeRasterizer<'a> {
                 g.height.div_ceil(SCREEN_WORKGROUP),
                 1,
             );
-            command::full_barrier(&self.ctx, cmd);
-            self.ctx.device.cmd_copy_buffer_to_image(
-                cmd,
-                self.depth.raw,
-                g.depth.raw,
-                crate::gbuffer::LAYOUT,
-                &region,
-            );
         }
         command::full_barrier(&self.ctx, cmd);
+        let aspect = g.depth.aspect();
+        let transfer = vk::ImageLayout::TRANSFER_DST_OPTIMAL;
+        command::image_barrier(&self.ctx, cmd, g.depth.raw, aspect, LAYOUT, transfer);
+        // SAFETY: `cmd` is recording outside a render pass; the depth buffer holds
+        // width × height f32 and the image, with TRANSFER_DST usage, is in `transfer` layout.
+        unsafe {
+            self.ctx
+                .device
+                .cmd_copy_buffer_to_image(cmd, self.depth.raw, g.depth.raw, transfer, &region)
+        };
+        command::image_barrier(&self.ctx, cmd, g.depth.raw, aspect, transfer, LAYOUT);
     }
 
     /// Records one frame for the camera `view_proj_mm` (RAS+ mm → Vulkan clip): everything from
