@@ -1,4 +1,4 @@
-//! A CPU model of the compute rasterizer: the same frustum test, segment DDA, visibility words,
+//! A CPU model of the compute rasterizer: the same frustum test, segment rule, visibility words,
 //! depth pyramid, occlusion test and two-pass schedule as `shaders/compute_*.glsl`, written
 //! plainly. It is what the shaders are checked against in unit tests, and where the culling
 //! argument ("two-pass culling never drops a visible pixel") is tested without a GPU.
@@ -78,75 +78,94 @@ impl Visibility {
     }
 }
 
-/// Clips the segment a–b (clip coordinates) to 0 ≤ z ≤ w; `None` when nothing is left.
-/// x and y are left to the DDA, which only visits on-screen pixels.
-pub fn clip_depth(mut a: Vec4, mut b: Vec4) -> Option<(Vec4, Vec4)> {
-    // Plane functions: z ≥ 0 and w − z ≥ 0.
-    for plane in [Vec4::new(0.0, 0.0, 1.0, 0.0), Vec4::new(0.0, 0.0, -1.0, 1.0)] {
-        let da = plane.dot(a);
-        let db = plane.dot(b);
-        if da < 0.0 && db < 0.0 {
+/// Liang–Barsky clipping of the segment a–b (clip coordinates) against the view volume
+/// (−w ≤ x, y ≤ w, 0 ≤ z ≤ w); `None` when nothing is left.
+pub fn clip_segment(a: Vec4, b: Vec4) -> Option<(Vec4, Vec4)> {
+    let planes = |p: Vec4| [p.w + p.x, p.w - p.x, p.w + p.y, p.w - p.y, p.z, p.w - p.z];
+    let da = planes(a);
+    let db = planes(b);
+    let (mut t0, mut t1) = (0.0f32, 1.0f32);
+    for k in 0..6 {
+        if da[k] < 0.0 && db[k] < 0.0 {
             return None;
         }
-        if da < 0.0 {
-            a = a + (b - a) * (da / (da - db));
-        } else if db < 0.0 {
-            b = a + (b - a) * (da / (da - db));
+        if da[k] < 0.0 {
+            t0 = t0.max(da[k] / (da[k] - db[k]));
+        } else if db[k] < 0.0 {
+            t1 = t1.min(da[k] / (da[k] - db[k]));
         }
     }
-    Some((a, b))
+    if t0 > t1 {
+        return None;
+    }
+    Some((a + (b - a) * t0, a + (b - a) * t1))
+}
+
+/// Largest `s` with |p0 + s·d − c|₁ = ½: where the line leaves the diamond around `c`.
+fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
+    let (ax, ay) = (p0[0] - c[0], p0[1] - c[1]);
+    let mut best: Option<f32> = None;
+    for sx in [-1.0f32, 1.0] {
+        for sy in [-1.0f32, 1.0] {
+            let den = sx * d[0] + sy * d[1];
+            if den.abs() < 1e-12 {
+                continue;
+            }
+            let s = (0.5 - sx * ax - sy * ay) / den;
+            let (x, y) = (ax + s * d[0], ay + s * d[1]);
+            if x * sx >= -1e-5 && y * sy >= -1e-5 {
+                best = Some(best.map_or(s, |b: f32| b.max(s)));
+            }
+        }
+    }
+    best
 }
 
 /// Rasterises one segment (clip coordinates) into `vis` with `word_of(depth)`.
 ///
-/// The rule (shared with `compute_raster.glsl` and the Bresenham lines of the other pipelines up
-/// to ties): along the major axis, every pixel centre c with min ≤ c < max is lit; the minor
-/// coordinate and the depth are interpolated linearly in screen space at c (depth z/w is affine
-/// in screen space, as for the hardware rasterizer).
+/// The rule of `cpu_raster.rs` and of `compute_raster.comp.glsl`, operation for operation:
+/// Vulkan's Bresenham "diamond-exit" rule (along the major axis, a pixel is lit when the
+/// segment leaves the diamond |x − xc| + |y − yc| < ½ around its centre within (0, 1] of its
+/// length), depth linear in window space at the pixel's major-axis centre.
 pub fn raster_segment(vis: &mut Visibility, a: Vec4, b: Vec4, word_of: impl Fn(f32) -> u64) {
-    let Some((a, b)) = clip_depth(a, b) else {
+    let Some((a, b)) = clip_segment(a, b) else {
         return;
     };
-    if a.w <= 0.0 || b.w <= 0.0 {
-        // Only possible on a degenerate projection (z ≥ 0 and z ≤ w imply w ≥ 0).
+    if !(a.w > 0.0 && b.w > 0.0) {
         return;
     }
     let (w, h) = (vis.width as f32, vis.height as f32);
-    let to_screen = |p: Vec4| {
-        let n = p.xyz() / p.w;
-        Vec3::new((n.x * 0.5 + 0.5) * w, (n.y * 0.5 + 0.5) * h, n.z)
-    };
-    let pa = to_screen(a);
-    let pb = to_screen(b);
-    let d = pb - pa;
+    let to_window =
+        |c: Vec4| Vec3::new((c.x / c.w + 1.0) * 0.5 * w, (c.y / c.w + 1.0) * 0.5 * h, c.z / c.w);
+    let pa = to_window(a);
+    let d = to_window(b) - pa;
+    if d.x.abs() < 1e-9 && d.y.abs() < 1e-9 {
+        return;
+    }
     let x_major = d.x.abs() >= d.y.abs();
-    let (major_a, major_d, limit_major, limit_minor) = if x_major {
-        (pa.x, d.x, vis.width, vis.height)
+    let (a0, b0, da, db, n_major, n_minor) = if x_major {
+        (pa.x, pa.y, d.x, d.y, vis.width, vis.height)
     } else {
-        (pa.y, d.y, vis.height, vis.width)
+        (pa.y, pa.x, d.y, d.x, vis.height, vis.width)
     };
-    if major_d == 0.0 {
-        return;
-    }
-    let lo = major_a.min(major_a + major_d);
-    let hi = major_a.max(major_a + major_d);
-    // Centres i + 0.5 in [lo, hi): i from ceil(lo − 0.5) to ceil(hi − 0.5) − 1, kept on screen.
-    let first = (lo - 0.5).ceil().max(0.0);
-    let last = ((hi - 0.5).ceil() - 1.0).min(limit_major as f32 - 1.0);
-    if !(first <= last) {
-        return;
-    }
-    let mut i = first;
-    while i <= last {
-        let t = (i + 0.5 - major_a) / major_d;
-        let p = pa + d * t;
-        let minor = if x_major { p.y } else { p.x };
-        let m = minor.floor();
-        if m >= 0.0 && m < limit_minor as f32 {
-            let (x, y) = if x_major { (i as u32, m as u32) } else { (m as u32, i as u32) };
-            vis.write(x, y, word_of(p.z));
+    let lo = (a0.min(a0 + da).floor() as i64 - 1).max(0);
+    let hi = (a0.max(a0 + da).floor() as i64 + 1).min(i64::from(n_major) - 1);
+    for i in lo..=hi {
+        let centre = i as f32 + 0.5;
+        let t = (centre - a0) / da;
+        let j = (b0 + t * db).floor() as i64;
+        if j < 0 || j >= i64::from(n_minor) {
+            continue;
         }
-        i += 1.0;
+        let Some(s) = diamond_exit([a0, b0], [da, db], [centre, j as f32 + 0.5]) else {
+            continue;
+        };
+        if !(s > 0.0 && s <= 1.0) {
+            continue;
+        }
+        let z = pa.z + t.clamp(0.0, 1.0) * d.z;
+        let (x, y) = if x_major { (i as u32, j as u32) } else { (j as u32, i as u32) };
+        vis.write(x, y, word_of(z));
     }
 }
 
@@ -410,7 +429,7 @@ mod tests {
     }
 
     #[test]
-    fn horizontal_segment_lights_the_centres_it_crosses() {
+    fn horizontal_segment_lights_the_diamonds_it_leaves() {
         let mut vis = Visibility::new(8, 4);
         // Screen x from 1.2 to 5.7 on row 2 (NDC: x = px/4 − 1, y = py/2 − 1).
         let a = Vec4::new(1.2 / 4.0 - 1.0, 2.5 / 2.0 - 1.0, 0.5, 1.0);
@@ -420,7 +439,8 @@ mod tests {
             .filter(|&i| vis.words[i as usize] != EMPTY)
             .map(|i| (i % 8, i / 8))
             .collect();
-        assert_eq!(lit, vec![(1, 2), (2, 2), (3, 2), (4, 2), (5, 2)]);
+        // Pixel 5's diamond holds the end point (5.7): the segment never leaves it.
+        assert_eq!(lit, vec![(1, 2), (2, 2), (3, 2), (4, 2)]);
         let s = P.unpack(vis.words[2 * 8 + 3]).expect("lit");
         assert_eq!((s.fiblet, s.segment), (7, 3));
         assert!((s.depth - 0.5).abs() < 1e-6);
