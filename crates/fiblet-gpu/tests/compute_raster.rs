@@ -43,52 +43,85 @@ fn tractogram(fibers: u64, step_mm: f64) -> Tracts {
 /// tractogram (lines cross the near plane).
 fn views(t: &Tracts) -> Vec<(&'static str, Camera)> {
     vec![
-        ("on-screen", Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0)),
-        ("clipped sides", Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5)),
-        ("clipped near", Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0)),
+        (
+            "on-screen",
+            Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0),
+        ),
+        (
+            "clipped sides",
+            Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5),
+        ),
+        (
+            "clipped near",
+            Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0),
+        ),
     ]
 }
 
 fn check(ctx: &Arc<Context>, what: &str, gpu: &[u32], cpu: &[u32]) {
     let a = compare_ids(gpu, cpu);
-    eprintln!("{what}: {} covered, {:.3} % agree", a.covered, 100.0 * a.ratio());
-    assert!(a.covered > 2000, "{what}: only {} pixels covered", a.covered);
-    assert!(a.ratio() >= 0.98, "{what}: {:.4} of covered pixels agree", a.ratio());
+    eprintln!(
+        "{what}: {} covered, {:.3} % agree",
+        a.covered,
+        100.0 * a.ratio()
+    );
+    assert!(
+        a.covered > 2000,
+        "{what}: only {} pixels covered",
+        a.covered
+    );
+    assert!(
+        a.ratio() >= 0.98,
+        "{what}: {:.4} of covered pixels agree",
+        a.ratio()
+    );
     testing::assert_no_validation_messages(ctx);
 }
 
 #[test]
 fn compute_pipeline_matches_cpu_reference() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     let t = tractogram(200, 0.5);
     let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
-    for params in [fiblet_codec::EncodeParams::paper(), fiblet_codec::EncodeParams::best()] {
+    for params in [
+        fiblet_codec::EncodeParams::paper(),
+        fiblet_codec::EncodeParams::best(),
+    ] {
         let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
         let scene =
             FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
         let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
         // The shader decodes in the parallel-prefix order of the device's subgroup width.
-        let (pts, offs) = fiblet_codec::decode_parallel_prefix(
-            &enc.header,
-            &enc.blocks,
-            &enc.fibers,
-            r.lanes(),
-        )
-        .unwrap();
+        let (pts, offs) =
+            fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, r.lanes())
+                .unwrap();
         for (name, cam) in views(&t) {
             let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
             for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
-                let n = r.render(&cam.view_proj(), culling).unwrap();
+                let n = r
+                    .render(&scene, &gbuffer, &cam.view_proj(), culling)
+                    .unwrap()
+                    .counters;
                 assert_eq!(n.tested as u64, scene.fiblet_count);
                 if culling == Culling::None {
                     assert_eq!(n.decoded as u64, scene.fiblet_count);
                     assert_eq!(n.segments as u64, scene.segment_count);
                 }
                 let gpu = gbuffer.read_fiber_ids().unwrap();
-                check(&ctx, &format!("{:?} {name} {culling:?}", params.mode), &gpu, &cpu);
+                check(
+                    &ctx,
+                    &format!("{:?} {name} {culling:?}", params.mode),
+                    &gpu,
+                    &cpu,
+                );
                 // Depth and tangent are written exactly where a fiber is.
                 let depth = gbuffer.read_depth().unwrap();
-                let tangent = gbuffer.tangent.download(fiblet_gpu::gbuffer::LAYOUT).unwrap();
+                let tangent = gbuffer
+                    .tangent
+                    .download(fiblet_gpu::gbuffer::LAYOUT)
+                    .unwrap();
                 for (i, &id) in gpu.iter().enumerate() {
                     let tw = u32::from_le_bytes(tangent[4 * i..4 * i + 4].try_into().unwrap());
                     if id == 0 {
@@ -119,7 +152,9 @@ fn unpack_direction(p: u32) -> glam::Vec3 {
 
 #[test]
 fn compute_tangents_follow_the_fibers() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     let t = tractogram(60, 0.5);
     let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
     let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::best())
@@ -128,9 +163,13 @@ fn compute_tangents_follow_the_fibers() {
         FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
     let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
     let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
-    r.render(&cam.view_proj(), Culling::None).unwrap();
+    r.render(&scene, &gbuffer, &cam.view_proj(), Culling::None)
+        .unwrap();
     let ids = gbuffer.read_fiber_ids().unwrap();
-    let tangent = gbuffer.tangent.download(fiblet_gpu::gbuffer::LAYOUT).unwrap();
+    let tangent = gbuffer
+        .tangent
+        .download(fiblet_gpu::gbuffer::LAYOUT)
+        .unwrap();
     // Every covered pixel's tangent is close to the direction of some segment of its fiber.
     let mut checked = 0;
     for (i, &id) in ids.iter().enumerate() {
@@ -142,10 +181,18 @@ fn compute_tangents_follow_the_fibers() {
         let mine = unpack_direction(tw);
         let best = fiber
             .windows(2)
-            .map(|s| (glam::Vec3::from(s[1]) - glam::Vec3::from(s[0])).normalize_or_zero().dot(mine))
+            .map(|s| {
+                (glam::Vec3::from(s[1]) - glam::Vec3::from(s[0]))
+                    .normalize_or_zero()
+                    .dot(mine)
+            })
             .fold(f32::NEG_INFINITY, f32::max);
         // Within ~8° of a segment of the fiber (decoded vs original points, snorm16 packing).
-        assert!(best > 0.99, "pixel {i}: tangent {mine} far from fiber {} ({best})", id - 1);
+        assert!(
+            best > 0.99,
+            "pixel {i}: tangent {mine} far from fiber {} ({best})",
+            id - 1
+        );
         checked += 1;
     }
     assert!(checked > 500, "{checked} pixels");
@@ -154,7 +201,9 @@ fn compute_tangents_follow_the_fibers() {
 
 #[test]
 fn two_pass_culling_loses_no_pixel() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     // Dense enough at 128 × 128 that fiblets hide behind others (short steps: small spheres).
     let (w, h) = (128, 128);
     let t = tractogram(2000, 0.25);
@@ -172,13 +221,20 @@ fn two_pass_culling_loses_no_pixel() {
     let mut decoded = 0u64;
     for (frame, &az) in azimuths.iter().enumerate() {
         let cam = Camera::orbit(t.lo, t.hi, w, h, az, 15.0, 1.3);
-        r.render(&cam.view_proj(), Culling::None).unwrap();
+        r.render(&scene, &gbuffer, &cam.view_proj(), Culling::None)
+            .unwrap();
         let full = gbuffer.read_fiber_ids().unwrap();
-        let n = r.render(&cam.view_proj(), Culling::TwoPass).unwrap();
+        let n = r
+            .render(&scene, &gbuffer, &cam.view_proj(), Culling::TwoPass)
+            .unwrap()
+            .counters;
         let culled = gbuffer.read_fiber_ids().unwrap();
         let wrong = full.iter().zip(&culled).filter(|(a, b)| a != b).count();
         eprintln!("frame {frame} azimuth {az:.2}: {n:?}, {wrong} wrong pixels");
-        assert_eq!(wrong, 0, "frame {frame} (azimuth {az}): {wrong} pixels differ");
+        assert_eq!(
+            wrong, 0,
+            "frame {frame} (azimuth {az}): {wrong} pixels differ"
+        );
         assert_eq!(n.tested as u64, scene.fiblet_count);
         if frame > 0 {
             occluded += u64::from(n.occlusion_culled);

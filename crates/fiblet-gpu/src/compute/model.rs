@@ -39,9 +39,7 @@ pub fn frustum_planes(view_proj: &Mat4) -> [Vec4; 6] {
 /// radius R_S) meets the frustum, i.e. when the centre is inside the frustum dilated by R_S.
 /// For a symmetric perspective this is the paper's |x_h| < w_h + R_S / sin(Hfov_x) test.
 pub fn sphere_in_frustum(planes: &[Vec4; 6], centre: Vec3, radius: f32) -> bool {
-    planes
-        .iter()
-        .all(|p| p.xyz().dot(centre) + p.w >= -radius)
+    planes.iter().all(|p| p.xyz().dot(centre) + p.w >= -radius)
 }
 
 /// A visibility buffer: one 64-bit word per pixel, rows top to bottom.
@@ -73,7 +71,11 @@ impl Visibility {
     pub fn fiber_ids(&self, packing: Packing, fiber_of_fiblet: impl Fn(u32) -> u32) -> Vec<u32> {
         self.words
             .iter()
-            .map(|&w| packing.unpack(w).map_or(0, |s| fiber_of_fiblet(s.fiblet) + 1))
+            .map(|&w| {
+                packing
+                    .unpack(w)
+                    .map_or(0, |s| fiber_of_fiblet(s.fiblet) + 1)
+            })
             .collect()
     }
 }
@@ -135,8 +137,13 @@ pub fn raster_segment(vis: &mut Visibility, a: Vec4, b: Vec4, word_of: impl Fn(f
         return;
     }
     let (w, h) = (vis.width as f32, vis.height as f32);
-    let to_window =
-        |c: Vec4| Vec3::new((c.x / c.w + 1.0) * 0.5 * w, (c.y / c.w + 1.0) * 0.5 * h, c.z / c.w);
+    let to_window = |c: Vec4| {
+        Vec3::new(
+            (c.x / c.w + 1.0) * 0.5 * w,
+            (c.y / c.w + 1.0) * 0.5 * h,
+            c.z / c.w,
+        )
+    };
     let pa = to_window(a);
     let d = to_window(b) - pa;
     if d.x.abs() < 1e-9 && d.y.abs() < 1e-9 {
@@ -164,7 +171,11 @@ pub fn raster_segment(vis: &mut Visibility, a: Vec4, b: Vec4, word_of: impl Fn(f
             continue;
         }
         let z = pa.z + t.clamp(0.0, 1.0) * d.z;
-        let (x, y) = if x_major { (i as u32, j as u32) } else { (j as u32, i as u32) };
+        let (x, y) = if x_major {
+            (i as u32, j as u32)
+        } else {
+            (j as u32, i as u32)
+        };
         vis.write(x, y, word_of(z));
     }
 }
@@ -198,7 +209,10 @@ impl Pyramid {
         let mut levels = vec![(
             vis.width,
             vis.height,
-            vis.words.iter().map(|&w| pack::depth_of(w)).collect::<Vec<f32>>(),
+            vis.words
+                .iter()
+                .map(|&w| pack::depth_of(w))
+                .collect::<Vec<f32>>(),
         )];
         loop {
             let (pw, ph, prev) = levels.last().expect("level 0 exists");
@@ -248,12 +262,7 @@ impl Pyramid {
 /// cube is projected: x/w, y/w and z/w are linear-fractional, so over the cube (all in front of
 /// the camera) their extremes are at its corners, and the corners' screen rectangle and nearest
 /// depth bound the sphere's. Returns true only when the whole sphere is behind the pyramid.
-pub fn sphere_occluded(
-    pyramid: &Pyramid,
-    view_proj: &Mat4,
-    centre: Vec3,
-    radius: f32,
-) -> bool {
+pub fn sphere_occluded(pyramid: &Pyramid, view_proj: &Mat4, centre: Vec3, radius: f32) -> bool {
     let (w, h, _) = pyramid.levels[0];
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
@@ -269,7 +278,11 @@ pub fn sphere_occluded(
             return false;
         }
         let n = c.xyz() / c.w;
-        let p = Vec3::new((n.x * 0.5 + 0.5) * w as f32, (n.y * 0.5 + 0.5) * h as f32, n.z);
+        let p = Vec3::new(
+            (n.x * 0.5 + 0.5) * w as f32,
+            (n.y * 0.5 + 0.5) * h as f32,
+            n.z,
+        );
         lo = lo.min(p);
         hi = hi.max(p);
     }
@@ -424,7 +437,8 @@ mod tests {
         let a = azimuth_deg.to_radians();
         let eye = Vec3::new(a.cos() * distance, a.sin() * distance, 0.4 * distance);
         let view = Mat4::look_at_rh(eye, Vec3::ZERO, Vec3::Z);
-        let proj = Mat4::perspective_rh(45f32.to_radians(), width as f32 / height as f32, 0.05, 20.0);
+        let proj =
+            Mat4::perspective_rh(45f32.to_radians(), width as f32 / height as f32, 0.05, 20.0);
         proj * view
     }
 
@@ -458,7 +472,10 @@ mod tests {
                 raster_segment(&mut vis, a, b, |z| P.pack(z, id, 0));
             }
             let ids: Vec<u32> = vis.fiber_ids(P, |f| f);
-            assert!(ids.iter().all(|&i| i == 0 || i == 2), "fiblet 1 (+1) must win everywhere");
+            assert!(
+                ids.iter().all(|&i| i == 0 || i == 2),
+                "fiblet 1 (+1) must win everywhere"
+            );
             assert!(ids.iter().filter(|&&i| i == 2).count() >= 14);
         }
     }
@@ -492,7 +509,9 @@ mod tests {
         // On screen the line spans every column once, within the middle rows (y ∈ ±0.32 NDC),
         // with nothing wrapped around from the off-screen parts.
         for x in 0..10 {
-            let rows: Vec<u32> = (0..10).filter(|&y| vis.words[(y * 10 + x) as usize] != EMPTY).collect();
+            let rows: Vec<u32> = (0..10)
+                .filter(|&y| vis.words[(y * 10 + x) as usize] != EMPTY)
+                .collect();
             assert_eq!(rows.len(), 1, "column {x}");
             assert!((3..=6).contains(&rows[0]), "column {x}: row {}", rows[0]);
         }
@@ -523,11 +542,22 @@ mod tests {
         for az in [0.0f32, 37.0, 200.0] {
             // Close enough that part of the scene is off screen.
             let vp = camera(az, 1.2, w, h);
-            let (full, _) = render_frame(&fiblets, radius, &vp, w, h, Culling::None, &mut vis_flags);
-            let (culled, n) =
-                render_frame(&fiblets, radius, &vp, w, h, Culling::Frustum, &mut vis_flags);
+            let (full, _) =
+                render_frame(&fiblets, radius, &vp, w, h, Culling::None, &mut vis_flags);
+            let (culled, n) = render_frame(
+                &fiblets,
+                radius,
+                &vp,
+                w,
+                h,
+                Culling::Frustum,
+                &mut vis_flags,
+            );
             assert_eq!(full.words, culled.words);
-            assert!(n.frustum_culled > 0, "the view should cut some of the scene");
+            assert!(
+                n.frustum_culled > 0,
+                "the view should cut some of the scene"
+            );
         }
     }
 
@@ -552,7 +582,10 @@ mod tests {
             occluded_total += n.occlusion_culled;
             assert_eq!(n.tested as usize, fiblets.len());
         }
-        assert!(occluded_total > 0, "the scene should be dense enough to occlude something");
+        assert!(
+            occluded_total > 0,
+            "the scene should be dense enough to occlude something"
+        );
     }
 
     #[test]

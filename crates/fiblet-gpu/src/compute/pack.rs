@@ -136,15 +136,24 @@ mod tests {
     #[test]
     fn round_trips_exactly() {
         for &d in &[0.0f32, 1e-30, 0.1, 0.5, 0.999_999_94, 1.0] {
-            for &(f, s) in &[(0u32, 0u32), (1, 59), (123_456_789, 17), ((1 << 28) - 1, 63)] {
-                let got = P60.unpack(P60.pack(d, f, s)).expect("a packed sample is never EMPTY");
+            for &(f, s) in &[
+                (0u32, 0u32),
+                (1, 59),
+                (123_456_789, 17),
+                ((1 << 28) - 1, 63),
+            ] {
+                let got = P60
+                    .unpack(P60.pack(d, f, s))
+                    .expect("a packed sample is never EMPTY");
                 assert_eq!(got.depth.to_bits(), d.to_bits());
                 assert_eq!((got.fiblet, got.segment), (f, s));
                 assert_eq!(depth_of(P60.pack(d, f, s)).to_bits(), d.to_bits());
             }
         }
         let p124 = Packing::for_points_per_fiblet(124);
-        let got = p124.unpack(p124.pack(0.3, (1 << 27) - 1, 123)).expect("not EMPTY");
+        let got = p124
+            .unpack(p124.pack(0.3, (1 << 27) - 1, 123))
+            .expect("not EMPTY");
         assert_eq!((got.fiblet, got.segment), ((1 << 27) - 1, 123));
     }
 

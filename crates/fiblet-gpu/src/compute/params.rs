@@ -107,7 +107,10 @@ mod tests {
     #[test]
     fn pyramid_layout_halves_to_one_texel() {
         let p = PyramidLayout::new(5, 3);
-        assert_eq!(p.levels, vec![(5, 3, 0), (3, 2, 15), (2, 1, 21), (1, 1, 23)]);
+        assert_eq!(
+            p.levels,
+            vec![(5, 3, 0), (3, 2, 15), (2, 1, 21), (1, 1, 23)]
+        );
         assert_eq!(p.total_floats, 24);
         assert_eq!(PyramidLayout::new(1920, 1080).levels.len(), 12);
         assert!(PyramidLayout::new(32768, 32768).levels.len() <= MAX_PYRAMID_LEVELS);
@@ -116,7 +119,9 @@ mod tests {
     #[test]
     fn glsl_params_fields_match() {
         let glsl = include_str!("../../../../shaders/compute_common.glsl");
-        let start = glsl.find("struct ComputeParams {").expect("struct in compute_common.glsl");
+        let start = glsl
+            .find("struct ComputeParams {")
+            .expect("struct in compute_common.glsl");
         let body = &glsl[start..start + glsl[start..].find("};").expect("struct end")];
         let names: Vec<&str> = body
             .lines()

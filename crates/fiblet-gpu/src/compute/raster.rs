@@ -24,6 +24,7 @@ use crate::layout::{
 use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
 use crate::scene::FibletScene;
+use crate::timestamps::Timestamps;
 
 /// Threads of a raster workgroup (`local_size_x` of compute_raster.comp.glsl): fiblets per batch.
 const RASTER_WORKGROUP: u32 = 64;
@@ -48,11 +49,37 @@ pub struct ComputeCounters {
     pub segments: u32,
 }
 
-/// The compute rasterizer of one scene into one G-buffer.
-pub struct ComputeRasterizer<'a> {
+/// What one frame of the compute backend did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ComputeFrame {
+    pub counters: ComputeCounters,
+    /// GPU time of the whole frame (clear to resolved G-buffer), from timestamps, in ms.
+    pub gpu_ms: f64,
+}
+
+impl From<ComputeFrame> for crate::raster::FrameStats {
+    fn from(f: ComputeFrame) -> Self {
+        crate::raster::FrameStats {
+            gpu_ms: f.gpu_ms,
+            fiblets_tested: u64::from(f.counters.tested),
+            culled_frustum: u64::from(f.counters.frustum_culled),
+            culled_occlusion: u64::from(f.counters.occlusion_culled),
+            culled_lod: 0,
+            fiblets_decoded: u64::from(f.counters.decoded),
+            segments: u64::from(f.counters.segments),
+        }
+    }
+}
+
+/// The compute rasterizer for scenes of one shape (points per fiblet, fiblet count) into
+/// G-buffers of one size. It borrows nothing: the scene and the G-buffer are passed to each
+/// frame, so a renderer that owns both can own this too.
+pub struct ComputeRasterizer {
     ctx: Arc<Context>,
-    scene: &'a FibletScene,
-    gbuffer: &'a GBuffer,
+    fiblet_count: u64,
+    points_per_fiblet: u32,
+    width: u32,
+    height: u32,
     packing: Packing,
     lanes: u32,
     vis: Buffer,
@@ -65,6 +92,7 @@ pub struct ComputeRasterizer<'a> {
     raster: Pipeline,
     build_pyramid: Pipeline,
     resolve: Pipeline,
+    timestamps: Timestamps,
 }
 
 fn storage(ctx: &Arc<Context>, name: &str, size: u64, location: MemoryLocation) -> Result<Buffer> {
@@ -81,19 +109,21 @@ fn storage(ctx: &Arc<Context>, name: &str, size: u64, location: MemoryLocation) 
     )
 }
 
-impl<'a> ComputeRasterizer<'a> {
+impl ComputeRasterizer {
     /// Checks the device and the stream, makes the buffers and pipelines.
     pub fn new(
         ctx: &Arc<Context>,
-        scene: &'a FibletScene,
-        gbuffer: &'a GBuffer,
-    ) -> Result<ComputeRasterizer<'a>> {
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+    ) -> Result<ComputeRasterizer> {
         let missing = |feature: &str| GpuError::MissingFeature {
             device: ctx.info.name.clone(),
             feature: feature.into(),
         };
         if !ctx.info.buffer_int64_atomics {
-            return Err(missing("64-bit storage-buffer atomics (shaderBufferInt64Atomics)"));
+            return Err(missing(
+                "64-bit storage-buffer atomics (shaderBufferInt64Atomics)",
+            ));
         }
         let lanes = ctx.info.subgroup_size;
         if !lanes.is_power_of_two() || lanes > RASTER_WORKGROUP {
@@ -120,12 +150,24 @@ impl<'a> ComputeRasterizer<'a> {
         let pixels = u64::from(w) * u64::from(hgt);
         let pyramid_layout = PyramidLayout::new(w, hgt);
         if pyramid_layout.levels.len() > MAX_PYRAMID_LEVELS {
-            return Err(GpuError::Parameter(format!("a {w}×{hgt} target is too large")));
+            return Err(GpuError::Parameter(format!(
+                "a {w}×{hgt} target is too large"
+            )));
         }
         let gpu = MemoryLocation::GpuOnly;
         let vis = storage(ctx, "compute visibility", pixels * 8, gpu)?;
-        let visbits = storage(ctx, "compute visibility bits", scene.fiblet_count.div_ceil(32) * 4, gpu)?;
-        let pyramid = storage(ctx, "compute depth pyramid", pyramid_layout.total_floats * 4, gpu)?;
+        let visbits = storage(
+            ctx,
+            "compute visibility bits",
+            scene.fiblet_count.div_ceil(32) * 4,
+            gpu,
+        )?;
+        let pyramid = storage(
+            ctx,
+            "compute depth pyramid",
+            pyramid_layout.total_floats * 4,
+            gpu,
+        )?;
         let depth = storage(ctx, "compute resolved depth", pixels * 4, gpu)?;
         let counters = storage(
             ctx,
@@ -172,10 +214,13 @@ impl<'a> ComputeRasterizer<'a> {
             command::fill_buffer(ctx, cmd, visbits.raw, 0);
             Ok(())
         })?;
+        let timestamps = Timestamps::new(ctx, 2)?;
         Ok(ComputeRasterizer {
             ctx: ctx.clone(),
-            scene,
-            gbuffer,
+            fiblet_count: scene.fiblet_count,
+            points_per_fiblet: n,
+            width: w,
+            height: hgt,
             packing,
             lanes,
             vis,
@@ -188,7 +233,33 @@ impl<'a> ComputeRasterizer<'a> {
             raster,
             build_pyramid,
             resolve,
+            timestamps,
         })
+    }
+
+    /// Whether this rasterizer was made for scenes like `scene` and G-buffers like `gbuffer`.
+    pub fn fits(&self, scene: &FibletScene, gbuffer: &GBuffer) -> bool {
+        scene.fiblet_count == self.fiblet_count
+            && scene.points_per_fiblet == self.points_per_fiblet
+            && (gbuffer.width, gbuffer.height) == (self.width, self.height)
+    }
+
+    fn check_fits(&self, scene: &FibletScene, gbuffer: &GBuffer) -> Result<()> {
+        if self.fits(scene, gbuffer) {
+            Ok(())
+        } else {
+            Err(GpuError::Parameter(format!(
+                "compute rasterizer made for {} fiblets of {} points at {}×{}, given {} of {} at                  {}×{}",
+                self.fiblet_count,
+                self.points_per_fiblet,
+                self.width,
+                self.height,
+                scene.fiblet_count,
+                scene.points_per_fiblet,
+                gbuffer.width,
+                gbuffer.height
+            )))
+        }
     }
 
     /// The subgroup width the decode runs with (its operation order is fiblet-codec's
@@ -217,8 +288,7 @@ impl<'a> ComputeRasterizer<'a> {
         .sum()
     }
 
-    fn frame_params(&self, view_proj_mm: &Mat4) -> ComputeParams {
-        let s = self.scene;
+    fn frame_params(&self, s: &FibletScene, view_proj_mm: &Mat4) -> ComputeParams {
         let scale = s.box_[3];
         let b2c = params::box_to_clip(view_proj_mm, [s.box_[0], s.box_[1], s.box_[2]], scale);
         let n = s.points_per_fiblet;
@@ -233,8 +303,8 @@ impl<'a> ComputeRasterizer<'a> {
         ComputeParams {
             box_to_clip: b2c.to_cols_array_2d(),
             planes: params::planes(&b2c),
-            viewport: [self.gbuffer.width as f32, self.gbuffer.height as f32, 0.0, 0.0],
-            fiblet_count: self.scene.fiblet_count as u32,
+            viewport: [self.width as f32, self.height as f32, 0.0, 0.0],
+            fiblet_count: s.fiblet_count as u32,
             points_per_fiblet: n,
             block_words: s.block_words,
             segment_bits: self.packing.segment_bits,
@@ -246,8 +316,14 @@ impl<'a> ComputeRasterizer<'a> {
         }
     }
 
-    fn dispatch_raster(&self, cmd: vk::CommandBuffer, pass: u32, frustum_on: bool) {
-        let batches = (self.scene.fiblet_count.div_ceil(u64::from(RASTER_WORKGROUP))).max(1);
+    fn dispatch_raster(
+        &self,
+        cmd: vk::CommandBuffer,
+        scene: &FibletScene,
+        pass: u32,
+        frustum_on: bool,
+    ) {
+        let batches = (self.fiblet_count.div_ceil(u64::from(RASTER_WORKGROUP))).max(1);
         let groups = batches.min(u64::from(MAX_GROUPS)) as u32;
         let push = RasterPush {
             pass,
@@ -260,9 +336,9 @@ impl<'a> ComputeRasterizer<'a> {
             cmd,
             &[
                 Descriptor::Buffer(0, &self.params),
-                Descriptor::Buffer(1, &self.scene.blocks),
-                Descriptor::Buffer(2, &self.scene.fibers),
-                Descriptor::Buffer(3, &self.scene.rotations),
+                Descriptor::Buffer(1, &scene.blocks),
+                Descriptor::Buffer(2, &scene.fibers),
+                Descriptor::Buffer(3, &scene.rotations),
                 Descriptor::Buffer(4, &self.vis),
                 Descriptor::Buffer(5, &self.visbits),
                 Descriptor::Buffer(6, &self.pyramid),
@@ -297,7 +373,8 @@ impl<'a> ComputeRasterizer<'a> {
                 from_vis: u32::from(l == 0),
                 pad: 0,
             };
-            self.build_pyramid.push_constants(cmd, bytemuck::bytes_of(&push));
+            self.build_pyramid
+                .push_constants(cmd, bytemuck::bytes_of(&push));
             // SAFETY: as in `dispatch_raster`.
             unsafe {
                 self.ctx
@@ -308,16 +385,15 @@ impl<'a> ComputeRasterizer<'a> {
         }
     }
 
-    fn dispatch_resolve(&self, cmd: vk::CommandBuffer) {
-        let g = self.gbuffer;
+    fn dispatch_resolve(&self, cmd: vk::CommandBuffer, scene: &FibletScene, g: &GBuffer) {
         self.resolve.bind(cmd);
         self.resolve.push_descriptors(
             cmd,
             &[
                 Descriptor::Buffer(0, &self.params),
-                Descriptor::Buffer(1, &self.scene.blocks),
-                Descriptor::Buffer(2, &self.scene.fibers),
-                Descriptor::Buffer(3, &self.scene.rotations),
+                Descriptor::Buffer(1, &scene.blocks),
+                Descriptor::Buffer(2, &scene.fibers),
+                Descriptor::Buffer(3, &scene.rotations),
                 Descriptor::Buffer(4, &self.vis),
                 Descriptor::Buffer(5, &self.depth),
                 Descriptor::Image(6, &g.fiber_id),
@@ -358,9 +434,13 @@ impl<'a> ComputeRasterizer<'a> {
         // SAFETY: `cmd` is recording outside a render pass; the depth buffer holds
         // width × height f32 and the image, with TRANSFER_DST usage, is in `transfer` layout.
         unsafe {
-            self.ctx
-                .device
-                .cmd_copy_buffer_to_image(cmd, self.depth.raw, g.depth.raw, transfer, &region)
+            self.ctx.device.cmd_copy_buffer_to_image(
+                cmd,
+                self.depth.raw,
+                g.depth.raw,
+                transfer,
+                &region,
+            )
         };
         command::image_barrier(&self.ctx, cmd, g.depth.raw, aspect, transfer, LAYOUT);
     }
@@ -369,8 +449,19 @@ impl<'a> ComputeRasterizer<'a> {
     /// clearing the visibility buffer to the resolved G-buffer (ids, tangents and depth are all
     /// overwritten, so no G-buffer clear is needed). Counters are reset at the start of the
     /// frame; read them with [`Self::read_counters`] after the submission completes.
-    pub fn record_frame(&self, cmd: vk::CommandBuffer, view_proj_mm: &Mat4, culling: Culling) {
-        let p = self.frame_params(view_proj_mm);
+    ///
+    /// `scene` and `gbuffer` must be those this rasterizer [`fits`](Self::fits) (checked by
+    /// [`Self::render`]; a mismatch here is a programming error and draws garbage, not UB,
+    /// since every index is bounded by the buffers made for the checked shape).
+    pub fn record_frame(
+        &self,
+        cmd: vk::CommandBuffer,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        view_proj_mm: &Mat4,
+        culling: Culling,
+    ) {
+        let p = self.frame_params(scene, view_proj_mm);
         // SAFETY: `cmd` is recording outside a render pass; the params buffer has TRANSFER_DST
         // and is exactly size_of::<ComputeParams>() (≤ 65536, a multiple of 4) long.
         unsafe {
@@ -382,24 +473,41 @@ impl<'a> ComputeRasterizer<'a> {
         command::fill_buffer(&self.ctx, cmd, self.counters.raw, 0);
         command::full_barrier(&self.ctx, cmd);
         match culling {
-            Culling::None => self.dispatch_raster(cmd, 0, false),
-            Culling::Frustum => self.dispatch_raster(cmd, 0, true),
+            Culling::None => self.dispatch_raster(cmd, scene, 0, false),
+            Culling::Frustum => self.dispatch_raster(cmd, scene, 0, true),
             Culling::TwoPass => {
-                self.dispatch_raster(cmd, 1, true);
+                self.dispatch_raster(cmd, scene, 1, true);
                 self.dispatch_pyramid(cmd);
-                self.dispatch_raster(cmd, 2, true);
+                self.dispatch_raster(cmd, scene, 2, true);
             }
         }
-        self.dispatch_resolve(cmd);
+        self.dispatch_resolve(cmd, scene, gbuffer);
     }
 
-    /// Records and submits one frame, waiting for it.
-    pub fn render(&self, view_proj_mm: &Mat4, culling: Culling) -> Result<ComputeCounters> {
+    /// Records and submits one frame between two timestamps, waits for it, and returns its
+    /// counters and GPU time.
+    pub fn render(
+        &self,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        view_proj_mm: &Mat4,
+        culling: Culling,
+    ) -> Result<ComputeFrame> {
+        self.check_fits(scene, gbuffer)?;
         command::submit(&self.ctx, |cmd| {
-            self.record_frame(cmd, view_proj_mm, culling);
+            self.timestamps.reset(cmd);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::TOP_OF_PIPE, 0);
+            self.record_frame(cmd, scene, gbuffer, view_proj_mm, culling);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::BOTTOM_OF_PIPE, 1);
             Ok(())
         })?;
-        self.read_counters()
+        let t = self.timestamps.read_ns()?;
+        Ok(ComputeFrame {
+            counters: self.read_counters()?,
+            gpu_ms: (t[1] - t[0]).max(0.0) / 1e6,
+        })
     }
 
     /// The counters of the last completed frame.

@@ -59,7 +59,9 @@ pub fn specialize(spv: &[u8], values: &[(u32, u32)]) -> Result<Vec<u8>> {
         at += count;
     }
     if targets.iter().any(|t| !t.2) {
-        return Err(bad("a specialization id does not name a 32-bit OpSpecConstant"));
+        return Err(bad(
+            "a specialization id does not name a 32-bit OpSpecConstant",
+        ));
     }
     Ok(words.iter().flat_map(|w| w.to_le_bytes()).collect())
 }
@@ -78,7 +80,10 @@ pub fn spec_constant(spv: &[u8], id: u32) -> Option<u32> {
             return None;
         }
         let op = words[at] & 0xFFFF;
-        if op == OP_DECORATE && count >= 4 && words[at + 2] == DECORATION_SPEC_ID && words[at + 3] == id
+        if op == OP_DECORATE
+            && count >= 4
+            && words[at + 2] == DECORATION_SPEC_ID
+            && words[at + 3] == id
         {
             target = Some(words[at + 1]);
         }
