@@ -30,7 +30,10 @@ layout(std430, binding = 4) buffer Vis { uint64_t vis[]; };
 layout(std430, binding = 5) buffer VisBits { uint visbits[]; };
 layout(std430, binding = 6) readonly buffer Pyramid { float pyramid[]; };
 // Indices of common.glsl (COUNTER_*), plus COUNTER_COMPUTE_ERROR.
-layout(std430, binding = 7) buffer Counters { uint counters[]; };
+layout(std430, binding = 7) buffer Counters {
+    uint counters[COUNTER_WORDS];
+    uint64_t segments64;   // segments drawn: 8 G segments overflow a 32-bit word
+};
 
 layout(push_constant) uniform Push {
     uint pass_;        // 0: one pass, everything that passes the frustum; 1, 2: two-pass culling
@@ -315,7 +318,7 @@ void main() {
             if (n_frustum > 0u) atomicAdd(counters[COUNTER_CULLED_FRUSTUM], n_frustum);
             if (n_occluded > 0u) atomicAdd(counters[COUNTER_CULLED_OCCLUSION], n_occluded);
             if (n_draw > 0u) atomicAdd(counters[COUNTER_DECODED], n_draw);
-            if (n_segments > 0u) atomicAdd(counters[COUNTER_SEGMENTS], n_segments);
+            if (n_segments > 0u) atomicAdd(segments64, uint64_t(n_segments));
         }
     }
 }

@@ -107,7 +107,7 @@ fn compute_pipeline_matches_cpu_reference() {
                 assert_eq!(n.tested as u64, scene.fiblet_count);
                 if culling == Culling::None {
                     assert_eq!(n.decoded as u64, scene.fiblet_count);
-                    assert_eq!(n.segments as u64, scene.segment_count);
+                    assert_eq!(n.segments, scene.segment_count);
                 }
                 let gpu = gbuffer.read_fiber_ids().unwrap();
                 check(

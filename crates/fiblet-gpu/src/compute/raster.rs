@@ -18,8 +18,7 @@ use crate::context::Context;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, LAYOUT};
 use crate::layout::{
-    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED, COUNTER_SEGMENTS,
-    COUNTER_TESTED,
+    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED, COUNTER_TESTED,
 };
 use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
@@ -46,7 +45,7 @@ pub struct ComputeCounters {
     /// Fiblets decoded and drawn (pass 1 + pass 2).
     pub decoded: u32,
     /// Segments rasterized.
-    pub segments: u32,
+    pub segments: u64,
 }
 
 /// What one frame of the compute backend did.
@@ -66,7 +65,7 @@ impl From<ComputeFrame> for crate::raster::FrameStats {
             culled_occlusion: u64::from(f.counters.occlusion_culled),
             culled_lod: 0,
             fiblets_decoded: u64::from(f.counters.decoded),
-            segments: u64::from(f.counters.segments),
+            segments: f.counters.segments,
         }
     }
 }
@@ -172,7 +171,7 @@ impl ComputeRasterizer {
         let counters = storage(
             ctx,
             "compute counters",
-            u64::from(COUNTER_WORDS) * 4,
+            u64::from(COUNTER_WORDS) * 4 + 8,
             MemoryLocation::GpuToCpu,
         )?;
         let params = storage(
@@ -531,7 +530,8 @@ impl ComputeRasterizer {
             frustum_culled: words[COUNTER_CULLED_FRUSTUM],
             occlusion_culled: words[COUNTER_CULLED_OCCLUSION],
             decoded: words[COUNTER_DECODED],
-            segments: words[COUNTER_SEGMENTS],
+            segments: u64::from(words[COUNTER_WORDS as usize])
+                | (u64::from(words[COUNTER_WORDS as usize + 1]) << 32),
         })
     }
 
