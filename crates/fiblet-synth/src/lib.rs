@@ -38,6 +38,10 @@
 
 use std::ops::Range;
 
+/// The thread pool this crate runs on, re-exported so callers can size it (`ThreadPoolBuilder`)
+/// without depending on rayon themselves.
+pub use rayon;
+
 use rayon::prelude::*;
 
 /// Why a request cannot be generated.
