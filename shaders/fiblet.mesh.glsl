@@ -29,6 +29,14 @@ layout(std430, binding = 5) writeonly buffer Capture { float capture[]; };
 struct Payload { uint fiblet[TASK_WORKGROUP]; };
 taskPayloadSharedEXT Payload payload;
 
+// Only the built-ins we write (the full blocks would declare shading-rate capabilities).
+out gl_MeshPerVertexEXT {
+    vec4 gl_Position;
+} gl_MeshVerticesEXT[];
+perprimitiveEXT out gl_MeshPerPrimitiveEXT {
+    bool gl_CullPrimitiveEXT;
+} gl_MeshPrimitivesEXT[];
+
 layout(location = 0) perprimitiveEXT flat out uint o_fiber[];
 layout(location = 1) perprimitiveEXT flat out uint o_tangent[];
 
@@ -99,18 +107,52 @@ MAT anchor_frame(uint mode, vec3 p0, vec3 p1) {
         precise vec3 en = e * (1.0 / sqrt(dot3(e, e)));
         return MAT(a.x, bn.x, en.x, a.y, bn.y, en.y, a.z, bn.z, en.z);
     }
-    precise float opx = 1.0 + a.x;
-    if (!(opx > 1e-6)) {
-        return MAT(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0);
+    // The minimal rotation X → a is ill-conditioned near −X: there, take the one X → −a and
+    // turn it by π about its own x axis (negate its first two columns).
+    bool neg = a.x < 0.0;
+    vec3 b = neg ? -a : a;
+    precise float h = 1.0 / (1.0 + b.x);
+    precise float yz = b.y * b.z * h;
+    precise float m4 = 1.0 - b.y * b.y * h;
+    precise float m8 = 1.0 - b.z * b.z * h;
+    MAT m = MAT(b.x, -b.y, -b.z, b.y, m4, -yz, b.z, -yz, m8);
+    if (neg) {
+        m = MAT(-m[0], -m[1], m[2], -m[3], -m[4], m[5], -m[6], -m[7], m[8]);
     }
-    precise float h = 1.0 / opx;
-    precise float yz = a.y * a.z * h;
-    precise float m4 = 1.0 - a.y * a.y * h;
-    precise float m8 = 1.0 - a.z * a.z * h;
-    return MAT(a.x, -a.y, -a.z, a.y, m4, -yz, a.z, -yz, m8);
+    return m;
 }
 
 shared vec3 s_points[MESH_MAX_VERTICES];
+shared vec4 s_clip[MESH_MAX_VERTICES];
+shared vec4 s_pos[MESH_MAX_VERTICES];
+shared vec4 s_spare[MESH_MAX_VERTICES - MAX_POINTS_PER_FIBLET - 1];
+shared uint s_second[MESH_MAX_VERTICES];
+shared vec2 s_range[MESH_MAX_PRIMITIVES];
+shared uint s_extra;
+
+bool inside(vec4 c) {
+    return abs(c.x) <= c.w && abs(c.y) <= c.w && c.z >= 0.0 && c.z <= c.w;
+}
+
+// Liang–Barsky against −w ≤ x, y ≤ w, 0 ≤ z ≤ w: the visible parameter range [t0, t1] of the
+// segment a → b (t0 > t1 when none is visible).
+vec2 clip_range(vec4 a, vec4 b) {
+    float da[6] = float[6](a.w + a.x, a.w - a.x, a.w + a.y, a.w - a.y, a.z, a.w - a.z);
+    float db[6] = float[6](b.w + b.x, b.w - b.x, b.w + b.y, b.w - b.y, b.z, b.w - b.z);
+    float t0 = 0.0;
+    float t1 = 1.0;
+    for (int k = 0; k < 6; k++) {
+        if (da[k] < 0.0 && db[k] < 0.0) {
+            return vec2(1.0, 0.0);
+        }
+        if (da[k] < 0.0) {
+            t0 = max(t0, da[k] / (da[k] - db[k]));
+        } else if (db[k] < 0.0) {
+            t1 = min(t1, da[k] / (da[k] - db[k]));
+        }
+    }
+    return vec2(t0, t1);
+}
 #ifndef SERIAL
 shared float s_rot[PREFIX_MAX_SLOTS * 9];
 shared float s_lane_rot[MESH_WORKGROUP * 9];
@@ -256,12 +298,14 @@ void main() {
     // The strip joins the next fiblet of the same fiber with one more segment.
     uint verts = count + (is_end ? 0u : 1u);
     uint prims = verts > 0u ? verts - 1u : 0u;
-    SetMeshOutputsEXT(verts, prims);
+    if (t == 0u) {
+        s_extra = 0u;
+    }
     for (uint v = t; v < verts; v += MESH_WORKGROUP) {
         vec3 p = v < count ? s_points[v] : anchor0(base + frame.block_words);
         vec3 mm = box_to_mm(p);
         s_points[v] = mm;
-        gl_MeshVerticesEXT[v].gl_Position = frame.view_proj * vec4(mm, 1.0);
+        s_clip[v] = frame.view_proj * vec4(mm, 1.0);
         if ((frame.flags & FLAG_CAPTURE) != 0u && v < count) {
             uint c = (f * MAX_POINTS_PER_FIBLET + v) * 3u;
             capture[c] = mm.x;
@@ -270,8 +314,48 @@ void main() {
         }
     }
     barrier();
+    // Clip every segment against the view volume here, as the vertex pipeline's clipper does:
+    // lavapipe's mesh path draws wrong pixels for lines that leave the view, so a segment
+    // crossing its boundary gets its outside end moved onto the boundary along the segment
+    // (the projected line, its pixels and depths inside the view stay the same), and a segment
+    // wholly outside is culled. An outside vertex shared by two visible segments needs two
+    // positions: the second goes to a spare vertex slot.
     for (uint j = t; j < prims; j += MESH_WORKGROUP) {
-        gl_PrimitiveLineIndicesEXT[j] = uvec2(j, j + 1u);
+        s_range[j] = clip_range(s_clip[j], s_clip[j + 1u]);
+    }
+    barrier();
+    for (uint v = t; v < verts; v += MESH_WORKGROUP) {
+        vec4 c = s_clip[v];
+        vec4 pos = c;
+        uint second = v;
+        if (!inside(c)) {
+            bool left = v > 0u && s_range[v - 1u].x <= s_range[v - 1u].y;
+            bool right = v < prims && s_range[v].x <= s_range[v].y;
+            vec4 at_left = left ? mix(s_clip[v - 1u], c, s_range[v - 1u].y) : c;
+            vec4 at_right = right ? mix(c, s_clip[v + 1u], s_range[v].x) : c;
+            pos = left ? at_left : at_right;
+            if (left && right) {
+                uint slot = verts + atomicAdd(s_extra, 1u);
+                if (slot < MESH_MAX_VERTICES) {
+                    s_spare[slot - verts] = at_right;
+                    second = slot;
+                } else {
+                    pos = c; // out of slots: leave this rare vertex as it is
+                }
+            }
+        }
+        s_pos[v] = pos;
+        s_second[v] = second;
+    }
+    barrier();
+    uint total = min(verts + s_extra, uint(MESH_MAX_VERTICES));
+    SetMeshOutputsEXT(total, prims);
+    for (uint v = t; v < total; v += MESH_WORKGROUP) {
+        gl_MeshVerticesEXT[v].gl_Position = v < verts ? s_pos[v] : s_spare[v - verts];
+    }
+    for (uint j = t; j < prims; j += MESH_WORKGROUP) {
+        gl_PrimitiveLineIndicesEXT[j] = uvec2(s_second[j], j + 1u);
+        gl_MeshPrimitivesEXT[j].gl_CullPrimitiveEXT = s_range[j].x > s_range[j].y;
         vec3 d = s_points[j + 1u] - s_points[j];
         o_fiber[j] = fiber + 1u;
         o_tangent[j] = pack_direction(dot(d, d) > 0.0 ? d : vec3(1.0, 0.0, 0.0));

@@ -4,7 +4,10 @@ use std::sync::Arc;
 
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines};
-use fiblet_gpu::raster::{MeshOptions, PipelineKind, Renderer, Culling};
+use ash::vk;
+use fiblet_gpu::buffer::{Buffer, BufferDesc, MemoryLocation};
+use fiblet_gpu::limits::{MAX_POINTS_PER_FIBLET, MESH_WORKGROUP};
+use fiblet_gpu::raster::{Culling, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
 use fiblet_gpu::{testing, Context};
 
@@ -71,5 +74,138 @@ fn lines_pipeline_matches_cpu_reference() {
         let gpu = r.gbuffer.read_fiber_ids().unwrap();
         let cpu = rasterize_polylines(&t.points, &t.offsets, cam.view_proj(), W, H);
         check(&ctx, &format!("lines, {name}"), &gpu, &cpu);
+    }
+}
+
+fn encode(t: &Tracts, params: &fiblet_codec::EncodeParams) -> fiblet_codec::Encoded {
+    fiblet_codec::encode(&t.points, &t.offsets, params).expect("encode")
+}
+
+/// The points of each block, in block order, from a decoder's per-fiber output.
+fn per_block(enc: &fiblet_codec::Encoded, points: &[[f32; 3]]) -> Vec<Vec<[f32; 3]>> {
+    let words = enc.header.block_words as usize;
+    let mut out = Vec::new();
+    let mut pos = 0usize;
+    for b in enc.blocks.chunks_exact(words) {
+        let meta = b[4] & 0xFF;
+        let spare = (b[4] >> 8) & 0xFF;
+        let count = ((meta & 63) | ((spare >> 7) << 6)) as usize;
+        out.push(points[pos..pos + count].to_vec());
+        pos += count;
+    }
+    assert_eq!(pos, points.len());
+    out
+}
+
+fn captured_points(
+    ctx: &Arc<Context>,
+    r: &mut Renderer,
+    scene: &FibletScene,
+    cam: &Camera,
+    kind: PipelineKind,
+    prefix_width: u32,
+) -> Vec<f32> {
+    let capture = Buffer::new(
+        ctx,
+        &BufferDesc {
+            name: "capture",
+            size: scene.fiblet_count * u64::from(MAX_POINTS_PER_FIBLET) * 12,
+            usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+            location: MemoryLocation::GpuToCpu,
+        },
+    )
+    .unwrap();
+    let options = MeshOptions {
+        culling: Culling::None,
+        prefix_width,
+    };
+    let stats = r.draw_fiblets(scene, cam, kind, options, Some(&capture)).unwrap();
+    assert_eq!(stats.fiblets_decoded, scene.fiblet_count);
+    assert_eq!(stats.segments, scene.segment_count);
+    capture
+        .read()
+        .unwrap()
+        .chunks_exact(4)
+        .map(bytemuck::pod_read_unaligned)
+        .collect()
+}
+
+/// Largest difference between captured and CPU-decoded points, in mm.
+fn max_difference(captured: &[f32], blocks: &[Vec<[f32; 3]>]) -> f32 {
+    let mut worst = 0.0f32;
+    for (f, pts) in blocks.iter().enumerate() {
+        for (v, p) in pts.iter().enumerate() {
+            let c = (f * MAX_POINTS_PER_FIBLET as usize + v) * 3;
+            for k in 0..3 {
+                worst = worst.max((captured[c + k] - p[k]).abs());
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn mesh_decode_equals_cpu_decoders() {
+    let Some(ctx) = testing::context() else { return };
+    let t = tractogram(120);
+    let mut r = Renderer::new(&ctx, W, H).unwrap();
+    if !ctx.info.mesh_shader {
+        assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI device lacks mesh shaders");
+        return;
+    }
+    let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
+    for params in [fiblet_codec::EncodeParams::paper(), fiblet_codec::EncodeParams::best()] {
+        let enc = encode(&t, &params);
+        let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+        // the device's own subgroup width (8 on lavapipe), and a forced 32 as on NVIDIA
+        let native = ctx.info.subgroup_size.min(MESH_WORKGROUP);
+        for width in [0, 32] {
+            let effective = if width == 0 { native } else { width };
+            let (pts, _) =
+                fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, effective)
+                    .unwrap();
+            let captured = captured_points(&ctx, &mut r, &scene, &cam, PipelineKind::Mesh, width);
+            let d = max_difference(&captured, &per_block(&enc, &pts));
+            eprintln!("{:?} prefix width {effective}: max difference {d:e} mm", params.mode);
+            // float32 rounding of coordinates of ~100 mm (one ulp = 7.6e-6 mm)
+            assert!(d <= 3e-5, "{:?} width {effective}: GPU and CPU differ by {d} mm", params.mode);
+        }
+        let (pts, _) = fiblet_codec::decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
+        let captured = captured_points(&ctx, &mut r, &scene, &cam, PipelineKind::MeshSerial, 0);
+        let d = max_difference(&captured, &per_block(&enc, &pts));
+        eprintln!("{:?} serial: max difference {d:e} mm", params.mode);
+        assert!(d <= 3e-5, "{:?} serial: GPU and CPU differ by {d} mm", params.mode);
+    }
+    testing::assert_no_validation_messages(&ctx);
+}
+
+#[test]
+fn mesh_pipeline_matches_cpu_reference() {
+    let Some(ctx) = testing::context() else { return };
+    if !ctx.info.mesh_shader {
+        assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI device lacks mesh shaders");
+        return;
+    }
+    let t = tractogram(200);
+    let enc = encode(&t, &fiblet_codec::EncodeParams::default());
+    let width = ctx.info.subgroup_size.min(MESH_WORKGROUP);
+    let (pts, offs) =
+        fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, width).unwrap();
+    let mut r = Renderer::new(&ctx, W, H).unwrap();
+    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    for (name, cam) in views(&t) {
+        let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
+        for kind in [PipelineKind::Mesh, PipelineKind::MeshSerial] {
+            for culling in [Culling::None, Culling::Frustum] {
+                let options = MeshOptions { culling, prefix_width: 0 };
+                let stats = r.draw_fiblets(&scene, &cam, kind, options, None).unwrap();
+                assert_eq!(stats.fiblets_tested, scene.fiblet_count);
+                if culling == Culling::None {
+                    assert_eq!(stats.segments, scene.segment_count);
+                }
+                let gpu = r.gbuffer.read_fiber_ids().unwrap();
+                check(&ctx, &format!("{}, {culling:?}, {name} ({} of {} fiblets decoded)", kind.name(), stats.fiblets_decoded, stats.fiblets_tested), &gpu, &cpu);
+            }
+        }
     }
 }
