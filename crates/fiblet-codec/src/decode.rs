@@ -112,7 +112,7 @@ pub(crate) fn anchor_frame<F: Real>(mode: Mode, p0: [F; 3], p1: [F; 3]) -> Mat<F
             let c = PAPER_FRAME_VECTOR.map(F::from_f32);
             let mut b = cross(a, c);
             let mut bl2 = dot(b, b);
-            if !(bl2 > F::from_f64(1e-12)) {
+            if bl2.partial_cmp(&F::from_f64(1e-12)) != Some(std::cmp::Ordering::Greater) {
                 // a ∥ C: the reference divides by zero here; z is far from C
                 b = cross(a, [F::ZERO, F::ZERO, F::ONE]);
                 bl2 = dot(b, b);
@@ -307,6 +307,7 @@ const IDENTITY: Mat<f32> = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
 
 /// Parallel-prefix decode of one block (f32), emulating a subgroup of `width` lanes; see
 /// docs/bitstream.md §Parallel-prefix order.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn decode_block_prefix(
     mode: Mode,
     n: u16,
@@ -430,7 +431,7 @@ fn check_table(
 ) -> Result<Vec<u64>, CodecError> {
     h.validate()?;
     let words = h.block_words as usize;
-    if blocks.len() % words != 0 {
+    if !blocks.len().is_multiple_of(words) {
         return Err(CodecError::Format {
             offset: blocks.len() as u64 * 4,
             what: format!(

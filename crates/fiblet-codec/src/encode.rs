@@ -70,7 +70,7 @@ pub fn encode(
     let global_mm = match step_choice {
         StepChoice::Fixed(s) => s,
         // no segment at all (only 0- or 1-point fibers): any step decodes them
-        _ if !(m.mean_step_mm > 0.0) => 1.0,
+        _ if m.mean_step_mm.is_nan() || m.mean_step_mm <= 0.0 => 1.0,
         // the median fiber's step: one odd fiber must not move the step of all the others
         _ => {
             let mut steps: Vec<f32> = m
@@ -330,7 +330,6 @@ impl Encoder {
                 (blocks, entries, report)
             })
             .collect();
-        drop(ctx);
         let words = self.header.block_words as usize;
         let mut blocks = Vec::new();
         let mut fibers = Vec::with_capacity(nf);

@@ -117,6 +117,9 @@ pub fn measure(points: &[[f32; 3]], offsets: &[u64]) -> Result<InputMeasure, Cod
     Ok(out)
 }
 
+/// Resampled points, offsets and what resampling changed.
+pub type Resampled = (Vec<[f32; 3]>, Vec<u64>, ResampleReport);
+
 /// What resampling changed.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct ResampleReport {
@@ -139,7 +142,7 @@ pub fn resample(
     points: &[[f32; 3]],
     offsets: &[u64],
     step_mm: f32,
-) -> Result<(Vec<[f32; 3]>, Vec<u64>, ResampleReport), CodecError> {
+) -> Result<Resampled, CodecError> {
     check_offsets(points, offsets)?;
     if !(step_mm.is_finite() && step_mm > 0.0) {
         return Err(CodecError::Parameter(format!(

@@ -427,8 +427,7 @@ impl StreamHeader {
             ));
         }
         let s = self.box_transform.scale_mm;
-        if !(s.is_finite() && s > 0.0)
-            || !self.box_transform.origin_mm.iter().all(|v| v.is_finite())
+        if !(s.is_finite() && s > 0.0 && self.box_transform.origin_mm.iter().all(|v| v.is_finite()))
         {
             return bad("box transform not finite / scale not positive".into());
         }
@@ -451,7 +450,7 @@ pub fn block_words(points_per_fiblet: u16) -> u16 {
 }
 
 pub(crate) fn check_points_per_fiblet(n: u16) -> Result<(), CodecError> {
-    if n % 4 != 0 || !(MIN_POINTS_PER_FIBLET..=MAX_POINTS_PER_FIBLET).contains(&n) {
+    if !n.is_multiple_of(4) || !(MIN_POINTS_PER_FIBLET..=MAX_POINTS_PER_FIBLET).contains(&n) {
         return Err(CodecError::Parameter(format!(
             "points per fiblet {n}: use a multiple of 4 from {MIN_POINTS_PER_FIBLET} to \
              {MAX_POINTS_PER_FIBLET} (the paper uses 60)"

@@ -1,6 +1,7 @@
 //! Golden bytes per bitstream version: any change of the encoding shows here.
 //! Regenerate deliberately with `FIBLET_BLESS=1 cargo test -p fiblet-codec --test golden`
 //! (and bump `FORMAT_VERSION` if decoders of the old bytes would now read them differently).
+#![allow(clippy::unwrap_used)]
 mod common;
 use fiblet_codec::*;
 

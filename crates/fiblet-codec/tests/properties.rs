@@ -1,4 +1,5 @@
 //! Properties of the codec; each would fail if the feature it covers were removed or broken.
+#![allow(clippy::unwrap_used)]
 mod common;
 use fiblet_codec::*;
 use proptest::prelude::*;

@@ -1,5 +1,6 @@
 //! Measurements on peer tractograms (not in the repository): run with
 //! `FIBLET_REAL_DATA="a.tck b.tck" cargo test -p fiblet-codec --test real_data -- --ignored --nocapture`.
+#![allow(clippy::unwrap_used)]
 mod common;
 use fiblet_codec::*;
 
@@ -36,7 +37,8 @@ fn paper_vs_best_on_real_tractograms() {
                 p.beam_width = k;
                 variants.push((format!("best beam {k}"), p));
             }
-            for g in [1.0f32] {
+            {
+                let g = 1.0f32;
                 let mut p = EncodeParams::best();
                 p.compander_gamma = g;
                 variants.push((format!("best gamma {g}"), p));
