@@ -1,10 +1,124 @@
-//! `fiblet convert` (placeholder until its owner lands it; see docs/TEAM.md).
+//! `fiblet convert IN OUT [-f] [--reference FILE] [--quiet]`: format by extension, streamed
+//! chunk by chunk for tck/trk inputs, written to a temporary file and renamed on success.
 
 use crate::cli_error::CliError;
+use crate::cmd_info::input_error;
+use fiblet_format::{Format, FormatError, TractogramReader, TractogramWriter, WriteOptions};
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Input tractogram (.tck, .trk, .vtk, .trx); never modified.
+    pub input: PathBuf,
+    /// Output path; the extension picks the format.
+    pub output: PathBuf,
+    /// Overwrite OUT if it exists.
+    #[arg(short, long)]
+    pub force: bool,
+    /// Spatial reference for outputs that need one (.trk, .trx) when the input has none:
+    /// a NIfTI image (.nii, .nii.gz) or a tractogram with a header (.trk, .trx).
+    #[arg(long, value_name = "FILE")]
+    pub reference: Option<PathBuf>,
+    /// Write .vtk as ASCII instead of BINARY.
+    #[arg(long)]
+    pub vtk_ascii: bool,
+    /// No progress bar.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
 
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::usage("`fiblet convert` is not built yet"))
+fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {
+    Format::from_path(p).ok_or_else(|| {
+        CliError::usage(format!(
+            "{role} {}: unknown extension (expected .tck, .trk, .vtk, .trx or .fiblet)",
+            p.display()
+        ))
+    })
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    let in_fmt = format_arg(&args.input, "input")?;
+    let out_fmt = format_arg(&args.output, "output")?;
+    if !args.input.exists() {
+        return Err(CliError::usage(format!("input {} does not exist", args.input.display())));
+    }
+    if args.output.exists() {
+        if !args.force {
+            return Err(CliError::usage(format!(
+                "output {} exists; pass -f to overwrite it",
+                args.output.display()
+            )));
+        }
+        let same = match (args.input.canonicalize(), args.output.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
+            return Err(CliError::usage("input and output are the same file; the input is never overwritten"));
+        }
+    }
+    let reference = match &args.reference {
+        Some(p) => Some(fiblet_format::read_reference(p).map_err(input_error)?),
+        None => None,
+    };
+    let opts = WriteOptions { reference, vtk_ascii: args.vtk_ascii };
+    match (in_fmt, out_fmt) {
+        // The lead wires `.fiblet` through fiblet-codec; it slots in as its own branch here.
+        (Format::Fiblet, _) | (_, Format::Fiblet) => Err(CliError::usage(
+            ".fiblet conversion is not available yet (the fiblet-codec container is being integrated)",
+        )),
+        _ => convert_files(&args, &opts),
+    }
+}
+
+fn output_error(e: FormatError) -> CliError {
+    match e {
+        FormatError::Parameter { .. } => CliError::usage(e.to_string()),
+        FormatError::Io { .. } => CliError::environment(e),
+        _ => CliError::bad_input(e),
+    }
+}
+
+/// Between-file formats: read chunks, write chunks, finish. Memory stays bounded for tck/trk
+/// inputs into tck/trk outputs; vtk/trx sides are whole-file by layout.
+fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
+    let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
+    let mut writer = TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::with_draw_target(
+            Some(reader.progress().1),
+            indicatif::ProgressDrawTarget::stderr(),
+        );
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:30}] {bytes}/{total_bytes} ({bytes_per_sec}, {eta})",
+        ) {
+            b.set_style(style.progress_chars("=> "));
+        }
+        b.set_message(format!("converting {}", args.input.display()));
+        b
+    };
+    let mut streamlines = 0u64;
+    while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
+        streamlines += chunk.n_streamlines() as u64;
+        writer.write_chunk(&chunk).map_err(output_error)?;
+        bar.set_position(reader.progress().0);
+    }
+    writer.set_groups(reader.groups());
+    let mut warnings: Vec<String> = reader.warnings().iter().map(|w| w.to_string()).collect();
+    let written = writer.finish().map_err(output_error)?;
+    bar.finish_and_clear();
+    warnings.extend(written.iter().map(|w| w.to_string()));
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    if !args.quiet {
+        eprintln!(
+            "wrote {} ({} streamlines)",
+            args.output.display(),
+            streamlines
+        );
+    }
+    Ok(())
 }
