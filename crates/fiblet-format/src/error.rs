@@ -20,7 +20,10 @@ impl fmt::Display for Location {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Location::Byte(b) => write!(f, "byte {b}"),
-            Location::Streamline { index, byte: Some(b) } => {
+            Location::Streamline {
+                index,
+                byte: Some(b),
+            } => {
                 write!(f, "streamline {index} (byte {b})")
             }
             Location::Streamline { index, byte: None } => write!(f, "streamline {index}"),
@@ -101,7 +104,9 @@ impl FormatError {
     pub fn is_bad_input(&self) -> bool {
         matches!(
             self,
-            FormatError::Format { .. } | FormatError::Limits { .. } | FormatError::Unsupported { .. }
+            FormatError::Format { .. }
+                | FormatError::Limits { .. }
+                | FormatError::Unsupported { .. }
         )
     }
 }

@@ -107,7 +107,11 @@ impl Meta {
             format,
             spatial: t.spatial.clone(),
             header: t.header.clone(),
-            point_data: t.point_data.iter().map(|a| (a.name.clone(), a.columns)).collect(),
+            point_data: t
+                .point_data
+                .iter()
+                .map(|a| (a.name.clone(), a.columns))
+                .collect(),
             streamline_data: t
                 .streamline_data
                 .iter()
@@ -190,7 +194,11 @@ fn fiblet_unsupported(path: &Path) -> FormatError {
 
 /// Writes a whole tractogram; the format comes from the extension. Returns warnings that
 /// name everything the target format cannot hold.
-pub fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<Vec<Warning>, FormatError> {
+pub fn write(
+    path: &Path,
+    t: &Tractogram,
+    opts: &WriteOptions,
+) -> Result<Vec<Warning>, FormatError> {
     t.check()
         .map_err(|e| FormatError::parameter(path, format!("invalid tractogram: {e}")))?;
     let format = format_of(path)?;
@@ -377,6 +385,8 @@ pub struct TractogramWriter {
     warnings: Vec<Warning>,
 }
 
+// One writer per output file: the size difference between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum WriterImpl {
     Tck(tck::TckWriter),
     Trk(trk::TrkWriter),
@@ -463,7 +473,9 @@ impl TractogramWriter {
                 ..
             } => t.groups = groups.to_vec(),
             _ => {
-                let fmt = Format::from_path(&self.path).map(|f| f.name()).unwrap_or("?");
+                let fmt = Format::from_path(&self.path)
+                    .map(|f| f.name())
+                    .unwrap_or("?");
                 self.warnings.push(Warning::new(
                     &self.path,
                     format!(

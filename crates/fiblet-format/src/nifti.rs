@@ -1,6 +1,9 @@
 //! Just enough NIfTI-1 to use an image as a spatial reference: dims, pixdim and the
 //! affine nibabel's `get_best_affine` picks (sform, then qform, then the base affine).
 
+// Matrix code reads clearer with explicit row/column indices.
+#![allow(clippy::needless_range_loop)]
+
 use crate::error::{FormatError, Location};
 use crate::space::Mat4;
 use crate::tractogram::SpatialHeader;
@@ -12,7 +15,9 @@ pub(crate) fn read_spatial(path: &Path) -> Result<SpatialHeader, FormatError> {
     let gz = path.to_string_lossy().to_ascii_lowercase().ends_with(".gz");
     let mut hdr = Vec::with_capacity(348);
     let res = if gz {
-        flate2::read::GzDecoder::new(file).take(348).read_to_end(&mut hdr)
+        flate2::read::GzDecoder::new(file)
+            .take(348)
+            .read_to_end(&mut hdr)
     } else {
         file.take(348).read_to_end(&mut hdr)
     };
@@ -29,7 +34,10 @@ pub(crate) fn read_spatial(path: &Path) -> Result<SpatialHeader, FormatError> {
 pub(crate) fn parse(h: &[u8], path: &Path) -> Result<SpatialHeader, FormatError> {
     let err = |o: u64, w: &str| FormatError::format(path, Location::Byte(o), w);
     if h.len() < 348 {
-        return Err(err(h.len() as u64, "truncated NIfTI-1 header (needs 348 bytes)"));
+        return Err(err(
+            h.len() as u64,
+            "truncated NIfTI-1 header (needs 348 bytes)",
+        ));
     }
     let be = if i32::from_le_bytes([h[0], h[1], h[2], h[3]]) == 348 {
         false
@@ -87,9 +95,21 @@ pub(crate) fn parse(h: &[u8], path: &Path) -> Result<SpatialHeader, FormatError>
         let (b, c, d) = (f32_at(256) as f64, f32_at(260) as f64, f32_at(264) as f64);
         let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
         let r = [
-            [a * a + b * b - c * c - d * d, 2.0 * (b * c - a * d), 2.0 * (b * d + a * c)],
-            [2.0 * (b * c + a * d), a * a + c * c - b * b - d * d, 2.0 * (c * d - a * b)],
-            [2.0 * (b * d - a * c), 2.0 * (c * d + a * b), a * a + d * d - c * c - b * b],
+            [
+                a * a + b * b - c * c - d * d,
+                2.0 * (b * c - a * d),
+                2.0 * (b * d + a * c),
+            ],
+            [
+                2.0 * (b * c + a * d),
+                a * a + c * c - b * b - d * d,
+                2.0 * (c * d - a * b),
+            ],
+            [
+                2.0 * (b * d - a * c),
+                2.0 * (c * d + a * b),
+                a * a + d * d - c * c - b * b,
+            ],
         ];
         let qfac = if pix[0] < 0.0 { -1.0 } else { 1.0 };
         let z = [pix[1], pix[2], pix[3] * qfac];

@@ -21,7 +21,8 @@ pub fn matmul(a: &Mat4, b: &Mat4) -> Mat4 {
 }
 
 fn det3(m: &[[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
@@ -135,18 +136,15 @@ pub fn axcodes2ornt(codes: &str) -> Option<[(usize, i8); 3]> {
     let mut out = [(0usize, 1i8); 3];
     let mut used = [false; 3];
     for (i, c) in cs.iter().enumerate() {
-        let (ax, f) = LABELS
-            .iter()
-            .enumerate()
-            .find_map(|(ax, (lo, hi))| {
-                if c == lo {
-                    Some((ax, -1))
-                } else if c == hi {
-                    Some((ax, 1))
-                } else {
-                    None
-                }
-            })?;
+        let (ax, f) = LABELS.iter().enumerate().find_map(|(ax, (lo, hi))| {
+            if c == lo {
+                Some((ax, -1))
+            } else if c == hi {
+                Some((ax, 1))
+            } else {
+                None
+            }
+        })?;
         if used[ax] {
             return None;
         }
@@ -222,6 +220,7 @@ pub fn apply(a: &Mat4, p: [f64; 3]) -> [f64; 3] {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

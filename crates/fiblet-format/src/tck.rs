@@ -61,7 +61,10 @@ pub(crate) fn parse_header(
 ) -> Result<Header, FormatError> {
     let fmt_err = |at: u64, what: &str| FormatError::format(path, Location::Byte(at), what);
     let (mut rest, first) = line(data).map_err(|_| fmt_err(0, "empty file"))?;
-    if !String::from_utf8_lossy(first).trim().starts_with("mrtrix tracks") {
+    if !String::from_utf8_lossy(first)
+        .trim()
+        .starts_with("mrtrix tracks")
+    {
         return Err(fmt_err(
             0,
             "not a .tck file: the first line is not `mrtrix tracks`",
@@ -264,7 +267,8 @@ impl TckReader {
         t.points = std::mem::take(&mut self.carry);
         if self.src.is_mapped() {
             // Every triplet is at least 12 bytes, so this bounds the allocation by the file.
-            t.points.reserve((self.src.remaining() / tsize as u64) as usize);
+            t.points
+                .reserve((self.src.remaining() / tsize as u64) as usize);
         }
         // Big blocks from the map (no copy); a few MB at a time from a file.
         let block = if self.src.is_mapped() {
@@ -275,7 +279,10 @@ impl TckReader {
         loop {
             let block_start = self.src.pos();
             let dtype = self.dtype;
-            let bytes = self.src.take(block).map_err(|e| FormatError::io(&self.path, e))?;
+            let bytes = self
+                .src
+                .take(block)
+                .map_err(|e| FormatError::io(&self.path, e))?;
             let at_eof = bytes.len() < block;
             let whole = bytes.len() / tsize * tsize;
             let (ended, used) = scan(dtype, &bytes[..whole], &mut t.points, &mut t.offsets);
@@ -344,13 +351,22 @@ impl TckReader {
 }
 
 /// Appends the triplets of `bytes` (whole triplets only). Returns (hit end marker, bytes used).
-fn scan(dtype: DataType, bytes: &[u8], pts: &mut Vec<[f32; 3]>, offs: &mut Vec<u64>) -> (bool, usize) {
+fn scan(
+    dtype: DataType,
+    bytes: &[u8],
+    pts: &mut Vec<[f32; 3]>,
+    offs: &mut Vec<u64>,
+) -> (bool, usize) {
     macro_rules! run {
         ($n:expr, $conv:expr) => {{
             for (i, c) in bytes.chunks_exact(3 * $n).enumerate() {
                 let x = $conv(&c[0..$n]);
                 if x.is_finite() {
-                    pts.push([x as f32, $conv(&c[$n..2 * $n]) as f32, $conv(&c[2 * $n..3 * $n]) as f32]);
+                    pts.push([
+                        x as f32,
+                        $conv(&c[$n..2 * $n]) as f32,
+                        $conv(&c[2 * $n..3 * $n]) as f32,
+                    ]);
                 } else if x.is_nan() {
                     offs.push(pts.len() as u64);
                 } else {

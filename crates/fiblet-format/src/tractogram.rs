@@ -27,11 +27,13 @@ impl SpatialHeader {
     pub fn from_affine(vox_to_ras: [[f64; 4]; 4], dimensions: [u32; 3]) -> Self {
         let mut voxel_sizes = [0f32; 3];
         for (c, vs) in voxel_sizes.iter_mut().enumerate() {
-            let n = (0..3).map(|r| vox_to_ras[r][c] * vox_to_ras[r][c]).sum::<f64>();
+            let n = (0..3)
+                .map(|r| vox_to_ras[r][c] * vox_to_ras[r][c])
+                .sum::<f64>();
             *vs = n.sqrt() as f32;
         }
-        let voxel_order = crate::space::aff2axcodes(&vox_to_ras)
-            .unwrap_or_else(|| "RAS".to_string());
+        let voxel_order =
+            crate::space::aff2axcodes(&vox_to_ras).unwrap_or_else(|| "RAS".to_string());
         SpatialHeader {
             vox_to_ras,
             dimensions,

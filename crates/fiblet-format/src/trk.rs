@@ -45,7 +45,11 @@ impl Rd<'_> {
 
 /// nibabel's `decode_value_from_name`: `name\0k` means k columns, empty means unused.
 fn decode_name(raw: &[u8]) -> Result<(String, usize), String> {
-    let end = raw.iter().rposition(|&c| c != 0).map(|p| p + 1).unwrap_or(0);
+    let end = raw
+        .iter()
+        .rposition(|&c| c != 0)
+        .map(|p| p + 1)
+        .unwrap_or(0);
     let raw = &raw[..end];
     if raw.is_empty() {
         return Ok((String::new(), 0));
@@ -66,7 +70,11 @@ fn decode_name(raw: &[u8]) -> Result<(String, usize), String> {
 }
 
 fn encode_name(name: &str, k: usize, path: &Path, warnings: &mut Vec<Warning>) -> [u8; 20] {
-    let suffix = if k > 1 { format!("\0{k}") } else { String::new() };
+    let suffix = if k > 1 {
+        format!("\0{k}")
+    } else {
+        String::new()
+    };
     let room = 20 - suffix.len();
     let mut n: String = name.replace('\0', "_");
     if n.len() > room {
@@ -76,7 +84,10 @@ fn encode_name(name: &str, k: usize, path: &Path, warnings: &mut Vec<Warning>) -
         }
         warnings.push(Warning::new(
             path,
-            format!("trk names hold {room} bytes here; `{name}` truncated to `{}`", &n[..cut]),
+            format!(
+                "trk names hold {room} bytes here; `{name}` truncated to `{}`",
+                &n[..cut]
+            ),
         ));
         n.truncate(cut);
     }
@@ -161,7 +172,10 @@ pub(crate) fn parse_header(
         return Err(FormatError::format(
             path,
             at(996),
-            format!("invalid hdr_size {} (must be 1000 in either byte order)", le.i32(996)),
+            format!(
+                "invalid hdr_size {} (must be 1000 in either byte order)",
+                le.i32(996)
+            ),
         ));
     };
     let rd = Rd { b, be };
@@ -200,9 +214,16 @@ pub(crate) fn parse_header(
     }
     let n_scalars = rd.i16(36);
     let n_properties = rd.i16(238);
-    for (n, o, what) in [(n_scalars, 36u64, "n_scalars"), (n_properties, 238, "n_properties")] {
+    for (n, o, what) in [
+        (n_scalars, 36u64, "n_scalars"),
+        (n_properties, 238, "n_properties"),
+    ] {
         if n < 0 {
-            return Err(FormatError::format(path, at(o), format!("negative {what} {n}")));
+            return Err(FormatError::format(
+                path,
+                at(o),
+                format!("negative {what} {n}"),
+            ));
         }
         if n > MAX_COLUMNS {
             return Err(FormatError::limits(
@@ -230,11 +251,17 @@ pub(crate) fn parse_header(
         vox_to_ras = space::IDENTITY;
     }
     if vox_to_ras.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(FormatError::format(path, at(440), "vox_to_ras holds NaN or Inf"));
+        return Err(FormatError::format(
+            path,
+            at(440),
+            "vox_to_ras holds NaN or Inf",
+        ));
     }
     let order_raw = &b[948..952];
     let end = order_raw.iter().position(|&c| c == 0).unwrap_or(4);
-    let mut voxel_order = String::from_utf8_lossy(&order_raw[..end]).trim().to_uppercase();
+    let mut voxel_order = String::from_utf8_lossy(&order_raw[..end])
+        .trim()
+        .to_uppercase();
     if voxel_order.is_empty() {
         warnings.push(Warning::new(
             path,
@@ -243,7 +270,11 @@ pub(crate) fn parse_header(
         voxel_order = "LPS".into();
     }
     let to_rasmm = space::trackvis_to_rasmm(&vox_to_ras, vs, dims, &voxel_order).map_err(|e| {
-        FormatError::format(path, at(440), format!("cannot place points in RAS+ mm: {e}"))
+        FormatError::format(
+            path,
+            at(440),
+            format!("cannot place points in RAS+ mm: {e}"),
+        )
     })?;
     let n_count = rd.i32(988);
     if n_count < 0 {
@@ -389,7 +420,10 @@ impl TrkReader {
                 index,
                 byte: Some(rec_at),
             };
-            let cb = self.src.take(4).map_err(|e| FormatError::io(&self.path, e))?;
+            let cb = self
+                .src
+                .take(4)
+                .map_err(|e| FormatError::io(&self.path, e))?;
             if cb.len() < 4 {
                 return Err(FormatError::format(
                     &self.path,
@@ -498,8 +532,9 @@ impl TrkWriter {
             &spatial.voxel_order,
         )
         .map_err(|e| FormatError::parameter(path, format!("unusable spatial header: {e}")))?;
-        let from_rasmm = space::invert_affine(&to_rasmm)
-            .ok_or_else(|| FormatError::parameter(path, "the spatial header's affine is singular"))?;
+        let from_rasmm = space::invert_affine(&to_rasmm).ok_or_else(|| {
+            FormatError::parameter(path, "the spatial header's affine is singular")
+        })?;
         let mut hdr = vec![0u8; HDR];
         hdr[0..5].copy_from_slice(b"TRACK");
         for i in 0..3 {
@@ -510,7 +545,11 @@ impl TrkWriter {
             hdr[6 + 2 * i..8 + 2 * i].copy_from_slice(&d16.to_le_bytes());
             hdr[12 + 4 * i..16 + 4 * i].copy_from_slice(&spatial.voxel_sizes[i].to_le_bytes());
         }
-        let mut layout = |arrays: &[(String, usize)], name_at: usize, count_at: usize, kind: &str| -> Result<Vec<usize>, FormatError> {
+        let mut layout = |arrays: &[(String, usize)],
+                          name_at: usize,
+                          count_at: usize,
+                          kind: &str|
+         -> Result<Vec<usize>, FormatError> {
             let mut kept = Vec::new();
             let mut total = 0usize;
             for (i, (n, c)) in arrays.iter().enumerate() {
@@ -577,7 +616,10 @@ impl TrkWriter {
             let p0 = t.offsets[i] as usize;
             let p1 = t.offsets[i + 1] as usize;
             let m = i32::try_from(p1 - p0).map_err(|_| {
-                FormatError::parameter(&self.path, format!("streamline {i} has too many points for trk"))
+                FormatError::parameter(
+                    &self.path,
+                    format!("streamline {i} has too many points for trk"),
+                )
             })?;
             self.buf.clear();
             self.buf.extend_from_slice(&m.to_le_bytes());

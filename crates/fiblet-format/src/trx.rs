@@ -114,10 +114,7 @@ fn split_name(file: &str) -> Option<(String, usize, &str)> {
 }
 
 /// Member path -> bytes, borrowed from the map when stored, owned when deflated.
-fn members<'a>(
-    map: &'a [u8],
-    path: &Path,
-) -> Result<Members<'a>, FormatError> {
+fn members<'a>(map: &'a [u8], path: &Path) -> Result<Members<'a>, FormatError> {
     let zerr = |e: zip::result::ZipError| {
         FormatError::format(path, Location::Byte(0), format!("not a readable zip: {e}"))
     };
@@ -134,14 +131,21 @@ fn members<'a>(
             let s = f.data_start();
             let e = s.checked_add(f.compressed_size());
             match e {
-                Some(e) if e <= map.len() as u64 => std::borrow::Cow::Borrowed(&map[s as usize..e as usize]),
-                _ => return Err(FormatError::format(path, loc(), "member data runs past the end of the zip")),
+                Some(e) if e <= map.len() as u64 => {
+                    std::borrow::Cow::Borrowed(&map[s as usize..e as usize])
+                }
+                _ => {
+                    return Err(FormatError::format(
+                        path,
+                        loc(),
+                        "member data runs past the end of the zip",
+                    ))
+                }
             }
         } else {
             let mut v = Vec::new();
-            f.read_to_end(&mut v).map_err(|e| {
-                FormatError::format(path, loc(), format!("cannot decompress: {e}"))
-            })?;
+            f.read_to_end(&mut v)
+                .map_err(|e| FormatError::format(path, loc(), format!("cannot decompress: {e}")))?;
             std::borrow::Cow::Owned(v)
         };
         out.push((name, bytes));
@@ -149,10 +153,7 @@ fn members<'a>(
     Ok(out)
 }
 
-fn dir_members(
-    root: &Path,
-    path: &Path,
-) -> Result<Members<'static>, FormatError> {
+fn dir_members(root: &Path, path: &Path) -> Result<Members<'static>, FormatError> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -189,19 +190,25 @@ pub(crate) fn read(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatErro
     parse(&m, path)
 }
 
-fn parse(
-    m: &Members<'_>,
-    path: &Path,
-) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+fn parse(m: &Members<'_>, path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
     let mut warnings = Vec::new();
-    let ferr = |member: &str, what: String| FormatError::format(path, Location::Member(member.to_string()), what);
-    let hj = m.iter().find(|(k, _)| k == "header.json").map(|x| &x.1).ok_or_else(|| ferr("header.json", "missing".into()))?;
-    let h: serde_json::Value = serde_json::from_slice(hj)
-        .map_err(|e| ferr("header.json", format!("bad JSON: {e}")))?;
+    let ferr = |member: &str, what: String| {
+        FormatError::format(path, Location::Member(member.to_string()), what)
+    };
+    let hj = m
+        .iter()
+        .find(|(k, _)| k == "header.json")
+        .map(|x| &x.1)
+        .ok_or_else(|| ferr("header.json", "missing".into()))?;
+    let h: serde_json::Value =
+        serde_json::from_slice(hj).map_err(|e| ferr("header.json", format!("bad JSON: {e}")))?;
     let get_u64 = |k: &str| {
-        h.get(k)
-            .and_then(|v| v.as_u64())
-            .ok_or_else(|| ferr("header.json", format!("`{k}` missing or not a non-negative integer")))
+        h.get(k).and_then(|v| v.as_u64()).ok_or_else(|| {
+            ferr(
+                "header.json",
+                format!("`{k}` missing or not a non-negative integer"),
+            )
+        })
     };
     let nb_sl = get_u64("NB_STREAMLINES")?;
     let nb_v = get_u64("NB_VERTICES")?;
@@ -236,10 +243,9 @@ fn parse(
             .ok_or_else(|| ferr("header.json", "`DIMENSIONS` is not 3 integers".into()))?;
     }
     let find = |prefix: &str| -> Vec<(&String, &std::borrow::Cow<'_, [u8]>)> {
-        m.iter().map(|(k, v)| (k, v))
-            .filter(|(k, _)| {
-                k.starts_with(prefix) && !k[prefix.len()..].contains('/')
-            })
+        m.iter()
+            .map(|(k, v)| (k, v))
+            .filter(|(k, _)| k.starts_with(prefix) && !k[prefix.len()..].contains('/'))
             .collect()
     };
     let one = |base: &str| -> Result<(String, usize, Dt, &[u8]), FormatError> {
@@ -253,26 +259,38 @@ fn parse(
             _ => return Err(ferr(base, "more than one member".into())),
         };
         let (_, ncomp, dt) = split_name(k).ok_or_else(|| ferr(k, "bad member name".into()))?;
-        let dt = Dt::parse(dt).ok_or_else(|| {
-            FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`"))
-        })?;
+        let dt = Dt::parse(dt)
+            .ok_or_else(|| FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`")))?;
         Ok((k.clone(), ncomp, dt, &b[..]))
     };
     let (pk, pcomp, pdt, pb) = one("positions")?;
     if pcomp != 3 {
-        return Err(ferr(&pk, format!("positions have {pcomp} components, expected 3")));
+        return Err(ferr(
+            &pk,
+            format!("positions have {pcomp} components, expected 3"),
+        ));
     }
     if !matches!(pdt, Dt::F16 | Dt::F32 | Dt::F64) {
-        return Err(FormatError::unsupported(path, format!("member `{pk}`: positions must be float16/32/64")));
+        return Err(FormatError::unsupported(
+            path,
+            format!("member `{pk}`: positions must be float16/32/64"),
+        ));
     }
     if pb.len() as u64 != nb_v.saturating_mul(3 * pdt.size() as u64) {
         return Err(ferr(
             &pk,
-            format!("{} bytes, but NB_VERTICES = {nb_v} needs {}", pb.len(), nb_v as u128 * 3 * pdt.size() as u128),
+            format!(
+                "{} bytes, but NB_VERTICES = {nb_v} needs {}",
+                pb.len(),
+                nb_v as u128 * 3 * pdt.size() as u128
+            ),
         ));
     }
     if pdt == Dt::F64 {
-        warnings.push(Warning::new(path, "float64 positions are rounded to float32"));
+        warnings.push(Warning::new(
+            path,
+            "float64 positions are rounded to float32",
+        ));
     }
     let flat = to_f32(pb, pdt);
     let mut t = Tractogram::new();
@@ -287,7 +305,14 @@ fn parse(
         // The original spec stores no sentinel; trx-python 0.6 writes N+1 entries.
         offs.push(nb_v as i128);
     } else if offs.len() as u64 != nb_sl.saturating_add(1) {
-        return Err(ferr(&ok, format!("{} entries, but NB_STREAMLINES = {nb_sl} needs {}", offs.len(), nb_sl as u128 + 1)));
+        return Err(ferr(
+            &ok,
+            format!(
+                "{} entries, but NB_STREAMLINES = {nb_sl} needs {}",
+                offs.len(),
+                nb_sl as u128 + 1
+            ),
+        ));
     }
     if offs.first().copied().unwrap_or(0) != 0 {
         return Err(ferr(&ok, "the first offset is not 0".into()));
@@ -305,19 +330,38 @@ fn parse(
         return Err(ferr(&ok, "the last offset is not NB_VERTICES".into()));
     }
     t.offsets = offs.into_iter().map(|o| o as u64).collect();
-    for (dir, rows, out) in [("dpv/", nb_v, &mut t.point_data), ("dps/", nb_sl, &mut t.streamline_data)] {
+    for (dir, rows, out) in [
+        ("dpv/", nb_v, &mut t.point_data),
+        ("dps/", nb_sl, &mut t.streamline_data),
+    ] {
         for (k, b) in find(dir) {
-            let (name, ncomp, dt) = split_name(&k[dir.len()..]).ok_or_else(|| ferr(k, "bad member name".into()))?;
-            let dt = Dt::parse(dt).ok_or_else(|| FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`")))?;
+            let (name, ncomp, dt) =
+                split_name(&k[dir.len()..]).ok_or_else(|| ferr(k, "bad member name".into()))?;
+            let dt = Dt::parse(dt).ok_or_else(|| {
+                FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`"))
+            })?;
             if ncomp == 0 || b.len() as u64 != rows.saturating_mul((ncomp * dt.size()) as u64) {
-                return Err(ferr(k, format!("{} bytes, expected {rows} rows of {ncomp} x {} bytes", b.len(), dt.size())));
+                return Err(ferr(
+                    k,
+                    format!(
+                        "{} bytes, expected {rows} rows of {ncomp} x {} bytes",
+                        b.len(),
+                        dt.size()
+                    ),
+                ));
             }
-            out.push(DataArray { name, columns: ncomp, data: to_f32(b, dt) });
+            out.push(DataArray {
+                name,
+                columns: ncomp,
+                data: to_f32(b, dt),
+            });
         }
     }
     for (k, b) in find("groups/") {
-        let (name, _, dt) = split_name(&k["groups/".len()..]).ok_or_else(|| ferr(k, "bad member name".into()))?;
-        let dt = Dt::parse(dt).ok_or_else(|| FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`")))?;
+        let (name, _, dt) =
+            split_name(&k["groups/".len()..]).ok_or_else(|| ferr(k, "bad member name".into()))?;
+        let dt = Dt::parse(dt)
+            .ok_or_else(|| FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`")))?;
         let idx = to_i128(b, dt).ok_or_else(|| ferr(k, "group indices must be integers".into()))?;
         let mut v = Vec::with_capacity(idx.len());
         for i in idx {
@@ -328,24 +372,59 @@ fn parse(
         }
         t.groups.push((name, v));
     }
-    let dpg: Vec<_> = m.iter().map(|x| &x.0).filter(|k| k.starts_with("dpg/")).cloned().collect();
+    let dpg: Vec<_> = m
+        .iter()
+        .map(|x| &x.0)
+        .filter(|k| k.starts_with("dpg/"))
+        .cloned()
+        .collect();
     if !dpg.is_empty() {
-        warnings.push(Warning::new(path, format!("per-group data ignored: {}", crate::names(dpg.iter()))));
+        warnings.push(Warning::new(
+            path,
+            format!("per-group data ignored: {}", crate::names(dpg.iter())),
+        ));
     }
     t.spatial = Some(SpatialHeader::from_affine(aff, dims));
     Ok((t, warnings))
 }
 
 fn clean(name: &str) -> String {
-    let s: String = name.chars().map(|c| if c == '/' || c == '\\' || c.is_control() { '_' } else { c }).collect();
-    if s.is_empty() { "unnamed".into() } else { s }
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c == '/' || c == '\\' || c.is_control() {
+                '_'
+            } else {
+                c
+            }
+        })
+        .collect();
+    if s.is_empty() {
+        "unnamed".into()
+    } else {
+        s
+    }
 }
 
-pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<Vec<Warning>, FormatError> {
+pub(crate) fn write(
+    path: &Path,
+    t: &Tractogram,
+    opts: &WriteOptions,
+) -> Result<Vec<Warning>, FormatError> {
     let mut warnings = Vec::new();
-    let sp = t.spatial.clone().or_else(|| opts.reference.clone()).ok_or_else(|| needs_reference(path))?;
+    let sp = t
+        .spatial
+        .clone()
+        .or_else(|| opts.reference.clone())
+        .ok_or_else(|| needs_reference(path))?;
     if !t.header.is_empty() {
-        warnings.push(Warning::new(path, format!("trx cannot hold free-text header keys; dropped: {}", crate::names(t.header.iter().map(|k| &k.0)))));
+        warnings.push(Warning::new(
+            path,
+            format!(
+                "trx cannot hold free-text header keys; dropped: {}",
+                crate::names(t.header.iter().map(|k| &k.0))
+            ),
+        ));
     }
     let header = serde_json::json!({
         "DIMENSIONS": sp.dimensions,
@@ -356,8 +435,14 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
     let tmp = temp_for(path)?;
     let mut z = zip::ZipWriter::new(std::io::BufWriter::with_capacity(4 << 20, tmp));
     let io = |e: std::io::Error| FormatError::io(path, e);
-    let zerr = |e: zip::result::ZipError| FormatError::io(path, std::io::Error::other(e.to_string()));
-    let add = |z: &mut zip::ZipWriter<_>, name: &str, bytes: &mut dyn Iterator<Item = [u8; 8]>, width: usize, n: usize| -> Result<(), FormatError> {
+    let zerr =
+        |e: zip::result::ZipError| FormatError::io(path, std::io::Error::other(e.to_string()));
+    let add = |z: &mut zip::ZipWriter<_>,
+               name: &str,
+               bytes: &mut dyn Iterator<Item = [u8; 8]>,
+               width: usize,
+               n: usize|
+     -> Result<(), FormatError> {
         let opt = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Stored)
             .large_file((n * width) as u64 >= u32::MAX as u64);
@@ -372,14 +457,33 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
         }
         z.write_all(&buf).map_err(io)
     };
-    let hb = serde_json::to_vec(&header).map_err(|e| FormatError::io(path, std::io::Error::other(e)))?;
-    add(&mut z, "header.json", &mut hb.iter().map(|&b| [b, 0, 0, 0, 0, 0, 0, 0]), 1, hb.len())?;
+    let hb =
+        serde_json::to_vec(&header).map_err(|e| FormatError::io(path, std::io::Error::other(e)))?;
+    add(
+        &mut z,
+        "header.json",
+        &mut hb.iter().map(|&b| [b, 0, 0, 0, 0, 0, 0, 0]),
+        1,
+        hb.len(),
+    )?;
     let f4 = |v: f32| {
         let b = v.to_le_bytes();
         [b[0], b[1], b[2], b[3], 0, 0, 0, 0]
     };
-    add(&mut z, "positions.3.float32", &mut t.points.iter().flatten().map(|&v| f4(v)), 4, t.points.len() * 3)?;
-    add(&mut z, "offsets.uint64", &mut t.offsets.iter().map(|o| o.to_le_bytes()), 8, t.offsets.len())?;
+    add(
+        &mut z,
+        "positions.3.float32",
+        &mut t.points.iter().flatten().map(|&v| f4(v)),
+        4,
+        t.points.len() * 3,
+    )?;
+    add(
+        &mut z,
+        "offsets.uint64",
+        &mut t.offsets.iter().map(|o| o.to_le_bytes()),
+        8,
+        t.offsets.len(),
+    )?;
     for (dir, arrays) in [("dpv", &t.point_data), ("dps", &t.streamline_data)] {
         for a in arrays {
             let name = if a.columns == 1 {
@@ -387,18 +491,32 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
             } else {
                 format!("{dir}/{}.{}.float32", clean(&a.name), a.columns)
             };
-            add(&mut z, &name, &mut a.data.iter().map(|&v| f4(v)), 4, a.data.len())?;
+            add(
+                &mut z,
+                &name,
+                &mut a.data.iter().map(|&v| f4(v)),
+                4,
+                a.data.len(),
+            )?;
         }
     }
     for (g, idx) in &t.groups {
         let name = format!("groups/{}.uint32", clean(g));
-        add(&mut z, &name, &mut idx.iter().map(|&i| {
-            let b = i.to_le_bytes();
-            [b[0], b[1], b[2], b[3], 0, 0, 0, 0]
-        }), 4, idx.len())?;
+        add(
+            &mut z,
+            &name,
+            &mut idx.iter().map(|&i| {
+                let b = i.to_le_bytes();
+                [b[0], b[1], b[2], b[3], 0, 0, 0, 0]
+            }),
+            4,
+            idx.len(),
+        )?;
     }
     let bw = z.finish().map_err(zerr)?;
-    let tmp = bw.into_inner().map_err(|e| FormatError::io(path, e.into_error()))?;
+    let tmp = bw
+        .into_inner()
+        .map_err(|e| FormatError::io(path, e.into_error()))?;
     persist(tmp, path)?;
     Ok(warnings)
 }

@@ -143,7 +143,9 @@ impl<'a> Cur<'a> {
             let sz = ty.size();
             let need = n * sz;
             if self.pos + need > self.d.len() {
-                return Err(self.err(format!("{what}: truncated binary block ({need} bytes needed)")));
+                return Err(self.err(format!(
+                    "{what}: truncated binary block ({need} bytes needed)"
+                )));
             }
             let b = &self.d[self.pos..self.pos + need];
             for c in b.chunks_exact(sz) {
@@ -165,7 +167,9 @@ impl<'a> Cur<'a> {
             for i in 0..n {
                 let at = self.pos;
                 let t = self.token().ok_or_else(|| {
-                    self.err(format!("{what}: file ends after {i} of {n} values: truncated"))
+                    self.err(format!(
+                        "{what}: file ends after {i} of {n} values: truncated"
+                    ))
                 })?;
                 let v: f64 = t.parse().map_err(|_| {
                     FormatError::format(
@@ -187,7 +191,9 @@ impl<'a> Cur<'a> {
             if self.binary {
                 let need = n * 4;
                 if self.pos + need > self.d.len() {
-                    return Err(self.err(format!("{what}: truncated binary block ({need} bytes needed)")));
+                    return Err(self.err(format!(
+                        "{what}: truncated binary block ({need} bytes needed)"
+                    )));
                 }
                 let v = self.d[self.pos..self.pos + need]
                     .chunks_exact(4)
@@ -200,7 +206,9 @@ impl<'a> Cur<'a> {
             for i in 0..n {
                 let at = self.pos;
                 let t = self.token().ok_or_else(|| {
-                    self.err(format!("{what}: file ends after {i} of {n} values: truncated"))
+                    self.err(format!(
+                        "{what}: file ends after {i} of {n} values: truncated"
+                    ))
                 })?;
                 out.push(t.parse::<f32>().map_err(|_| {
                     FormatError::format(
@@ -225,7 +233,9 @@ impl<'a> Cur<'a> {
             let sz = ty.size();
             let need = n * sz;
             if self.pos + need > self.d.len() {
-                return Err(self.err(format!("{what}: truncated binary block ({need} bytes needed)")));
+                return Err(self.err(format!(
+                    "{what}: truncated binary block ({need} bytes needed)"
+                )));
             }
             let b = &self.d[self.pos..self.pos + need];
             let v = b
@@ -250,7 +260,9 @@ impl<'a> Cur<'a> {
         for i in 0..n {
             let at = self.pos;
             let t = self.token().ok_or_else(|| {
-                self.err(format!("{what}: file ends after {i} of {n} values: truncated"))
+                self.err(format!(
+                    "{what}: file ends after {i} of {n} values: truncated"
+                ))
             })?;
             out.push(t.parse::<i64>().map_err(|_| {
                 FormatError::format(
@@ -273,12 +285,21 @@ impl<'a> Cur<'a> {
     }
 }
 
-fn num<T: std::str::FromStr>(w: &[String], i: usize, at: usize, path: &Path) -> Result<T, FormatError> {
+fn num<T: std::str::FromStr>(
+    w: &[String],
+    i: usize,
+    at: usize,
+    path: &Path,
+) -> Result<T, FormatError> {
     w.get(i).and_then(|s| s.parse().ok()).ok_or_else(|| {
         FormatError::format(
             path,
             Location::Byte(at as u64),
-            format!("`{}`: expected a non-negative number in position {}", w.join(" "), i + 1),
+            format!(
+                "`{}`: expected a non-negative number in position {}",
+                w.join(" "),
+                i + 1
+            ),
         )
     })
 }
@@ -287,7 +308,11 @@ fn ty_of(w: &[String], i: usize, at: usize, path: &Path) -> Result<Ty, FormatErr
     let s = w.get(i).map(String::as_str).unwrap_or("");
     Ty::parse(s).ok_or_else(|| {
         if s.is_empty() {
-            FormatError::format(path, Location::Byte(at as u64), format!("`{}`: missing data type", w.join(" ")))
+            FormatError::format(
+                path,
+                Location::Byte(at as u64),
+                format!("`{}`: missing data type", w.join(" ")),
+            )
         } else {
             FormatError::unsupported(path, format!("VTK data type `{s}` (byte {at})"))
         }
@@ -347,7 +372,10 @@ fn read_cells(c: &mut Cur, w: &[String], at: usize) -> Result<(Vec<i64>, Vec<i64
             return Err(FormatError::format(
                 path,
                 Location::Byte(cat as u64),
-                format!("expected CONNECTIVITY after {kw} OFFSETS, found `{}`", cw[0]),
+                format!(
+                    "expected CONNECTIVITY after {kw} OFFSETS, found `{}`",
+                    cw[0]
+                ),
             ));
         }
         let cty = ty_of(&cw, 1, cat, path)?;
@@ -356,13 +384,20 @@ fn read_cells(c: &mut Cur, w: &[String], at: usize) -> Result<(Vec<i64>, Vec<i64
             return Ok((vec![0], conn));
         }
         if offs[0] != 0 {
-            return Err(FormatError::format(path, Location::Byte(oat as u64), format!("{kw} offsets start at {} instead of 0", offs[0])));
+            return Err(FormatError::format(
+                path,
+                Location::Byte(oat as u64),
+                format!("{kw} offsets start at {} instead of 0", offs[0]),
+            ));
         }
         for (i, win) in offs.windows(2).enumerate() {
             if win[1] < win[0] {
                 return Err(FormatError::format(
                     path,
-                    Location::Streamline { index: i as u64, byte: Some(oat as u64) },
+                    Location::Streamline {
+                        index: i as u64,
+                        byte: Some(oat as u64),
+                    },
                     format!("{kw} offsets decrease ({} then {})", win[0], win[1]),
                 ));
             }
@@ -387,14 +422,20 @@ fn read_cells(c: &mut Cur, w: &[String], at: usize) -> Result<(Vec<i64>, Vec<i64
         let n = *raw.get(i).ok_or_else(|| {
             FormatError::format(
                 path,
-                Location::Streamline { index: cell, byte: Some(data_at as u64) },
+                Location::Streamline {
+                    index: cell,
+                    byte: Some(data_at as u64),
+                },
                 format!("{kw}: {a} cells claimed but the {b} values end after {cell}"),
             )
         })?;
         if n < 0 || (i + 1) as u64 + n as u64 > raw.len() as u64 {
             return Err(FormatError::format(
                 path,
-                Location::Streamline { index: cell, byte: Some(data_at as u64) },
+                Location::Streamline {
+                    index: cell,
+                    byte: Some(data_at as u64),
+                },
                 format!("{kw}: cell of {n} points runs past the {b} values"),
             ));
         }
@@ -418,7 +459,13 @@ struct Attr {
     data: Vec<f32>,
 }
 
-fn read_attrs(c: &mut Cur, n: u64, w: &[String], at: usize, out: &mut Vec<Attr>) -> Result<bool, FormatError> {
+fn read_attrs(
+    c: &mut Cur,
+    n: u64,
+    w: &[String],
+    at: usize,
+    out: &mut Vec<Attr>,
+) -> Result<bool, FormatError> {
     let path = c.path;
     let kw = w[0].to_ascii_uppercase();
     match kw.as_str() {
@@ -427,19 +474,34 @@ fn read_attrs(c: &mut Cur, n: u64, w: &[String], at: usize, out: &mut Vec<Attr>)
             let ty = ty_of(w, 2, at, path)?;
             let k: usize = if w.len() > 3 { num(w, 3, at, path)? } else { 1 };
             if !(1..=4).contains(&k) {
-                return Err(FormatError::format(path, Location::Byte(at as u64), format!("SCALARS `{name}` has {k} components (1..4 allowed)")));
+                return Err(FormatError::format(
+                    path,
+                    Location::Byte(at as u64),
+                    format!("SCALARS `{name}` has {k} components (1..4 allowed)"),
+                ));
             }
-            if c.peek_words().map(|p| p[0].eq_ignore_ascii_case("LOOKUP_TABLE")) == Some(true) {
+            if c.peek_words()
+                .map(|p| p[0].eq_ignore_ascii_case("LOOKUP_TABLE"))
+                == Some(true)
+            {
                 c.words();
             }
             let data = c.values_f32(n * k as u64, ty, &format!("SCALARS {name}"))?;
-            out.push(Attr { name, columns: k, data });
+            out.push(Attr {
+                name,
+                columns: k,
+                data,
+            });
         }
         "COLOR_SCALARS" => {
             let name = decode_name(w.get(1).map(String::as_str).unwrap_or("colors"));
             let k: usize = num(w, 2, at, path)?;
             if !(1..=4).contains(&k) {
-                return Err(FormatError::format(path, Location::Byte(at as u64), format!("COLOR_SCALARS `{name}` has {k} components (1..4 allowed)")));
+                return Err(FormatError::format(
+                    path,
+                    Location::Byte(at as u64),
+                    format!("COLOR_SCALARS `{name}` has {k} components (1..4 allowed)"),
+                ));
             }
             let ty = if c.binary { Ty::U8 } else { Ty::F32 };
             let mut data = c.values_f32(n * k as u64, ty, &format!("COLOR_SCALARS {name}"))?;
@@ -449,24 +511,40 @@ fn read_attrs(c: &mut Cur, n: u64, w: &[String], at: usize, out: &mut Vec<Attr>)
                     *v = (*v * 255.0).round().clamp(0.0, 255.0);
                 }
             }
-            out.push(Attr { name, columns: k, data });
+            out.push(Attr {
+                name,
+                columns: k,
+                data,
+            });
         }
         "VECTORS" | "NORMALS" | "TENSORS" => {
             let name = decode_name(w.get(1).map(String::as_str).unwrap_or("vectors"));
             let ty = ty_of(w, 2, at, path)?;
             let k = if kw == "TENSORS" { 9 } else { 3 };
             let data = c.values_f32(n * k as u64, ty, &format!("{kw} {name}"))?;
-            out.push(Attr { name, columns: k, data });
+            out.push(Attr {
+                name,
+                columns: k,
+                data,
+            });
         }
         "TEXTURE_COORDINATES" => {
             let name = decode_name(w.get(1).map(String::as_str).unwrap_or("tcoords"));
             let k: usize = num(w, 2, at, path)?;
             if !(1..=3).contains(&k) {
-                return Err(FormatError::format(path, Location::Byte(at as u64), "TEXTURE_COORDINATES dimension must be 1..3"));
+                return Err(FormatError::format(
+                    path,
+                    Location::Byte(at as u64),
+                    "TEXTURE_COORDINATES dimension must be 1..3",
+                ));
             }
             let ty = ty_of(w, 3, at, path)?;
             let data = c.values_f32(n * k as u64, ty, &format!("{kw} {name}"))?;
-            out.push(Attr { name, columns: k, data });
+            out.push(Attr {
+                name,
+                columns: k,
+                data,
+            });
         }
         "LOOKUP_TABLE" => {
             let size: u64 = num(w, 2, at, path)?;
@@ -476,7 +554,9 @@ fn read_attrs(c: &mut Cur, n: u64, w: &[String], at: usize, out: &mut Vec<Attr>)
         "FIELD" => {
             let k: u64 = num(w, 2, at, path)?;
             for _ in 0..k {
-                let (aat, aw) = c.words().ok_or_else(|| c.err("FIELD: file ends before all arrays"))?;
+                let (aat, aw) = c
+                    .words()
+                    .ok_or_else(|| c.err("FIELD: file ends before all arrays"))?;
                 if aw[0].eq_ignore_ascii_case("METADATA") {
                     c.skip_metadata();
                     continue;
@@ -489,15 +569,26 @@ fn read_attrs(c: &mut Cur, n: u64, w: &[String], at: usize, out: &mut Vec<Attr>)
                 let ntup: u64 = num(&aw, 2, aat, path)?;
                 let ty = ty_of(&aw, 3, aat, path)?;
                 let total = ncomp.checked_mul(ntup).ok_or_else(|| {
-                    FormatError::limits(path, Location::Byte(aat as u64), "FIELD array size overflows")
+                    FormatError::limits(
+                        path,
+                        Location::Byte(aat as u64),
+                        "FIELD array size overflows",
+                    )
                 })?;
                 let data = c.values_f32(total, ty, &format!("FIELD array {name}"))?;
-                if c.peek_words().map(|p| p[0].eq_ignore_ascii_case("METADATA")) == Some(true) {
+                if c.peek_words()
+                    .map(|p| p[0].eq_ignore_ascii_case("METADATA"))
+                    == Some(true)
+                {
                     c.words();
                     c.skip_metadata();
                 }
                 if ntup == n && ncomp >= 1 {
-                    out.push(Attr { name, columns: ncomp as usize, data });
+                    out.push(Attr {
+                        name,
+                        columns: ncomp as usize,
+                        data,
+                    });
                 }
             }
         }
@@ -515,17 +606,40 @@ pub(crate) fn read(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatErro
 
 pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
     let mut warnings = Vec::new();
-    let mut c = Cur { d, pos: 0, binary: false, path };
+    let mut c = Cur {
+        d,
+        pos: 0,
+        binary: false,
+        path,
+    };
     let first = c.raw_line().unwrap_or_default();
-    if !first.trim_start().to_ascii_lowercase().starts_with("# vtk datafile version") {
-        return Err(FormatError::format(path, Location::Byte(0), "not a legacy VTK file: the first line is not `# vtk DataFile Version x.y`"));
+    if !first
+        .trim_start()
+        .to_ascii_lowercase()
+        .starts_with("# vtk datafile version")
+    {
+        return Err(FormatError::format(
+            path,
+            Location::Byte(0),
+            "not a legacy VTK file: the first line is not `# vtk DataFile Version x.y`",
+        ));
     }
-    let _title = c.raw_line().ok_or_else(|| c.err("file ends before the title line"))?;
-    let (mat, mode) = c.words().ok_or_else(|| c.err("file ends before ASCII/BINARY"))?;
+    let _title = c
+        .raw_line()
+        .ok_or_else(|| c.err("file ends before the title line"))?;
+    let (mat, mode) = c
+        .words()
+        .ok_or_else(|| c.err("file ends before ASCII/BINARY"))?;
     c.binary = match mode[0].to_ascii_uppercase().as_str() {
         "ASCII" => false,
         "BINARY" => true,
-        other => return Err(FormatError::format(path, Location::Byte(mat as u64), format!("expected ASCII or BINARY, found `{other}`"))),
+        other => {
+            return Err(FormatError::format(
+                path,
+                Location::Byte(mat as u64),
+                format!("expected ASCII or BINARY, found `{other}`"),
+            ))
+        }
     };
     let mut points: Option<Vec<f32>> = None;
     let mut lines: Option<(Vec<i64>, Vec<i64>)> = None;
@@ -541,7 +655,10 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
             "DATASET" => {
                 let kind = w.get(1).map(|s| s.to_ascii_uppercase()).unwrap_or_default();
                 if kind != "POLYDATA" {
-                    return Err(FormatError::unsupported(path, format!("VTK dataset `{kind}` (only POLYDATA holds streamlines)")));
+                    return Err(FormatError::unsupported(
+                        path,
+                        format!("VTK dataset `{kind}` (only POLYDATA holds streamlines)"),
+                    ));
                 }
                 saw_dataset = true;
             }
@@ -551,12 +668,18 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
                 if ty == Ty::F64 {
                     warnings.push(Warning::new(path, "double POINTS are rounded to float32"));
                 }
-                let n3 = n.checked_mul(3).ok_or_else(|| FormatError::limits(path, Location::Byte(at as u64), "POINTS count overflows"))?;
+                let n3 = n.checked_mul(3).ok_or_else(|| {
+                    FormatError::limits(path, Location::Byte(at as u64), "POINTS count overflows")
+                })?;
                 points = Some(c.values_f32(n3, ty, "POINTS")?);
             }
             "LINES" => {
                 if lines.is_some() {
-                    return Err(FormatError::format(path, Location::Byte(at as u64), "a second LINES section"));
+                    return Err(FormatError::format(
+                        path,
+                        Location::Byte(at as u64),
+                        "a second LINES section",
+                    ));
                 }
                 lines = Some(read_cells(&mut c, &w, at)?);
             }
@@ -567,7 +690,10 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
                     cells_before_lines += n;
                 }
                 other_cells += n;
-                warnings.push(Warning::new(path, format!("{n} {kw} cells ignored (not streamlines)")));
+                warnings.push(Warning::new(
+                    path,
+                    format!("{n} {kw} cells ignored (not streamlines)"),
+                ));
             }
             "POINT_DATA" | "CELL_DATA" => {
                 let n: u64 = num(&w, 1, at, path)?;
@@ -581,52 +707,90 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
             }
             _ => {
                 let Some((is_point, n)) = section else {
-                    return Err(FormatError::format(path, Location::Byte(at as u64), format!("unexpected keyword `{}`", w[0])));
+                    return Err(FormatError::format(
+                        path,
+                        Location::Byte(at as u64),
+                        format!("unexpected keyword `{}`", w[0]),
+                    ));
                 };
-                let target = if is_point { &mut point_attrs } else { &mut cell_attrs };
+                let target = if is_point {
+                    &mut point_attrs
+                } else {
+                    &mut cell_attrs
+                };
                 if !read_attrs(&mut c, n, &w, at, target)? {
-                    return Err(FormatError::format(path, Location::Byte(at as u64), format!("unknown keyword `{}`", w[0])));
+                    return Err(FormatError::format(
+                        path,
+                        Location::Byte(at as u64),
+                        format!("unknown keyword `{}`", w[0]),
+                    ));
                 }
             }
         }
     }
     if !saw_dataset {
-        return Err(FormatError::format(path, Location::Byte(d.len() as u64), "no `DATASET POLYDATA` line"));
+        return Err(FormatError::format(
+            path,
+            Location::Byte(d.len() as u64),
+            "no `DATASET POLYDATA` line",
+        ));
     }
     let points = points.unwrap_or_default();
     let n_pts = (points.len() / 3) as u64;
     let (offs, conn) = lines.unwrap_or((vec![0], Vec::new()));
     let mut t = Tractogram::new();
-    let identity = conn.len() as u64 == n_pts && conn.iter().enumerate().all(|(i, &v)| v == i as i64);
-    if let Some((i, &bad)) = conn.iter().enumerate().find(|(_, &v)| v < 0 || v as u64 >= n_pts) {
+    let identity =
+        conn.len() as u64 == n_pts && conn.iter().enumerate().all(|(i, &v)| v == i as i64);
+    if let Some((i, &bad)) = conn
+        .iter()
+        .enumerate()
+        .find(|(_, &v)| v < 0 || v as u64 >= n_pts)
+    {
         let sl = offs.partition_point(|&o| o <= i as i64).saturating_sub(1);
         return Err(FormatError::format(
             path,
-            Location::Streamline { index: sl as u64, byte: None },
+            Location::Streamline {
+                index: sl as u64,
+                byte: None,
+            },
             format!("point index {bad} is outside the {n_pts} POINTS"),
         ));
     }
     if identity {
         t.points = points.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     } else {
-        t.points = conn.iter().map(|&i| {
-            let i = i as usize * 3;
-            [points[i], points[i + 1], points[i + 2]]
-        }).collect();
+        t.points = conn
+            .iter()
+            .map(|&i| {
+                let i = i as usize * 3;
+                [points[i], points[i + 1], points[i + 2]]
+            })
+            .collect();
         let mut used = vec![false; n_pts as usize];
         for &i in &conn {
             used[i as usize] = true;
         }
         let unused = used.iter().filter(|u| !**u).count();
         if unused > 0 {
-            warnings.push(Warning::new(path, format!("{unused} points belong to no line; dropped")));
+            warnings.push(Warning::new(
+                path,
+                format!("{unused} points belong to no line; dropped"),
+            ));
         }
     }
     t.offsets = offs.iter().map(|&o| o as u64).collect();
     let n_lines = t.n_streamlines() as u64;
     for a in point_attrs {
         if a.data.len() as u64 != n_pts * a.columns as u64 {
-            return Err(FormatError::format(path, Location::Byte(0), format!("POINT_DATA `{}` has {} rows but there are {n_pts} points", a.name, a.data.len() / a.columns.max(1))));
+            return Err(FormatError::format(
+                path,
+                Location::Byte(0),
+                format!(
+                    "POINT_DATA `{}` has {} rows but there are {n_pts} points",
+                    a.name,
+                    a.data.len() / a.columns.max(1)
+                ),
+            ));
         }
         let data = if identity {
             a.data
@@ -638,32 +802,63 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
             }
             v
         };
-        t.point_data.push(DataArray { name: a.name, columns: a.columns, data });
+        t.point_data.push(DataArray {
+            name: a.name,
+            columns: a.columns,
+            data,
+        });
     }
     let total_cells = n_lines + other_cells;
     for a in cell_attrs {
         let rows = a.data.len() as u64 / a.columns as u64;
         if rows != total_cells {
-            return Err(FormatError::format(path, Location::Byte(0), format!("CELL_DATA `{}` has {rows} rows but there are {total_cells} cells", a.name)));
+            return Err(FormatError::format(
+                path,
+                Location::Byte(0),
+                format!(
+                    "CELL_DATA `{}` has {rows} rows but there are {total_cells} cells",
+                    a.name
+                ),
+            ));
         }
         let k = a.columns;
         let s = cells_before_lines as usize * k;
         let data = a.data[s..s + n_lines as usize * k].to_vec();
-        t.streamline_data.push(DataArray { name: a.name, columns: k, data });
+        t.streamline_data.push(DataArray {
+            name: a.name,
+            columns: k,
+            data,
+        });
     }
     Ok((t, warnings))
 }
 
-pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<Vec<Warning>, FormatError> {
+pub(crate) fn write(
+    path: &Path,
+    t: &Tractogram,
+    opts: &WriteOptions,
+) -> Result<Vec<Warning>, FormatError> {
     let mut warnings = Vec::new();
     if t.spatial.is_some() {
         warnings.push(Warning::new(path, "vtk cannot hold the spatial header (voxel-to-RAS affine, dimensions, voxel sizes, voxel order); dropped (points stay in RAS+ mm)"));
     }
     if !t.header.is_empty() {
-        warnings.push(Warning::new(path, format!("vtk cannot hold free-text header keys; dropped: {}", crate::names(t.header.iter().map(|k| &k.0)))));
+        warnings.push(Warning::new(
+            path,
+            format!(
+                "vtk cannot hold free-text header keys; dropped: {}",
+                crate::names(t.header.iter().map(|k| &k.0))
+            ),
+        ));
     }
     if !t.groups.is_empty() {
-        warnings.push(Warning::new(path, format!("vtk cannot hold streamline groups; dropped: {}", crate::names(t.groups.iter().map(|g| &g.0)))));
+        warnings.push(Warning::new(
+            path,
+            format!(
+                "vtk cannot hold streamline groups; dropped: {}",
+                crate::names(t.groups.iter().map(|g| &g.0))
+            ),
+        ));
     }
     let n_pts = t.points.len() as u64;
     let n_sl = t.n_streamlines() as u64;
@@ -675,7 +870,10 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
     let io = |e: std::io::Error| FormatError::io(path, e);
     let version = if legacy { "4.2" } else { "5.1" };
     write!(o, "# vtk DataFile Version {version}\nfiblets tractogram\n{}\nDATASET POLYDATA\nPOINTS {n_pts} float\n", if ascii { "ASCII" } else { "BINARY" }).map_err(io)?;
-    let floats = |o: &mut BufWriter<tempfile::NamedTempFile>, v: &mut dyn Iterator<Item = f32>, per_line: usize| -> std::io::Result<()> {
+    let floats = |o: &mut BufWriter<tempfile::NamedTempFile>,
+                  v: &mut dyn Iterator<Item = f32>,
+                  per_line: usize|
+     -> std::io::Result<()> {
         if ascii {
             let mut line = String::new();
             for (i, x) in v.enumerate() {
@@ -726,10 +924,22 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
         }
     } else {
         writeln!(o, "LINES {} {n_pts}\nOFFSETS vtktypeint64", n_sl + 1).map_err(io)?;
-        let ints = |o: &mut BufWriter<tempfile::NamedTempFile>, v: &mut dyn Iterator<Item = u64>| -> std::io::Result<()> {
+        let ints = |o: &mut BufWriter<tempfile::NamedTempFile>,
+                    v: &mut dyn Iterator<Item = u64>|
+         -> std::io::Result<()> {
             if ascii {
                 for (i, x) in v.enumerate() {
-                    write!(o, "{}{x}", if i % 9 == 0 && i > 0 { "\n" } else if i > 0 { " " } else { "" })?;
+                    write!(
+                        o,
+                        "{}{x}",
+                        if i % 9 == 0 && i > 0 {
+                            "\n"
+                        } else if i > 0 {
+                            " "
+                        } else {
+                            ""
+                        }
+                    )?;
                 }
                 o.write_all(b"\n")
             } else {
@@ -743,7 +953,10 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
         writeln!(o, "CONNECTIVITY vtktypeint64").map_err(io)?;
         ints(&mut o, &mut (0..n_pts)).map_err(io)?;
     }
-    for (kw, rows, arrays) in [("POINT_DATA", n_pts, &t.point_data), ("CELL_DATA", n_sl, &t.streamline_data)] {
+    for (kw, rows, arrays) in [
+        ("POINT_DATA", n_pts, &t.point_data),
+        ("CELL_DATA", n_sl, &t.streamline_data),
+    ] {
         if arrays.is_empty() {
             continue;
         }
@@ -753,7 +966,9 @@ pub(crate) fn write(path: &Path, t: &Tractogram, opts: &WriteOptions) -> Result<
             floats(&mut o, &mut a.data.iter().copied(), a.columns.max(1) * 3).map_err(io)?;
         }
     }
-    let tmp = o.into_inner().map_err(|e| FormatError::io(path, e.into_error()))?;
+    let tmp = o
+        .into_inner()
+        .map_err(|e| FormatError::io(path, e.into_error()))?;
     persist(tmp, path)?;
     Ok(warnings)
 }

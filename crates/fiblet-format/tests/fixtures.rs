@@ -1,6 +1,8 @@
 //! Every committed fixture (written by nibabel, DIPY, MRtrix3, VTK, trx-python) read by us
 //! equals what the reference reader loaded, dumped in `tests/data/*/expected/`.
 
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // tests may unwrap (docs/TEAM.md)
+
 use std::path::{Path, PathBuf};
 
 fn data_dir() -> PathBuf {
@@ -36,9 +38,13 @@ fn check_ext(ext: &str) -> usize {
                 serde_json::from_str(&std::fs::read_to_string(&jp).unwrap()).unwrap();
             let got = fiblet_format::read(&f);
             if let Some(e) = meta.get("error") {
-                let err = got.expect_err(&format!("{name}: reference refused it ({e}), we read it"));
+                let err =
+                    got.expect_err(&format!("{name}: reference refused it ({e}), we read it"));
                 assert!(err.is_bad_input(), "{name}: {err}");
-                assert!(err.to_string().contains(&name), "message names the file: {err}");
+                assert!(
+                    err.to_string().contains(&name),
+                    "message names the file: {err}"
+                );
                 n += 1;
                 continue;
             }

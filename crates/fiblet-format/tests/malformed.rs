@@ -1,6 +1,8 @@
 //! Hostile and broken inputs: each gets a bad-input error naming the file and the place,
 //! never a panic; tolerated oddities give warnings.
 
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // tests may unwrap (docs/TEAM.md)
+
 use fiblet_format::{read, read_with_warnings, FormatError};
 use std::path::{Path, PathBuf};
 
@@ -18,13 +20,17 @@ fn bad(p: &Path, needle: &str) -> FormatError {
     let e = read(p).expect_err(&format!("{} should be refused", p.display()));
     assert!(e.is_bad_input(), "{e}");
     let msg = e.to_string();
-    assert!(msg.contains(p.file_name().unwrap().to_str().unwrap()), "names the file: {msg}");
+    assert!(
+        msg.contains(p.file_name().unwrap().to_str().unwrap()),
+        "names the file: {msg}"
+    );
     assert!(msg.contains(needle), "expected `{needle}` in: {msg}");
     e
 }
 
 fn tck(header_extra: &str, body: &[f32]) -> Vec<u8> {
-    let mut h = format!("mrtrix tracks\n{header_extra}datatype: Float32LE\nfile: . 100\nEND\n").into_bytes();
+    let mut h = format!("mrtrix tracks\n{header_extra}datatype: Float32LE\nfile: . 100\nEND\n")
+        .into_bytes();
     h.resize(100, 0);
     for v in body {
         h.extend_from_slice(&v.to_le_bytes());
@@ -40,7 +46,16 @@ fn tck_policies() {
     let d = tempfile::tempdir().unwrap();
     let d = d.path();
     // x-only NaN ends a streamline (MRtrix), Inf in x ends the file, data after it ignored.
-    let p = put(d, "xnan.tck", &tck("", &[1., 2., 3., N, 0., 0., 4., 5., 6., N, N, N, I, 0., 0., 9., 9., 9.]));
+    let p = put(
+        d,
+        "xnan.tck",
+        &tck(
+            "",
+            &[
+                1., 2., 3., N, 0., 0., 4., 5., 6., N, N, N, I, 0., 0., 9., 9., 9.,
+            ],
+        ),
+    );
     let t = read(&p).unwrap();
     assert_eq!(t.offsets, vec![0, 1, 2]);
     // NaN in y only is a vertex.
@@ -52,10 +67,18 @@ fn tck_policies() {
     assert_eq!(t.n_streamlines(), 1);
     assert!(w.iter().any(|w| w.message.contains("Inf")));
     // A wrong (absurd) count is ignored.
-    let p = put(d, "count.tck", &tck("count: 2147483648\n", &[1., 2., 3., N, N, N, I, I, I]));
+    let p = put(
+        d,
+        "count.tck",
+        &tck("count: 2147483648\n", &[1., 2., 3., N, N, N, I, I, I]),
+    );
     assert_eq!(read(&p).unwrap().n_streamlines(), 1);
     // Empty streamline kept and reported.
-    let p = put(d, "empty_sl.tck", &tck("", &[N, N, N, 1., 2., 3., N, N, N, I, I, I]));
+    let p = put(
+        d,
+        "empty_sl.tck",
+        &tck("", &[N, N, N, 1., 2., 3., N, N, N, I, I, I]),
+    );
     let (t, w) = read_with_warnings(&p).unwrap();
     assert_eq!(t.offsets, vec![0, 0, 1]);
     assert!(w.iter().any(|w| w.message.contains("empty")));
@@ -67,16 +90,34 @@ fn tck_policies() {
     }
     let t = read(&put(d, "crlf.tck", &b)).unwrap();
     assert_eq!(t.points, vec![[1., 2., 3.]]);
-    let roi: Vec<_> = t.header.iter().filter(|k| k.0 == "roi").map(|k| k.1.as_str()).collect();
+    let roi: Vec<_> = t
+        .header
+        .iter()
+        .filter(|k| k.0 == "roi")
+        .map(|k| k.1.as_str())
+        .collect();
     assert_eq!(roi, ["a", "b"]);
     assert_eq!(t.header_value("command_history"), Some("x\nmore"));
     // Float64.
     let mut b = b"mrtrix tracks\ndatatype: Float64LE\nfile: . 64\nEND\n".to_vec();
     b.resize(64, 0);
-    for v in [1f64, 2., 3., f64::NAN, f64::NAN, f64::NAN, f64::INFINITY, 0., 0.] {
+    for v in [
+        1f64,
+        2.,
+        3.,
+        f64::NAN,
+        f64::NAN,
+        f64::NAN,
+        f64::INFINITY,
+        0.,
+        0.,
+    ] {
         b.extend_from_slice(&v.to_le_bytes());
     }
-    assert_eq!(read(&put(d, "f64.tck", &b)).unwrap().points, vec![[1., 2., 3.]]);
+    assert_eq!(
+        read(&put(d, "f64.tck", &b)).unwrap().points,
+        vec![[1., 2., 3.]]
+    );
 }
 
 #[test]
@@ -86,7 +127,10 @@ fn tck_broken() {
     let good = tck("", &[1., 2., 3., 4., 5., 6., N, N, N, I, I, I]);
     bad(&put(d, "cut_header.tck", &good[..30]), "END");
     bad(&put(d, "mid_triplet.tck", &good[..100 + 12 + 5]), "triplet");
-    bad(&put(d, "mid_streamline.tck", &good[..100 + 12]), "streamline 0");
+    bad(
+        &put(d, "mid_streamline.tck", &good[..100 + 12]),
+        "streamline 0",
+    );
     let mut b = good.clone();
     let s = String::from_utf8_lossy(&b[..100]).replace("file: . 100", "file: . 999");
     b[..s.len()].copy_from_slice(s.as_bytes());
@@ -107,7 +151,10 @@ fn trk_broken() {
     let d = d.path();
     let good = trk_from("complex.trk");
     bad(&put(d, "short.trk", &good[..500]), "header");
-    bad(&put(d, "mid_record.trk", &good[..good.len() - 7]), "truncated");
+    bad(
+        &put(d, "mid_record.trk", &good[..good.len() - 7]),
+        "truncated",
+    );
     let mut b = good.clone();
     b[1000..1004].copy_from_slice(&(-5i32).to_le_bytes());
     bad(&put(d, "negative.trk", &b), "negative point count");
@@ -126,7 +173,10 @@ fn trk_broken() {
     bad(&put(d, "hdr_size.trk", &b), "hdr_size");
     let mut b = good;
     b[992..996].copy_from_slice(&7i32.to_le_bytes());
-    assert!(matches!(read(&put(d, "version.trk", &b)).unwrap_err(), FormatError::Unsupported { .. }));
+    assert!(matches!(
+        read(&put(d, "version.trk", &b)).unwrap_err(),
+        FormatError::Unsupported { .. }
+    ));
 }
 
 #[test]
@@ -134,13 +184,56 @@ fn vtk_broken() {
     let d = tempfile::tempdir().unwrap();
     let d = d.path();
     let head = "# vtk DataFile Version 5.1\nx\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 1 1 2 2 2\n";
-    let ok = format!("{head}LINES 2 3\nOFFSETS vtktypeint64\n0 3\nCONNECTIVITY vtktypeint64\n0 1 2\n");
-    assert_eq!(read(&put(d, "ok.vtk", ok.as_bytes())).unwrap().n_points(), 3);
-    bad(&put(d, "nonmono.vtk", format!("{head}LINES 3 3\nOFFSETS vtktypeint64\n0 3 2\nCONNECTIVITY vtktypeint64\n0 1 2\n").as_bytes()), "decrease");
-    bad(&put(d, "huge.vtk", format!("{head}LINES 2147483648 3\nOFFSETS vtktypeint64\n0 3\n").as_bytes()), "2147483648");
-    bad(&put(d, "past_end.vtk", format!("{head}LINES 2 3\nOFFSETS vtktypeint64\n0 3\nCONNECTIVITY vtktypeint64\n0 1 7\n").as_bytes()), "outside");
-    bad(&put(d, "legacy_past.vtk", format!("{head}LINES 1 5\n9 0 1 2 0\n").as_bytes()), "past");
-    let e = read(&put(d, "dtype.vtk", b"# vtk DataFile Version 4.2\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 quaternion\n0 0 0\n")).unwrap_err();
+    let ok =
+        format!("{head}LINES 2 3\nOFFSETS vtktypeint64\n0 3\nCONNECTIVITY vtktypeint64\n0 1 2\n");
+    assert_eq!(
+        read(&put(d, "ok.vtk", ok.as_bytes())).unwrap().n_points(),
+        3
+    );
+    bad(
+        &put(
+            d,
+            "nonmono.vtk",
+            format!(
+                "{head}LINES 3 3\nOFFSETS vtktypeint64\n0 3 2\nCONNECTIVITY vtktypeint64\n0 1 2\n"
+            )
+            .as_bytes(),
+        ),
+        "decrease",
+    );
+    bad(
+        &put(
+            d,
+            "huge.vtk",
+            format!("{head}LINES 2147483648 3\nOFFSETS vtktypeint64\n0 3\n").as_bytes(),
+        ),
+        "2147483648",
+    );
+    bad(
+        &put(
+            d,
+            "past_end.vtk",
+            format!(
+                "{head}LINES 2 3\nOFFSETS vtktypeint64\n0 3\nCONNECTIVITY vtktypeint64\n0 1 7\n"
+            )
+            .as_bytes(),
+        ),
+        "outside",
+    );
+    bad(
+        &put(
+            d,
+            "legacy_past.vtk",
+            format!("{head}LINES 1 5\n9 0 1 2 0\n").as_bytes(),
+        ),
+        "past",
+    );
+    let e = read(&put(
+        d,
+        "dtype.vtk",
+        b"# vtk DataFile Version 4.2\nx\nASCII\nDATASET POLYDATA\nPOINTS 1 quaternion\n0 0 0\n",
+    ))
+    .unwrap_err();
     assert!(matches!(e, FormatError::Unsupported { .. }), "{e}");
     bad(&put(d, "cut.vtk", &ok.as_bytes()[..70]), "truncated");
     let bin = std::fs::read(data_dir().join("peers/dipy_det_40.vtk")).unwrap();
@@ -159,12 +252,33 @@ fn trx_broken() {
     std::fs::create_dir(&dir).unwrap();
     let n = t.n_streamlines();
     std::fs::write(dir.join("header.json"), format!("{{\"DIMENSIONS\":[64,48,40],\"VOXEL_TO_RASMM\":[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]],\"NB_VERTICES\":{},\"NB_STREAMLINES\":{n}}}", t.n_points())).unwrap();
-    std::fs::write(dir.join("positions.3.float32"), t.points.iter().flatten().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        dir.join("positions.3.float32"),
+        t.points
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     let mut offs = t.offsets.clone();
     offs[1] = 1 << 40;
-    std::fs::write(dir.join("offsets.uint64"), offs.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        dir.join("offsets.uint64"),
+        offs.iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     bad(&dir, "past the end");
-    std::fs::write(dir.join("offsets.uint64"), t.offsets.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        dir.join("offsets.uint64"),
+        t.offsets
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     assert_eq!(read(&dir).unwrap().points, t.points, "directory TRX reads");
     std::fs::write(dir.join("header.json"), b"{\"NB_STREAMLINES\": 2147483648}").unwrap();
     bad(&dir, "header.json");
@@ -185,7 +299,10 @@ fn random_bytes_behind_valid_magic() {
         for (ext, magic) in [
             ("tck", &b"mrtrix tracks\n"[..]),
             ("trk", &b"TRACK\0"[..]),
-            ("vtk", &b"# vtk DataFile Version 4.2\nt\nBINARY\nDATASET POLYDATA\n"[..]),
+            (
+                "vtk",
+                &b"# vtk DataFile Version 4.2\nt\nBINARY\nDATASET POLYDATA\n"[..],
+            ),
             ("trx", &b"PK\x03\x04"[..]),
         ] {
             let mut b = magic.to_vec();
@@ -211,7 +328,10 @@ fn mutated_fixtures_never_panic() {
     for g in ["nibabel", "dipy", "peers"] {
         for e in std::fs::read_dir(data_dir().join(g)).unwrap() {
             let p = e.unwrap().path();
-            if matches!(p.extension().and_then(|x| x.to_str()), Some("tck" | "trk" | "vtk" | "trx")) {
+            if matches!(
+                p.extension().and_then(|x| x.to_str()),
+                Some("tck" | "trk" | "vtk" | "trx")
+            ) {
                 files.push(p);
             }
         }
@@ -236,7 +356,7 @@ fn mutated_fixtures_never_panic() {
                 }
                 _ => {
                     // Flips concentrated in the header, where counts live.
-                    let lim = b.len().min(1100).max(1);
+                    let lim = b.len().clamp(1, 1100);
                     for _ in 0..1 + rnd() % 4 {
                         let i = (rnd() as usize) % lim;
                         if i < b.len() {

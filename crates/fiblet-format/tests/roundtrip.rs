@@ -1,7 +1,11 @@
 //! Every format -> every other format -> back: float32 positions bit-exact, data kept where
 //! both formats hold it, and a warning naming whatever was dropped.
 
-use fiblet_format::{read, read_with_warnings, write, DataArray, SpatialHeader, Tractogram, WriteOptions};
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // tests may unwrap (docs/TEAM.md)
+
+use fiblet_format::{
+    read, read_with_warnings, write, DataArray, SpatialHeader, Tractogram, WriteOptions,
+};
 use std::path::Path;
 
 /// Dyadic coordinates (multiples of 1/1024) survive trk's voxmm shift and scale exactly,
@@ -38,20 +42,45 @@ fn sample() -> Tractogram {
     }
     let ns = lens.len();
     t.point_data = vec![
-        DataArray { name: "fa".into(), columns: 1, data: fa },
-        DataArray { name: "colors".into(), columns: 3, data: col },
+        DataArray {
+            name: "fa".into(),
+            columns: 1,
+            data: fa,
+        },
+        DataArray {
+            name: "colors".into(),
+            columns: 3,
+            data: col,
+        },
     ];
     t.streamline_data = vec![
-        DataArray { name: "length".into(), columns: 1, data: (0..ns).map(|i| i as f32 * 1.5).collect() },
-        DataArray { name: "mean_colors".into(), columns: 3, data: (0..3 * ns).map(|i| i as f32).collect() },
+        DataArray {
+            name: "length".into(),
+            columns: 1,
+            data: (0..ns).map(|i| i as f32 * 1.5).collect(),
+        },
+        DataArray {
+            name: "mean_colors".into(),
+            columns: 3,
+            data: (0..3 * ns).map(|i| i as f32).collect(),
+        },
     ];
     t.spatial = Some(SpatialHeader {
-        vox_to_ras: [[2.0, 0.0, 0.0, -64.0], [0.0, 2.0, 0.0, -48.0], [0.0, 0.0, 2.0, -40.0], [0.0, 0.0, 0.0, 1.0]],
+        vox_to_ras: [
+            [2.0, 0.0, 0.0, -64.0],
+            [0.0, 2.0, 0.0, -48.0],
+            [0.0, 0.0, 2.0, -40.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
         dimensions: [64, 48, 40],
         voxel_sizes: [2.0, 2.0, 2.0],
         voxel_order: "RAS".into(),
     });
-    t.header = vec![("step_size".into(), "0.5".into()), ("roi".into(), "seed a".into()), ("roi".into(), "mask b".into())];
+    t.header = vec![
+        ("step_size".into(), "0.5".into()),
+        ("roi".into(), "seed a".into()),
+        ("roi".into(), "mask b".into()),
+    ];
     t.groups = vec![("left".into(), vec![0, 2, 4])];
     t
 }
@@ -65,19 +94,70 @@ struct Holds {
 }
 
 const FORMATS: [(&str, Holds, bool); 5] = [
-    ("tck", Holds { data: false, groups: false, header: true, spatial: false }, false),
-    ("trk", Holds { data: true, groups: false, header: false, spatial: true }, false),
-    ("vtk", Holds { data: true, groups: false, header: false, spatial: false }, false),
-    ("vtk", Holds { data: true, groups: false, header: false, spatial: false }, true),
-    ("trx", Holds { data: true, groups: true, header: false, spatial: true }, false),
+    (
+        "tck",
+        Holds {
+            data: false,
+            groups: false,
+            header: true,
+            spatial: false,
+        },
+        false,
+    ),
+    (
+        "trk",
+        Holds {
+            data: true,
+            groups: false,
+            header: false,
+            spatial: true,
+        },
+        false,
+    ),
+    (
+        "vtk",
+        Holds {
+            data: true,
+            groups: false,
+            header: false,
+            spatial: false,
+        },
+        false,
+    ),
+    (
+        "vtk",
+        Holds {
+            data: true,
+            groups: false,
+            header: false,
+            spatial: false,
+        },
+        true,
+    ),
+    (
+        "trx",
+        Holds {
+            data: true,
+            groups: true,
+            header: false,
+            spatial: true,
+        },
+        false,
+    ),
 ];
 
 fn opts(reference: &Tractogram, ascii: bool) -> WriteOptions {
-    WriteOptions { reference: reference.spatial.clone(), vtk_ascii: ascii }
+    WriteOptions {
+        reference: reference.spatial.clone(),
+        vtk_ascii: ascii,
+    }
 }
 
 fn bits(t: &Tractogram) -> Vec<[u32; 3]> {
-    t.points.iter().map(|p| [p[0].to_bits(), p[1].to_bits(), p[2].to_bits()]).collect()
+    t.points
+        .iter()
+        .map(|p| [p[0].to_bits(), p[1].to_bits(), p[2].to_bits()])
+        .collect()
 }
 
 #[test]
@@ -95,7 +175,11 @@ fn every_format_to_every_other_and_back() {
             let tb = read(&pb).unwrap();
             write(&pc, &tb, &opts(&orig, aa)).unwrap();
             let tc = read(&pc).unwrap();
-            let what = format!("{a}{} -> {b}{} -> {a}", if aa { "(ascii)" } else { "" }, if ab { "(ascii)" } else { "" });
+            let what = format!(
+                "{a}{} -> {b}{} -> {a}",
+                if aa { "(ascii)" } else { "" },
+                if ab { "(ascii)" } else { "" }
+            );
             for t in [&ta, &tb, &tc] {
                 assert_eq!(t.offsets, orig.offsets, "{what}: offsets");
                 assert_eq!(bits(t), bits(&orig), "{what}: positions bit-exact");
@@ -103,7 +187,10 @@ fn every_format_to_every_other_and_back() {
             let both = ha.data && hb.data;
             if both {
                 assert_eq!(tc.point_data, orig.point_data, "{what}: point data");
-                assert_eq!(tc.streamline_data, orig.streamline_data, "{what}: streamline data");
+                assert_eq!(
+                    tc.streamline_data, orig.streamline_data,
+                    "{what}: streamline data"
+                );
             } else {
                 assert!(tc.point_data.is_empty());
             }
@@ -111,7 +198,14 @@ fn every_format_to_every_other_and_back() {
                 assert_eq!(tc.groups, orig.groups, "{what}: groups");
             }
             if ha.header && hb.header {
-                assert_eq!(tc.header.iter().filter(|k| k.0 != "count").cloned().collect::<Vec<_>>(), orig.header);
+                assert_eq!(
+                    tc.header
+                        .iter()
+                        .filter(|k| k.0 != "count")
+                        .cloned()
+                        .collect::<Vec<_>>(),
+                    orig.header
+                );
             }
             if ha.spatial && hb.spatial {
                 let (x, y) = (tc.spatial.as_ref().unwrap(), orig.spatial.as_ref().unwrap());
@@ -120,9 +214,16 @@ fn every_format_to_every_other_and_back() {
             }
             // What a target cannot hold is named in a warning.
             let _ = &wb;
-            let all = wa.iter().map(|x| x.message.clone()).collect::<Vec<_>>().join("\n");
+            let all = wa
+                .iter()
+                .map(|x| x.message.clone())
+                .collect::<Vec<_>>()
+                .join("\n");
             if !ha.data {
-                assert!(all.contains("`fa`") && all.contains("`mean_colors`"), "{a}: {all}");
+                assert!(
+                    all.contains("`fa`") && all.contains("`mean_colors`"),
+                    "{a}: {all}"
+                );
             }
             if !ha.groups {
                 assert!(all.contains("`left`"), "{a} groups warning: {all}");
@@ -196,7 +297,9 @@ fn streaming_conversion_matches_whole_file() {
     for ext in ["tck", "trk", "vtk", "trx"] {
         let out = dir.path().join(format!("out.{ext}"));
         let mut r = fiblet_format::TractogramReader::open(&src).unwrap();
-        let mut w = fiblet_format::TractogramWriter::create(&out, r.meta(), &WriteOptions::default()).unwrap();
+        let mut w =
+            fiblet_format::TractogramWriter::create(&out, r.meta(), &WriteOptions::default())
+                .unwrap();
         while let Some(c) = r.next_chunk().unwrap() {
             w.write_chunk(&c).unwrap();
         }
@@ -213,9 +316,18 @@ fn dropped_writer_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.tck");
     {
-        let mut w = fiblet_format::TractogramWriter::create(&out, &fiblet_format::Meta::of(fiblet_format::Format::Tck, &orig), &WriteOptions::default()).unwrap();
+        let mut w = fiblet_format::TractogramWriter::create(
+            &out,
+            &fiblet_format::Meta::of(fiblet_format::Format::Tck, &orig),
+            &WriteOptions::default(),
+        )
+        .unwrap();
         w.write_chunk(&orig).unwrap();
     }
     assert!(!out.exists());
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "temp file removed");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "temp file removed"
+    );
 }
