@@ -906,6 +906,7 @@ fn pick_bundle(rng: &mut Rng) -> (AnyField, V3) {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod unit {
     use super::*;
 

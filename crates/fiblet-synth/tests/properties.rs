@@ -1,5 +1,6 @@
 //! Behaviour the rest of the workspace relies on: determinism, constant step, bounded turns,
 //! lengths, envelope, and the presence of the bundles.
+#![allow(clippy::unwrap_used)]
 
 use fiblet_synth::*;
 use rayon::iter::ParallelIterator;
@@ -27,18 +28,13 @@ fn bytes(chunk: &Chunk) -> Vec<u8> {
 fn streamed(params: &SynthParams, chunk_fibers: u64) -> Vec<u8> {
     let mut out = Vec::new();
     let mut next_fiber = 0u64;
-    for_each_chunk_ordered(
-        params,
-        chunk_fibers,
-        |chunk| Ok::<_, SynthError>(chunk),
-        |chunk| {
-            // Fiber ids arrive in order, without gaps.
-            assert_eq!(chunk.first_fiber, next_fiber);
-            next_fiber += chunk.fiber_count() as u64;
-            out.push(chunk);
-            Ok(())
-        },
-    )
+    for_each_chunk_ordered(params, chunk_fibers, Ok::<_, SynthError>, |chunk| {
+        // Fiber ids arrive in order, without gaps.
+        assert_eq!(chunk.first_fiber, next_fiber);
+        next_fiber += chunk.fiber_count() as u64;
+        out.push(chunk);
+        Ok(())
+    })
     .unwrap();
     bytes(&concat(out))
 }

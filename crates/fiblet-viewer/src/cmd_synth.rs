@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use fiblet_codec::{BoxTransform, EncodeReport, EncodedChunk, Encoder, StreamParams};
 use fiblet_format::{Format, Meta, SpatialHeader, Tractogram, TractogramWriter, WriteOptions};
 use fiblet_synth::{Preset, SynthParams};
 
@@ -54,7 +55,7 @@ fn parse_count(s: &str) -> Result<u64, String> {
         return Ok(n);
     }
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v >= 0.0 && v < 1.8e19 && v.fract() == 0.0 => Ok(v as u64),
+        Ok(v) if (0.0..1.8e19).contains(&v) && v.fract() == 0.0 => Ok(v as u64),
         _ => Err(format!("{s:?} is not a whole, non-negative count")),
     }
 }
@@ -231,6 +232,79 @@ impl From<fiblet_synth::SynthError> for CliError {
     }
 }
 
+// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
+#[cfg_attr(not(test), allow(dead_code))]
+fn codec_params(mode: &str, params: &SynthParams) -> Result<StreamParams, CliError> {
+    // The envelope is known before any fiber exists, so the box is fixed up front.
+    let env = fiblet_synth::envelope();
+    let box_transform = BoxTransform::around(&[env.min, env.max]);
+    match mode {
+        "best" => Ok(StreamParams::best(box_transform)),
+        "paper" => Ok(StreamParams::paper(
+            box_transform,
+            params.step_mm as f32,
+            params.max_angle_deg as f32,
+        )),
+        other => Err(CliError::usage(format!(
+            "--mode {other:?}: expected best or paper"
+        ))),
+    }
+}
+
+// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
+#[cfg_attr(not(test), allow(dead_code))]
+/// Fibers per encoder call: the encoder parallelises over groups of fibers inside a call, so a
+/// call holds a few groups per thread; raw points exist for one call at a time (≈ 20 MiB per
+/// thread at 0.1 mm).
+fn fibers_per_encode(params: &SynthParams) -> u64 {
+    let threads = fiblet_synth::rayon::current_num_threads() as u64;
+    let per_thread = (2048.0 * 0.1 / params.step_mm).clamp(256.0, 65536.0) as u64;
+    threads.max(1) * per_thread
+}
+
+// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
+#[cfg_attr(not(test), allow(dead_code))]
+/// Generates and encodes the tractogram in order, handing each encoded chunk to `sink` while
+/// the next one is being made (generation and encoding in parallel on the pool, the sink on
+/// one thread beside them). Memory: one call's raw points plus two encoded chunks.
+fn encode_stream(
+    params: &SynthParams,
+    stream: StreamParams,
+    mut sink: impl FnMut(&EncodedChunk) -> Result<(), CliError> + Send,
+) -> Result<(Encoder, EncodeReport), CliError> {
+    let mut encoder = Encoder::new(stream).map_err(|e| CliError::usage(e.to_string()))?;
+    let mut report = EncodeReport::default();
+    let per_call = fibers_per_encode(params);
+    let calls = params.fibers.div_ceil(per_call);
+    let mut pending: Option<EncodedChunk> = None;
+    for call in 0..=calls {
+        let range =
+            (call < calls).then(|| call * per_call..((call + 1) * per_call).min(params.fibers));
+        let previous = pending.take();
+        let (sunk, made) = fiblet_synth::rayon::join(
+            || previous.as_ref().map_or(Ok(()), &mut sink),
+            || -> Result<Option<EncodedChunk>, CliError> {
+                let Some(range) = range else { return Ok(None) };
+                let chunk = fiblet_synth::generate_range_par(params, range.clone())?;
+                let encoded = encoder
+                    .encode_fibers(&chunk.points, &chunk.offsets, range.start)
+                    // Our own fibers have a constant step and bounded turns: a refusal is a bug
+                    // or an impossible setting, reported as such.
+                    .map_err(|e| {
+                        CliError::environment(anyhow::anyhow!("encoding fibers {range:?}: {e}"))
+                    })?;
+                Ok(Some(encoded))
+            },
+        );
+        sunk?;
+        if let Some(c) = &previous {
+            report.merge(&c.report);
+        }
+        pending = made?;
+    }
+    Ok((encoder, report))
+}
+
 fn write_fiblet(_args: &Args, _params: &SynthParams) -> Result<Made, CliError> {
     Err(CliError::usage(
         "writing .fiblet from `fiblet synth` needs the .fiblet container writer, which has not \
@@ -239,6 +313,7 @@ fn write_fiblet(_args: &Args, _params: &SynthParams) -> Result<Made, CliError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use clap::Parser;
@@ -365,5 +440,45 @@ mod tests {
         );
         assert!(!fresh.exists());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn encoded_stream_decodes_to_the_generated_fibers_whatever_the_threads() {
+        let params = SynthParams::new(700, 0.25);
+        let run_with = |threads: usize| {
+            let pool = fiblet_synth::rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut blocks = Vec::new();
+                let mut fibers = Vec::new();
+                let mut next = 0;
+                let (encoder, report) =
+                    encode_stream(&params, codec_params("paper", &params).unwrap(), |c| {
+                        assert_eq!(c.first_fiber, next);
+                        next += c.fibers.len() as u64;
+                        blocks.extend_from_slice(&c.blocks);
+                        fibers.extend_from_slice(&c.fibers);
+                        Ok(())
+                    })
+                    .unwrap();
+                (encoder.header().clone(), blocks, fibers, report)
+            })
+        };
+        let (header, blocks, fibers, report) = run_with(1);
+        assert_eq!(run_with(2).1, blocks);
+        assert_eq!(header.fiber_count, 700);
+        assert_eq!(report.fibers, 700);
+        let (points, offsets) = fiblet_codec::decode_sequential(&header, &blocks, &fibers).unwrap();
+        let original = fiblet_synth::generate_range(&params, 0..700).unwrap();
+        assert_eq!(offsets, original.offsets);
+        let worst = points
+            .iter()
+            .zip(&original.points)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0f32, f32::max))
+            .fold(0f32, f32::max);
+        // Paper-mode errors are tens of µm; a misplaced chunk would be off by centimetres.
+        assert!(worst < 0.2, "worst decoded error {worst} mm");
     }
 }
