@@ -40,7 +40,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let in_fmt = format_arg(&args.input, "input")?;
     let out_fmt = format_arg(&args.output, "output")?;
     if !args.input.exists() {
-        return Err(CliError::usage(format!("input {} does not exist", args.input.display())));
+        return Err(CliError::usage(format!(
+            "input {} does not exist",
+            args.input.display()
+        )));
     }
     if args.output.exists() {
         if !args.force {
@@ -54,14 +57,19 @@ pub fn run(args: Args) -> Result<(), CliError> {
             _ => false,
         };
         if same {
-            return Err(CliError::usage("input and output are the same file; the input is never overwritten"));
+            return Err(CliError::usage(
+                "input and output are the same file; the input is never overwritten",
+            ));
         }
     }
     let reference = match &args.reference {
         Some(p) => Some(fiblet_format::read_reference(p).map_err(input_error)?),
         None => None,
     };
-    let opts = WriteOptions { reference, vtk_ascii: args.vtk_ascii };
+    let opts = WriteOptions {
+        reference,
+        vtk_ascii: args.vtk_ascii,
+    };
     match (in_fmt, out_fmt) {
         // The lead wires `.fiblet` through fiblet-codec; it slots in as its own branch here.
         (Format::Fiblet, _) | (_, Format::Fiblet) => Err(CliError::usage(
@@ -83,7 +91,8 @@ fn output_error(e: FormatError) -> CliError {
 /// inputs into tck/trk outputs; vtk/trx sides are whole-file by layout.
 fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
     let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
-    let mut writer = TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
+    let mut writer =
+        TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {

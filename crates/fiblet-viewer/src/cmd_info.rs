@@ -102,10 +102,22 @@ pub fn run(args: Args) -> Result<(), CliError> {
         }
     }
     let meta = r.meta().clone();
-    let seg_mean = if s.seg_n > 0 { s.seg_sum / s.seg_n as f64 } else { 0.0 };
-    let spread = if seg_mean > 0.0 { (s.seg_max - s.seg_min) / seg_mean } else { 0.0 };
+    let seg_mean = if s.seg_n > 0 {
+        s.seg_sum / s.seg_n as f64
+    } else {
+        0.0
+    };
+    let spread = if seg_mean > 0.0 {
+        (s.seg_max - s.seg_min) / seg_mean
+    } else {
+        0.0
+    };
     let constant = s.seg_n > 0 && spread < CONSTANT_STEP_SPREAD;
-    let max_angle = if s.angles > 0 { s.min_cos.clamp(-1.0, 1.0).acos().to_degrees() } else { 0.0 };
+    let max_angle = if s.angles > 0 {
+        s.min_cos.clamp(-1.0, 1.0).acos().to_degrees()
+    } else {
+        0.0
+    };
     let has_points = s.points > 0;
     let warnings: Vec<String> = r.warnings().iter().map(|w| w.message.clone()).collect();
     if args.json {
@@ -151,7 +163,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if s.streamlines > 0 {
         line(
             "points/streamline",
-            format!("min {}  mean {:.1}  max {}", s.min_pts, s.points as f64 / s.streamlines as f64, s.max_pts),
+            format!(
+                "min {}  mean {:.1}  max {}",
+                s.min_pts,
+                s.points as f64 / s.streamlines as f64,
+                s.max_pts
+            ),
         );
     }
     if s.empty > 0 {
@@ -162,12 +179,23 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "bbox (mm)",
             format!(
                 "[{:.3}, {:.3}, {:.3}] .. [{:.3}, {:.3}, {:.3}]",
-                s.bbox_min[0], s.bbox_min[1], s.bbox_min[2], s.bbox_max[0], s.bbox_max[1], s.bbox_max[2]
+                s.bbox_min[0],
+                s.bbox_min[1],
+                s.bbox_min[2],
+                s.bbox_max[0],
+                s.bbox_max[1],
+                s.bbox_max[2]
             ),
         );
     }
     if s.seg_n > 0 {
-        line("segment (mm)", format!("min {:.6}  mean {:.6}  max {:.6}", s.seg_min, seg_mean, s.seg_max));
+        line(
+            "segment (mm)",
+            format!(
+                "min {:.6}  mean {:.6}  max {:.6}",
+                s.seg_min, seg_mean, s.seg_max
+            ),
+        );
         line(
             "step",
             if constant {
@@ -178,7 +206,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
         );
         line("max turn", format!("{max_angle:.2} deg"));
     }
-    let list = |v: &[(String, usize)]| v.iter().map(|(n, c)| format!("{n} ({c})")).collect::<Vec<_>>().join(", ");
+    let list = |v: &[(String, usize)]| {
+        v.iter()
+            .map(|(n, c)| format!("{n} ({c})"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     if !meta.point_data.is_empty() {
         line("point data", list(&meta.point_data));
     }
@@ -188,7 +221,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if !r.groups().is_empty() {
         line(
             "groups",
-            r.groups().iter().map(|(n, v)| format!("{n} ({})", v.len())).collect::<Vec<_>>().join(", "),
+            r.groups()
+                .iter()
+                .map(|(n, v)| format!("{n} ({})", v.len()))
+                .collect::<Vec<_>>()
+                .join(", "),
         );
     }
     if let Some(sp) = &meta.spatial {
@@ -196,19 +233,38 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "grid",
             format!(
                 "{}x{}x{} voxels of {}x{}x{} mm, order {}",
-                sp.dimensions[0], sp.dimensions[1], sp.dimensions[2],
-                sp.voxel_sizes[0], sp.voxel_sizes[1], sp.voxel_sizes[2], sp.voxel_order
+                sp.dimensions[0],
+                sp.dimensions[1],
+                sp.dimensions[2],
+                sp.voxel_sizes[0],
+                sp.voxel_sizes[1],
+                sp.voxel_sizes[2],
+                sp.voxel_order
             ),
         );
         for (i, row) in sp.vox_to_ras.iter().enumerate() {
-            line(if i == 0 { "vox_to_ras" } else { "" }, format!("{:>10.4} {:>10.4} {:>10.4} {:>10.4}", row[0], row[1], row[2], row[3]));
+            line(
+                if i == 0 { "vox_to_ras" } else { "" },
+                format!(
+                    "{:>10.4} {:>10.4} {:>10.4} {:>10.4}",
+                    row[0], row[1], row[2], row[3]
+                ),
+            );
         }
     }
     if !meta.header.is_empty() {
         line("header", String::new());
         for (k, v) in &meta.header {
             for (i, part) in v.split('\n').enumerate() {
-                o.push_str(&format!("  {}{}\n", if i == 0 { format!("{k}: ") } else { " ".repeat(k.len() + 2) }, part));
+                o.push_str(&format!(
+                    "  {}{}\n",
+                    if i == 0 {
+                        format!("{k}: ")
+                    } else {
+                        " ".repeat(k.len() + 2)
+                    },
+                    part
+                ));
             }
         }
     }
