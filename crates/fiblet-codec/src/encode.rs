@@ -5,7 +5,7 @@ use crate::decode::{
     anchor_frame, decode_block_seq, matmul, matmul_col0, parse_block, to_mm, DecodeTables, Mat,
 };
 use crate::input::{measure_fiber, FiberMeasure};
-use crate::map::{cap_map, octa_uv};
+use crate::map::{cap_map, cap_ratio, octa_uv, sunflower_disk, SunflowerSearch};
 use crate::{
     block_words, check_offsets, check_points_per_fiblet, fiber_flags, BoxTransform, CodecError,
     EncodeParams, EncodeReport, Encoded, EncodedChunk, FiberEntry, Irregular, Mode, StepChoice,
@@ -172,9 +172,12 @@ pub struct Encoder {
     header: StreamHeader,
     next_fiber: u64,
     next_block: u64,
+    search: Option<SunflowerSearch>,
 }
 
 struct Ctx<'a> {
+    ratios: Vec<f64>,
+    search: Option<&'a SunflowerSearch>,
     p: &'a StreamParams,
     t: &'a DecodeTables,
     h: &'a StreamHeader,
@@ -225,12 +228,14 @@ impl Encoder {
         };
         let tables =
             DecodeTables::new(&header).map_err(|e| CodecError::Parameter(e.to_string()))?;
+        let params_mode = params.mode;
         Ok(Encoder {
             params,
             tables,
             header,
             next_fiber: 0,
             next_block: 0,
+            search: (params_mode == Mode::Best).then(SunflowerSearch::new),
         })
     }
 
@@ -299,6 +304,13 @@ impl Encoder {
             }
         }
         let ctx = Ctx {
+            ratios: self
+                .params
+                .caps_deg
+                .iter()
+                .map(|&c| cap_ratio(c as f64))
+                .collect(),
+            search: self.search.as_ref(),
             p: &self.params,
             t: &self.tables,
             h: &self.header,
@@ -632,19 +644,53 @@ fn encode_fiber(
     }
 }
 
+/// Candidate codes for the step from `cur` towards `target`, best guess first; returns how many
+/// and whether the wanted direction lay beyond the cap.
 #[inline(always)]
-fn code_for(
+fn candidates(
     ctx: &Ctx,
     cap: usize,
     g: &Mat<f32>,
     cur: [f32; 3],
     target: [f64; 3],
-) -> (u8, u8, bool) {
+    out: &mut [u8; 9],
+) -> (usize, bool) {
     let l = local_target(g, cur, target);
-    let (v, clamped) = cap_map(l, ctx.p.caps_deg[cap] as f64, ctx.p.compander_gamma as f64);
-    let (u, w) = octa_uv(v);
-    (u, w, clamped)
+    match &ctx.search {
+        None => {
+            let (v, clamped) = cap_map(l, ctx.p.caps_deg[cap] as f64, ctx.p.compander_gamma as f64);
+            let (u, w) = octa_uv(v);
+            out[0] = u + 16 * w;
+            let mut n = 1;
+            for (du, dw) in [
+                (-1i32, 0i32),
+                (1, 0),
+                (0, -1),
+                (0, 1),
+                (-1, -1),
+                (1, 1),
+                (-1, 1),
+                (1, -1),
+            ] {
+                let uu = u as i32 + du;
+                let ww = w as i32 + dw;
+                if (0..16).contains(&uu) && (0..16).contains(&ww) {
+                    out[n] = (uu + 16 * ww) as u8;
+                    n += 1;
+                }
+            }
+            (n, clamped)
+        }
+        Some(search) => {
+            let (x, y, clamped) = sunflower_disk(l, ctx.ratios[cap], ctx.p.compander_gamma as f64);
+            let n = search.nearest(x, y, &mut out[..BEST_CANDIDATES]);
+            (n, clamped)
+        }
+    }
 }
+
+/// Codes a best-mode beam extends each partial sequence with (the nearest in the disk).
+const BEST_CANDIDATES: usize = 7;
 
 #[allow(clippy::too_many_arguments)]
 fn greedy(
@@ -663,9 +709,10 @@ fn greedy(
     let mut max = 0.0f64;
     for j in 2..count {
         let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
-        let (u, w, c) = code_for(ctx, cap, &g, cur, s.target[j]);
+        let mut cand = [0u8; 9];
+        let (_, c) = candidates(ctx, cap, &g, cur, s.target[j], &mut cand);
         clamped += c as u32;
-        let code = u + 16 * w;
+        let code = cand[0];
         s.codes[j] = code;
         g = matmul(&g, &lut[code as usize]);
         o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
@@ -711,15 +758,10 @@ fn beam(
         let target = s.target[j];
         for (bi, b) in s.beams.iter().enumerate() {
             let cur = [p1[0] + b.o[0], p1[1] + b.o[1], p1[2] + b.o[2]];
-            let (u, w, clamped) = code_for(ctx, cap, &b.g, cur, target);
-            for du in -1i32..=1 {
-                for dw in -1i32..=1 {
-                    let uu = u as i32 + du;
-                    let ww = w as i32 + dw;
-                    if !(0..16).contains(&uu) || !(0..16).contains(&ww) {
-                        continue;
-                    }
-                    let code = (uu + 16 * ww) as u8;
+            let mut cand = [0u8; 9];
+            let (nc, clamped) = candidates(ctx, cap, &b.g, cur, target, &mut cand);
+            {
+                for &code in &cand[..nc] {
                     let col = matmul_col0(&b.g, &lut[code as usize]);
                     let o = [
                         b.o[0] + step * col[0],

@@ -120,7 +120,10 @@ pub fn rotation_for_direction(mode: Mode, d: [f64; 3]) -> [f64; 9] {
 pub fn rotation_table(mode: Mode, cap_deg: f32, gamma: f32) -> Vec<[f32; 9]> {
     (0..=255u8)
         .map(|code| {
-            let d = cap_unmap(octa_decode(code), cap_deg as f64, gamma as f64);
+            let d = match mode {
+                Mode::Paper => cap_unmap(octa_decode(code), cap_deg as f64, gamma as f64),
+                Mode::Best => sunflower_direction(code, cap_deg as f64, gamma as f64),
+            };
             rotation_for_direction(mode, d).map(|v| v as f32)
         })
         .collect()
@@ -140,5 +143,111 @@ pub(crate) fn normalize(a: [f64; 3]) -> [f64; 3] {
         [a[0] / n, a[1] / n, a[2] / n]
     } else {
         [1.0, 0.0, 0.0]
+    }
+}
+
+/// Best mode's code layout: a sunflower (Vogel) spiral in the equal-area disk, code 0 at the
+/// centre (straight on), code 255 on the rim. Returns the disk point (radius ≤ 1).
+pub fn sunflower_point(code: u8) -> (f64, f64) {
+    let i = code as f64;
+    let r = (i / 255.0).sqrt();
+    let phi = i * std::f64::consts::PI * (3.0 - 5.0f64.sqrt());
+    (r * phi.cos(), r * phi.sin())
+}
+
+/// Best mode: the unit local direction of `code` in a cap of `cap_deg` with compander γ:
+/// 1 − x = Ratio·r^(2γ) for the code's disk radius r, azimuth of the disk point.
+pub fn sunflower_direction(code: u8, cap_deg: f64, gamma: f64) -> [f64; 3] {
+    let (x, y) = sunflower_point(code);
+    let r2 = x * x + y * y;
+    if r2 == 0.0 {
+        return [1.0, 0.0, 0.0];
+    }
+    let r = r2.sqrt();
+    let one_minus = cap_ratio(cap_deg) * r2.powf(gamma);
+    let perp = (one_minus * (2.0 - one_minus)).max(0.0).sqrt();
+    [1.0 - one_minus, perp * x / r, perp * y / r]
+}
+
+/// Disk point of a unit local direction (inverse of [`sunflower_direction`] before the codes'
+/// discretisation); the flag says the direction was beyond the cap and was clamped to the rim.
+pub(crate) fn sunflower_disk(d: [f64; 3], ratio: f64, gamma: f64) -> (f64, f64, bool) {
+    let perp2 = d[1] * d[1] + d[2] * d[2];
+    let one_minus = if d[0] > 0.0 {
+        perp2 / (1.0 + d[0])
+    } else {
+        1.0 - d[0]
+    };
+    let mut t = one_minus / ratio;
+    let clamped = t > 1.0;
+    if clamped {
+        t = 1.0;
+    }
+    if perp2 == 0.0 {
+        return if d[0] >= 0.0 {
+            (0.0, 0.0, false)
+        } else {
+            (1.0, 0.0, clamped)
+        };
+    }
+    let r = if gamma == 1.0 {
+        t.sqrt()
+    } else {
+        t.powf(0.5 / gamma)
+    };
+    let p = perp2.sqrt();
+    (r * d[1] / p, r * d[2] / p, clamped)
+}
+
+/// Candidate codes near any disk point: a 32×32 grid over [−1,1]², each cell listing the codes
+/// nearest to its centre (enough to contain the nearest code of every point of the cell).
+#[derive(Clone, Debug)]
+pub(crate) struct SunflowerSearch {
+    cells: Vec<[u8; SEARCH_K]>,
+    pts: Vec<(f64, f64)>,
+}
+
+pub(crate) const SEARCH_K: usize = 16;
+const SEARCH_GRID: usize = 32;
+
+impl SunflowerSearch {
+    pub(crate) fn new() -> SunflowerSearch {
+        let pts: Vec<(f64, f64)> = (0..=255u8).map(sunflower_point).collect();
+        let mut cells = Vec::with_capacity(SEARCH_GRID * SEARCH_GRID);
+        for cy in 0..SEARCH_GRID {
+            for cx in 0..SEARCH_GRID {
+                let x = -1.0 + (cx as f64 + 0.5) * 2.0 / SEARCH_GRID as f64;
+                let y = -1.0 + (cy as f64 + 0.5) * 2.0 / SEARCH_GRID as f64;
+                let mut idx: Vec<u8> = (0..=255u8).collect();
+                idx.sort_by(|&a, &b| {
+                    let da = (pts[a as usize].0 - x).powi(2) + (pts[a as usize].1 - y).powi(2);
+                    let db = (pts[b as usize].0 - x).powi(2) + (pts[b as usize].1 - y).powi(2);
+                    da.total_cmp(&db).then(a.cmp(&b))
+                });
+                let mut c = [0u8; SEARCH_K];
+                c.copy_from_slice(&idx[..SEARCH_K]);
+                cells.push(c);
+            }
+        }
+        SunflowerSearch { cells, pts }
+    }
+
+    /// Writes the `out.len()` codes nearest to (x, y) among the cell's candidates, nearest first.
+    pub(crate) fn nearest(&self, x: f64, y: f64, out: &mut [u8]) -> usize {
+        let g = SEARCH_GRID as f64;
+        let cx = (((x + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
+        let cy = (((y + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
+        let cand = &self.cells[cy * SEARCH_GRID + cx];
+        let mut d = [(0.0f64, 0u8); SEARCH_K];
+        for (k, &c) in cand.iter().enumerate() {
+            let (px, py) = self.pts[c as usize];
+            d[k] = ((px - x).powi(2) + (py - y).powi(2), c);
+        }
+        d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let n = out.len().min(SEARCH_K);
+        for k in 0..n {
+            out[k] = d[k].1;
+        }
+        n
     }
 }

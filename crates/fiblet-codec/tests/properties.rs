@@ -107,16 +107,20 @@ proptest! {
         let enc = encode(&pts, &offs, &params).unwrap();
         let (seq, so) = decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
         prop_assert_eq!(&so, &offs);
+        // float32 rounding: 0.1 µm up to the paper's 30 mm blocks (60 × 0.5 mm); beyond, the
+        // rounding of the rotation products grows with the block's arc (lever arm)
+        let arc_mm = (n4 * 4) as f64 * step as f64;
+        let tol_um = if arc_mm <= 30.0 { 0.1 } else { 0.1 * arc_mm / 30.0 };
         for w in [8u32, 32] {
             let (par, po) = decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, w).unwrap();
             prop_assert_eq!(&po, &offs);
             let (_, max) = common::errors_um(&seq, &par);
-            prop_assert!(max < 0.1, "width {w}: prefix vs sequential {max} µm");
+            prop_assert!(max < tol_um, "width {w}: prefix vs sequential {max} µm (tolerance {tol_um})");
         }
         let (f64s, _) = decode_f64(&enc.header, &enc.blocks, &enc.fibers).unwrap();
         for (a, b) in seq.iter().zip(&f64s) {
             let e = (0..3).map(|k| (a[k] as f64 - b[k]).powi(2)).sum::<f64>().sqrt() * 1000.0;
-            prop_assert!(e < 0.1, "f32 vs f64 {e} µm");
+            prop_assert!(e < tol_um, "f32 vs f64 {e} µm (tolerance {tol_um})");
         }
     }
 
