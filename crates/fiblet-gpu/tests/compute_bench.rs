@@ -12,6 +12,8 @@
 //! `FIBLET_BENCH_LINES_MAX` (largest scene also drawn as float32 lines, default 0.5e9 segments),
 //! `FIBLET_BENCH_OUT` (a file for the JSON lines).
 
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
+
 use std::time::Instant;
 
 use fiblet_codec::{BoxTransform, Encoder, FiberEntry, StreamParams};
@@ -69,24 +71,19 @@ fn make_stream(target_segments: u64, keep_points: bool) -> Stream {
     let mut fibers = Vec::new();
     let mut points = Vec::new();
     let mut offsets = vec![0u64];
-    fiblet_synth::for_each_chunk_ordered(
-        &params,
-        1 << 16,
-        |chunk| Ok::<_, BenchError>(chunk),
-        |chunk| {
-            let out = enc
-                .encode_fibers(&chunk.points, &chunk.offsets, chunk.first_fiber)
-                .map_err(|e| BenchError(e.to_string()))?;
-            blocks.extend_from_slice(&out.blocks);
-            fibers.extend_from_slice(&out.fibers);
-            if keep_points {
-                let base = points.len() as u64;
-                points.extend_from_slice(&chunk.points);
-                offsets.extend(chunk.offsets[1..].iter().map(|o| o + base));
-            }
-            Ok(())
-        },
-    )
+    fiblet_synth::for_each_chunk_ordered(&params, 1 << 16, Ok::<_, BenchError>, |chunk| {
+        let out = enc
+            .encode_fibers(&chunk.points, &chunk.offsets, chunk.first_fiber)
+            .map_err(|e| BenchError(e.to_string()))?;
+        blocks.extend_from_slice(&out.blocks);
+        fibers.extend_from_slice(&out.fibers);
+        if keep_points {
+            let base = points.len() as u64;
+            points.extend_from_slice(&chunk.points);
+            offsets.extend(chunk.offsets[1..].iter().map(|o| o + base));
+        }
+        Ok(())
+    })
     .expect("synthesis and encoding");
     Stream {
         header: enc.header().clone(),

@@ -1,6 +1,8 @@
 //! The compute rasterizer draws what the CPU reference draws, and two-pass culling never drops
 //! a visible pixel (lavapipe in CI, validation on; fails without a device under CI=true).
 
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
+
 use std::sync::Arc;
 
 use fiblet_gpu::camera::Camera;

@@ -16,7 +16,7 @@ const DECORATION_SPEC_ID: u32 = 1;
 /// exist in the module.
 pub fn specialize(spv: &[u8], values: &[(u32, u32)]) -> Result<Vec<u8>> {
     let bad = |what: &str| GpuError::Parameter(format!("specializing SPIR-V: {what}"));
-    if spv.len() % 4 != 0 || spv.len() < 20 {
+    if !spv.chunks_exact(4).remainder().is_empty() || spv.len() < 20 {
         return Err(bad("not a whole number of words"));
     }
     let mut words: Vec<u32> = spv
