@@ -29,7 +29,10 @@ pub struct Buffer {
 impl Buffer {
     pub fn new(ctx: &Arc<Context>, desc: &BufferDesc<'_>) -> Result<Buffer> {
         if desc.size == 0 {
-            return Err(GpuError::Parameter(format!("buffer {:?} of size 0", desc.name)));
+            return Err(GpuError::Parameter(format!(
+                "buffer {:?} of size 0",
+                desc.name
+            )));
         }
         let info = vk::BufferCreateInfo::default()
             .size(desc.size)
@@ -161,7 +164,9 @@ impl Buffer {
             .allocation
             .as_mut()
             .and_then(|a| a.mapped_slice_mut())
-            .ok_or_else(|| GpuError::Parameter("writing a buffer that is not host-visible".into()))?;
+            .ok_or_else(|| {
+                GpuError::Parameter("writing a buffer that is not host-visible".into())
+            })?;
         if end > slice.len() {
             return Err(GpuError::Parameter(format!(
                 "write of {} bytes at {offset} past buffer end {}",

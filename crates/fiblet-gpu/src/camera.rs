@@ -43,7 +43,11 @@ impl Camera {
         let fov_y = FOV_Y_DEG.to_radians();
         let half_x = ((fov_y * 0.5).tan() * aspect).atan();
         let half_min = (fov_y * 0.5).min(half_x);
-        let zoom = if zoom.is_finite() && zoom > 0.0 { zoom } else { 1.0 };
+        let zoom = if zoom.is_finite() && zoom > 0.0 {
+            zoom
+        } else {
+            1.0
+        };
         let distance = radius / half_min.sin() / zoom;
         let az = azimuth_deg.to_radians();
         let el = elevation_deg.clamp(-89.0, 89.0).to_radians();

@@ -89,7 +89,9 @@ unsafe extern "system" fn debug_callback(
         let text = if (*data).p_message.is_null() {
             String::from("(no message)")
         } else {
-            CStr::from_ptr((*data).p_message).to_string_lossy().into_owned()
+            CStr::from_ptr((*data).p_message)
+                .to_string_lossy()
+                .into_owned()
         };
         let messages = &*(user as *const Messages);
         if let Ok(mut list) = messages.lock() {

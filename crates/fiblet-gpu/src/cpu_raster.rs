@@ -94,15 +94,7 @@ fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
     best
 }
 
-fn draw_segment(
-    a: Vec3,
-    b: Vec3,
-    id: u32,
-    w: usize,
-    h: usize,
-    ids: &mut [u32],
-    depth: &mut [f32],
-) {
+fn draw_segment(a: Vec3, b: Vec3, id: u32, w: usize, h: usize, ids: &mut [u32], depth: &mut [f32]) {
     let d = b - a;
     if d.x.abs() < 1e-9 && d.y.abs() < 1e-9 {
         return;
@@ -199,7 +191,9 @@ mod tests {
         );
         let row: Vec<u32> = ids[16..32].to_vec();
         // pixels 2..=9 leave their diamond; pixel 10 holds the end point and is not drawn
-        let expect: Vec<u32> = (0..16).map(|x| if (2..10).contains(&x) { 7 } else { 0 }).collect();
+        let expect: Vec<u32> = (0..16)
+            .map(|x| if (2..10).contains(&x) { 7 } else { 0 })
+            .collect();
         assert_eq!(row, expect);
     }
 

@@ -192,13 +192,19 @@ impl GBuffer {
     /// The fiber id image: one u32 per pixel, rows top to bottom.
     pub fn read_fiber_ids(&self) -> Result<Vec<u32>> {
         let bytes = self.fiber_id.download(LAYOUT)?;
-        Ok(bytes.chunks_exact(4).map(|c| bytemuck::pod_read_unaligned(c)).collect())
+        Ok(bytes
+            .chunks_exact(4)
+            .map(bytemuck::pod_read_unaligned)
+            .collect())
     }
 
     /// The depth image as f32 per pixel.
     pub fn read_depth(&self) -> Result<Vec<f32>> {
         let bytes = self.depth.download(LAYOUT)?;
-        Ok(bytes.chunks_exact(4).map(|c| bytemuck::pod_read_unaligned(c)).collect())
+        Ok(bytes
+            .chunks_exact(4)
+            .map(bytemuck::pod_read_unaligned)
+            .collect())
     }
 
     /// Checks that the G-buffer has the size of a camera.

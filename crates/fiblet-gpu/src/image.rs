@@ -37,7 +37,10 @@ pub struct Image {
 impl Image {
     pub fn new(ctx: &Arc<Context>, desc: &ImageDesc<'_>) -> Result<Image> {
         if desc.width == 0 || desc.height == 0 {
-            return Err(GpuError::Parameter(format!("image {:?} of size 0", desc.name)));
+            return Err(GpuError::Parameter(format!(
+                "image {:?} of size 0",
+                desc.name
+            )));
         }
         let info = vk::ImageCreateInfo::default()
             .image_type(vk::ImageType::TYPE_2D)
@@ -163,9 +166,8 @@ impl Image {
     /// Reads the whole image back, rows top to bottom. The image must be in `layout` (left in
     /// it afterwards) and created with `TRANSFER_SRC`.
     pub fn download(&self, layout: vk::ImageLayout) -> Result<Vec<u8>> {
-        let texel = map::format_texel_bytes(self.format).ok_or_else(|| {
-            GpuError::Parameter(format!("download of format {:?}", self.format))
-        })?;
+        let texel = map::format_texel_bytes(self.format)
+            .ok_or_else(|| GpuError::Parameter(format!("download of format {:?}", self.format)))?;
         let size = u64::from(self.width) * u64::from(self.height) * u64::from(texel);
         let staging = Buffer::new(
             &self.ctx,

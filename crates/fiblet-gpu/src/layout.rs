@@ -59,7 +59,9 @@ mod tests {
     #[test]
     fn glsl_frame_params_fields_match() {
         let glsl = include_str!("../../../shaders/common.glsl");
-        let start = glsl.find("struct FrameParams {").expect("struct in common.glsl");
+        let start = glsl
+            .find("struct FrameParams {")
+            .expect("struct in common.glsl");
         let body = &glsl[start..start + glsl[start..].find("};").expect("struct end")];
         let names: Vec<&str> = body
             .lines()

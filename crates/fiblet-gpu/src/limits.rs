@@ -21,10 +21,10 @@ pub const SCREEN_WORKGROUP: u32 = define(LIMITS_GLSL, "SCREEN_WORKGROUP");
 pub const COUNTER_WORDS: u32 = define(LIMITS_GLSL, "COUNTER_WORDS");
 
 // The relations the shaders rely on, checked when the crate compiles.
-const _: () = assert!(MAX_POINTS_PER_FIBLET + 1 <= MESH_MAX_VERTICES);
+const _: () = assert!(MAX_POINTS_PER_FIBLET < MESH_MAX_VERTICES);
 const _: () = assert!(MAX_POINTS_PER_FIBLET <= MESH_MAX_PRIMITIVES);
 const _: () = assert!(MAX_POINTS_PER_FIBLET - 2 + MESH_WORKGROUP <= PREFIX_MAX_SLOTS);
-const _: () = assert!(FIBLETS_PER_DRAW % TASK_WORKGROUP == 0);
+const _: () = assert!(FIBLETS_PER_DRAW.is_multiple_of(TASK_WORKGROUP));
 
 /// The value of `#define NAME VALUE` in `text`; a missing or malformed line fails the build.
 pub const fn define(text: &str, name: &str) -> u32 {
@@ -72,6 +72,6 @@ mod tests {
     fn reads_defines() {
         assert_eq!(define("#define A 3\n#define AB 40\n", "AB"), 40);
         assert_eq!(define("#define A 3\n#define AB 40\n", "A"), 3);
-        assert!(MESH_MAX_VERTICES >= 61);
+        assert_eq!(define("#define X  7 // c\n", "X"), 7);
     }
 }

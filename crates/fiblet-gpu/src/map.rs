@@ -41,7 +41,10 @@ mod tests {
             device_type_rank(vk::PhysicalDeviceType::DISCRETE_GPU)
                 < device_type_rank(vk::PhysicalDeviceType::CPU)
         );
-        assert_eq!(format_aspect(vk::Format::D32_SFLOAT), vk::ImageAspectFlags::DEPTH);
+        assert_eq!(
+            format_aspect(vk::Format::D32_SFLOAT),
+            vk::ImageAspectFlags::DEPTH
+        );
         assert_eq!(format_texel_bytes(vk::Format::R32_UINT), Some(4));
     }
 }

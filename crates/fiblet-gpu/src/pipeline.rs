@@ -304,7 +304,11 @@ impl Pipeline {
 
     pub fn bind(&self, cmd: vk::CommandBuffer) {
         // SAFETY: `cmd` is recording and the pipeline outlives the submission.
-        unsafe { self.ctx.device.cmd_bind_pipeline(cmd, self.bind_point, self.raw) };
+        unsafe {
+            self.ctx
+                .device
+                .cmd_bind_pipeline(cmd, self.bind_point, self.raw)
+        };
     }
 
     /// Binds `descriptors` to set 0 through push descriptors.
@@ -377,10 +381,13 @@ impl Drop for Pipeline {
         // SAFETY: no submission using the pipeline is in flight (every `submit` waits).
         unsafe {
             self.ctx.device.destroy_pipeline(self.raw, None);
-            destroy_layouts(&self.ctx, &Layouts {
-                set: self.set_layout,
-                pipeline: self.layout,
-            });
+            destroy_layouts(
+                &self.ctx,
+                &Layouts {
+                    set: self.set_layout,
+                    pipeline: self.layout,
+                },
+            );
         }
     }
 }

@@ -12,9 +12,7 @@ use crate::context::Context;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, COLOR_FORMATS, DEPTH_FORMAT};
 use crate::layout::{self, FrameParams};
-use crate::limits::{
-    COUNTER_WORDS, FIBLETS_PER_DRAW, MAX_POINTS_PER_FIBLET, TASK_WORKGROUP,
-};
+use crate::limits::{COUNTER_WORDS, FIBLETS_PER_DRAW, MAX_POINTS_PER_FIBLET, TASK_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, GraphicsDesc, Pipeline};
 use crate::scene::{FibletScene, LinesScene};
 use crate::shaders;
@@ -217,7 +215,10 @@ impl Renderer {
             let stages = [
                 (vk::ShaderStageFlags::TASK_EXT, shaders::FIBLET_TASK),
                 (vk::ShaderStageFlags::MESH_EXT, mesh),
-                (vk::ShaderStageFlags::FRAGMENT, shaders::GBUFFER_PERPRIM_FRAG),
+                (
+                    vk::ShaderStageFlags::FRAGMENT,
+                    shaders::GBUFFER_PERPRIM_FRAG,
+                ),
             ];
             let mut bindings = FRAME_BINDINGS.to_vec();
             bindings.push(Binding::storage_buffer(5));

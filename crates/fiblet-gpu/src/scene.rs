@@ -54,7 +54,9 @@ impl LinesScene {
         reserved: u64,
     ) -> Result<LinesScene> {
         if offsets.is_empty() || offsets[offsets.len() - 1] != points.len() as u64 {
-            return Err(GpuError::Scene("offsets do not end at the point count".into()));
+            return Err(GpuError::Scene(
+                "offsets do not end at the point count".into(),
+            ));
         }
         if points.len() as u64 >= u64::from(u32::MAX) {
             return Err(GpuError::Scene(format!(
@@ -164,7 +166,7 @@ impl FibletScene {
             )));
         }
         let words = header.block_words as usize;
-        if blocks.len() % words != 0 {
+        if !blocks.len().is_multiple_of(words) {
             return Err(GpuError::Scene(format!(
                 "block array of {} words is not a multiple of {words}",
                 blocks.len()

@@ -6,6 +6,5 @@ pub const GBUFFER_PERPRIM_FRAG: &[u8] =
     include_bytes!("../../../shaders/spv/gbuffer_perprim.frag.spv");
 pub const FIBLET_TASK: &[u8] = include_bytes!("../../../shaders/spv/fiblet.task.spv");
 pub const FIBLET_MESH: &[u8] = include_bytes!("../../../shaders/spv/fiblet.mesh.spv");
-pub const FIBLET_SERIAL_MESH: &[u8] =
-    include_bytes!("../../../shaders/spv/fiblet_serial.mesh.spv");
+pub const FIBLET_SERIAL_MESH: &[u8] = include_bytes!("../../../shaders/spv/fiblet_serial.mesh.spv");
 pub const SHADE_COMP: &[u8] = include_bytes!("../../../shaders/spv/shade.comp.spv");

@@ -38,7 +38,11 @@ impl Timestamps {
     /// Resets every query; record before the first `write` of a submission.
     pub fn reset(&self, cmd: vk::CommandBuffer) {
         // SAFETY: `cmd` is recording; the range is the whole pool.
-        unsafe { self.ctx.device.cmd_reset_query_pool(cmd, self.raw, 0, self.count) };
+        unsafe {
+            self.ctx
+                .device
+                .cmd_reset_query_pool(cmd, self.raw, 0, self.count)
+        };
     }
 
     /// Writes timestamp `index` once all earlier work reaches `stage`.

@@ -1,4 +1,5 @@
 //! The thin Vulkan layer works on whatever device is here (lavapipe in CI).
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
 
 use ash::vk;
 use fiblet_gpu::buffer::{Buffer, MemoryLocation};
@@ -7,7 +8,9 @@ use fiblet_gpu::timestamps::Timestamps;
 
 #[test]
 fn buffer_round_trip_and_timestamps() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     if std::env::var("FIBLET_VALIDATION").is_ok_and(|v| v == "1") {
         assert!(ctx.validation_enabled());
     }
@@ -47,7 +50,9 @@ fn buffer_round_trip_and_timestamps() {
 
 #[test]
 fn unknown_device_name_is_a_clear_error() {
-    let Some(_ctx) = testing::context() else { return };
+    let Some(_ctx) = testing::context() else {
+        return;
+    };
     let err = fiblet_gpu::Context::new(&fiblet_gpu::ContextDesc {
         device_name: Some("no such gpu 12345".into()),
         validation: Some(false),

@@ -1,11 +1,12 @@
 //! The pipelines draw what the CPU reference draws, on lavapipe in CI (validation on).
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
 
 use std::sync::Arc;
 
-use fiblet_gpu::camera::Camera;
-use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines};
 use ash::vk;
 use fiblet_gpu::buffer::{Buffer, BufferDesc, MemoryLocation};
+use fiblet_gpu::camera::Camera;
+use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines};
 use fiblet_gpu::limits::{MAX_POINTS_PER_FIBLET, MESH_WORKGROUP};
 use fiblet_gpu::raster::{Culling, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
@@ -44,9 +45,18 @@ fn tractogram(fibers: u64) -> Tracts {
 /// tractogram (lines cross the near plane).
 fn views(t: &Tracts) -> Vec<(&'static str, Camera)> {
     vec![
-        ("on-screen", Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0)),
-        ("clipped sides", Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5)),
-        ("clipped near", Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0)),
+        (
+            "on-screen",
+            Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0),
+        ),
+        (
+            "clipped sides",
+            Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5),
+        ),
+        (
+            "clipped near",
+            Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0),
+        ),
     ]
 }
 
@@ -57,14 +67,24 @@ fn check(ctx: &Arc<Context>, what: &str, gpu: &[u32], cpu: &[u32]) {
         a.covered,
         100.0 * a.ratio()
     );
-    assert!(a.covered > 2000, "{what}: only {} pixels covered", a.covered);
-    assert!(a.ratio() >= 0.98, "{what}: {:.4} of covered pixels agree", a.ratio());
+    assert!(
+        a.covered > 2000,
+        "{what}: only {} pixels covered",
+        a.covered
+    );
+    assert!(
+        a.ratio() >= 0.98,
+        "{what}: {:.4} of covered pixels agree",
+        a.ratio()
+    );
     testing::assert_no_validation_messages(ctx);
 }
 
 #[test]
 fn lines_pipeline_matches_cpu_reference() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     let t = tractogram(200);
     let mut r = Renderer::new(&ctx, W, H).unwrap();
     let scene = LinesScene::new(&ctx, &t.points, &t.offsets, r.bytes()).unwrap();
@@ -119,7 +139,9 @@ fn captured_points(
         culling: Culling::None,
         prefix_width,
     };
-    let stats = r.draw_fiblets(scene, cam, kind, options, Some(&capture)).unwrap();
+    let stats = r
+        .draw_fiblets(scene, cam, kind, options, Some(&capture))
+        .unwrap();
     assert_eq!(stats.fiblets_decoded, scene.fiblet_count);
     assert_eq!(stats.segments, scene.segment_count);
     capture
@@ -146,44 +168,74 @@ fn max_difference(captured: &[f32], blocks: &[Vec<[f32; 3]>]) -> f32 {
 
 #[test]
 fn mesh_decode_equals_cpu_decoders() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     let t = tractogram(120);
     let mut r = Renderer::new(&ctx, W, H).unwrap();
     if !ctx.info.mesh_shader {
-        assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI device lacks mesh shaders");
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "CI device lacks mesh shaders"
+        );
         return;
     }
     let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
-    for params in [fiblet_codec::EncodeParams::paper(), fiblet_codec::EncodeParams::best()] {
+    for params in [
+        fiblet_codec::EncodeParams::paper(),
+        fiblet_codec::EncodeParams::best(),
+    ] {
         let enc = encode(&t, &params);
-        let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+        let scene =
+            FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
         // the device's own subgroup width (8 on lavapipe), and a forced 32 as on NVIDIA
         let native = ctx.info.subgroup_size.min(MESH_WORKGROUP);
         for width in [0, 32] {
             let effective = if width == 0 { native } else { width };
-            let (pts, _) =
-                fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, effective)
-                    .unwrap();
+            let (pts, _) = fiblet_codec::decode_parallel_prefix(
+                &enc.header,
+                &enc.blocks,
+                &enc.fibers,
+                effective,
+            )
+            .unwrap();
             let captured = captured_points(&ctx, &mut r, &scene, &cam, PipelineKind::Mesh, width);
             let d = max_difference(&captured, &per_block(&enc, &pts));
-            eprintln!("{:?} prefix width {effective}: max difference {d:e} mm", params.mode);
+            eprintln!(
+                "{:?} prefix width {effective}: max difference {d:e} mm",
+                params.mode
+            );
             // float32 rounding of coordinates of ~100 mm (one ulp = 7.6e-6 mm)
-            assert!(d <= 3e-5, "{:?} width {effective}: GPU and CPU differ by {d} mm", params.mode);
+            assert!(
+                d <= 3e-5,
+                "{:?} width {effective}: GPU and CPU differ by {d} mm",
+                params.mode
+            );
         }
-        let (pts, _) = fiblet_codec::decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
+        let (pts, _) =
+            fiblet_codec::decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
         let captured = captured_points(&ctx, &mut r, &scene, &cam, PipelineKind::MeshSerial, 0);
         let d = max_difference(&captured, &per_block(&enc, &pts));
         eprintln!("{:?} serial: max difference {d:e} mm", params.mode);
-        assert!(d <= 3e-5, "{:?} serial: GPU and CPU differ by {d} mm", params.mode);
+        assert!(
+            d <= 3e-5,
+            "{:?} serial: GPU and CPU differ by {d} mm",
+            params.mode
+        );
     }
     testing::assert_no_validation_messages(&ctx);
 }
 
 #[test]
 fn mesh_pipeline_matches_cpu_reference() {
-    let Some(ctx) = testing::context() else { return };
+    let Some(ctx) = testing::context() else {
+        return;
+    };
     if !ctx.info.mesh_shader {
-        assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI device lacks mesh shaders");
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "CI device lacks mesh shaders"
+        );
         return;
     }
     let t = tractogram(200);
@@ -196,15 +248,35 @@ fn mesh_pipeline_matches_cpu_reference() {
     for (name, cam) in views(&t) {
         let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
         for kind in [PipelineKind::Mesh, PipelineKind::MeshSerial] {
+            let mut unculled = Vec::new();
             for culling in [Culling::None, Culling::Frustum] {
-                let options = MeshOptions { culling, prefix_width: 0 };
+                let options = MeshOptions {
+                    culling,
+                    prefix_width: 0,
+                };
                 let stats = r.draw_fiblets(&scene, &cam, kind, options, None).unwrap();
                 assert_eq!(stats.fiblets_tested, scene.fiblet_count);
                 if culling == Culling::None {
                     assert_eq!(stats.segments, scene.segment_count);
                 }
                 let gpu = r.gbuffer.read_fiber_ids().unwrap();
-                check(&ctx, &format!("{}, {culling:?}, {name} ({} of {} fiblets decoded)", kind.name(), stats.fiblets_decoded, stats.fiblets_tested), &gpu, &cpu);
+                // frustum culling skips only fiblets that draw nothing
+                if culling == Culling::None {
+                    unculled = gpu.clone();
+                } else {
+                    assert_eq!(gpu, unculled, "{} {name}: culling changed pixels", kind.name());
+                }
+                check(
+                    &ctx,
+                    &format!(
+                        "{}, {culling:?}, {name} ({} of {} fiblets decoded)",
+                        kind.name(),
+                        stats.fiblets_decoded,
+                        stats.fiblets_tested
+                    ),
+                    &gpu,
+                    &cpu,
+                );
             }
         }
     }

@@ -1,5 +1,6 @@
 //! The committed SPIR-V under shaders/spv is what shaders/build.sh makes from the sources.
 //! Needs glslangValidator (Debian `glslang-tools`); skipped without it unless CI=true.
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
 
 use std::path::Path;
 use std::process::Command;
