@@ -1,10 +1,424 @@
-//! `fiblet bench render` (placeholder until its owner lands it; see docs/TEAM.md).
+//! `fiblet bench render`: the paper's protocol (a camera turning a fixed step per frame around
+//! the tractogram), GPU timestamp time per frame and culling counters for each pipeline, as a
+//! table and as JSON. Not a test: numbers depend on the machine.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use fiblet_gpu::camera::Camera;
+use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
+use fiblet_gpu::scene::{FibletScene, LinesScene};
+use serde_json::json;
 
 use crate::cli_error::CliError;
+use crate::cmd_render::{
+    bounds, compress, gpu_error, ids_bytes, load, open_device, parse_culling, parse_pipeline,
+    parse_size, write_file,
+};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Tractogram (tck, trk, vtk, trx); none: the built-in demo, or `--synth-fibers`.
+    pub input: Option<PathBuf>,
+    /// Generate this many synthetic fibers instead (streamed through the encoder, so that
+    /// billions of segments need no float32 copy unless `lines` is benchmarked).
+    #[arg(long)]
+    pub synth_fibers: Option<u64>,
+    /// Step of the synthetic fibers, mm (the paper: 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    pub synth_step: f64,
+    /// Codec mode for compressing: paper or best.
+    #[arg(long, default_value = "paper")]
+    pub mode: String,
+    #[arg(long, default_value_t = 315)]
+    pub frames: u32,
+    /// Camera rotation per frame, degrees (the paper: 1.14).
+    #[arg(long, default_value_t = 1.14)]
+    pub step_deg: f32,
+    #[arg(long, default_value = "1920x1080")]
+    pub size: String,
+    #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
+    pub elevation: f32,
+    #[arg(long, default_value_t = 1.0)]
+    pub zoom: f32,
+    /// Comma-separated pipelines: mesh, mesh-serial, lines.
+    #[arg(long, default_value = "mesh,mesh-serial,lines")]
+    pub pipeline: String,
+    /// Comma-separated culling schemes for the mesh pipelines: frustum, none.
+    #[arg(long, default_value = "frustum,none")]
+    pub culling: String,
+    /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
+    #[arg(long, default_value_t = 60.0)]
+    pub max_seconds: f64,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write every frame's fiber-id buffer here (`<pipeline>-<culling>-<frame>.u32`).
+    #[arg(long)]
+    pub dump_ids: Option<PathBuf>,
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Overwrite existing outputs.
+    #[arg(short, long)]
+    pub force: bool,
+}
 
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::usage("`fiblet bench render` is not built yet"))
+/// The data to draw: fiblets always, float32 points when `lines` is benchmarked and they fit.
+struct Data {
+    encoded: fiblet_codec::Encoded,
+    points: Option<(Vec<[f32; 3]>, Vec<u64>)>,
+    lines_refused: Option<String>,
+    bounds: ([f32; 3], [f32; 3]),
+    segments: u64,
+}
+
+fn codec_params(mode: &str) -> Result<fiblet_codec::EncodeParams, CliError> {
+    let mut p = match mode {
+        "paper" => fiblet_codec::EncodeParams::paper(),
+        "best" => fiblet_codec::EncodeParams::best(),
+        other => {
+            return Err(CliError::usage(format!(
+                "--mode {other:?}: expected paper or best"
+            )))
+        }
+    };
+    p.irregular = fiblet_codec::Irregular::Encode;
+    Ok(p)
+}
+
+fn synthesize(
+    fibers: u64,
+    step: f64,
+    mode: &str,
+    keep_points_up_to: u64,
+) -> Result<Data, CliError> {
+    let params = fiblet_synth::SynthParams::new(fibers, step);
+    let env = fiblet_synth::envelope();
+    let bx = fiblet_codec::BoxTransform::around(&[env.min, env.max]);
+    let stream = match mode {
+        "paper" => fiblet_codec::StreamParams::paper(bx, step as f32, params.max_angle_deg as f32),
+        "best" => {
+            let mut s = fiblet_codec::StreamParams::best(bx);
+            s.irregular = fiblet_codec::Irregular::Encode;
+            s
+        }
+        other => {
+            return Err(CliError::usage(format!(
+                "--mode {other:?}: expected paper or best"
+            )))
+        }
+    };
+    let mut encoder = fiblet_codec::Encoder::new(stream).map_err(CliError::environment)?;
+    let mut blocks = Vec::new();
+    let mut table = Vec::new();
+    let mut report = fiblet_codec::EncodeReport::default();
+    let mut points: Vec<[f32; 3]> = Vec::new();
+    let mut offsets = vec![0u64];
+    let mut keep = keep_points_up_to > 0;
+    let mut refused = None;
+    let mut segments = 0u64;
+    let started = Instant::now();
+    fiblet_synth::for_each_chunk_ordered(&params, 8192, Ok::<_, anyhow::Error>, |chunk| {
+        let enc = encoder.encode_fibers(&chunk.points, &chunk.offsets, chunk.first_fiber)?;
+        segments += chunk.segments();
+        blocks.extend_from_slice(&enc.blocks);
+        table.extend_from_slice(&enc.fibers);
+        report.merge(&enc.report);
+        if keep {
+            if (points.len() + chunk.points.len()) as u64 * 12 > keep_points_up_to {
+                keep = false;
+                refused = Some(format!(
+                    "float32 points exceed the device budget of {keep_points_up_to} bytes"
+                ));
+                points = Vec::new();
+                offsets = vec![0];
+            } else {
+                let base = points.len() as u64;
+                points.extend_from_slice(&chunk.points);
+                offsets.extend(chunk.offsets[1..].iter().map(|o| o + base));
+            }
+        }
+        Ok(())
+    })
+    .map_err(CliError::environment)?;
+    eprintln!(
+        "synthesized and encoded {fibers} fibers, {segments} segments in {:.1} s ({:.3} B/point)",
+        started.elapsed().as_secs_f64(),
+        report.bytes_per_point()
+    );
+    let header = encoder.header().clone();
+    Ok(Data {
+        encoded: fiblet_codec::Encoded {
+            header,
+            blocks,
+            fibers: table,
+            report,
+        },
+        points: keep.then_some((points, offsets)),
+        lines_refused: refused,
+        bounds: (env.min, env.max),
+        segments,
+    })
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    let (width, height) = parse_size(&args.size)?;
+    let kinds = args
+        .pipeline
+        .split(',')
+        .map(parse_pipeline)
+        .collect::<Result<Vec<_>, _>>()?;
+    let cullings = args
+        .culling
+        .split(',')
+        .map(parse_culling)
+        .collect::<Result<Vec<_>, _>>()?;
+    if args.frames == 0 {
+        return Err(CliError::usage("--frames must be at least 1"));
+    }
+    if let Some(j) = &args.json {
+        if j.exists() && !args.force {
+            return Err(CliError::usage(format!(
+                "{} exists; pass -f to overwrite",
+                j.display()
+            )));
+        }
+    }
+    let ctx = open_device(args.device.as_deref())?;
+    let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+    let budget = fiblet_gpu::scene::scene_budget(&ctx, renderer.bytes());
+    let want_lines = kinds.contains(&PipelineKind::Lines);
+
+    let data = match (args.synth_fibers, &args.input) {
+        (Some(_), Some(_)) => {
+            return Err(CliError::usage(
+                "give either an input file or --synth-fibers, not both",
+            ))
+        }
+        (Some(n), None) => synthesize(
+            n,
+            args.synth_step,
+            &args.mode,
+            if want_lines { budget } else { 0 },
+        )?,
+        (None, input) => {
+            let (points, offsets) = load(input.as_deref())?;
+            let encoded = if args.mode == "paper" {
+                fiblet_codec::encode(&points, &offsets, &codec_params("paper")?)
+                    .map_err(CliError::bad_input)?
+            } else {
+                compress(&points, &offsets)?
+            };
+            let segments = points.len() as u64 - (offsets.len() as u64 - 1);
+            let b = bounds(&points);
+            Data {
+                encoded,
+                points: Some((points, offsets)),
+                lines_refused: None,
+                bounds: b,
+                segments,
+            }
+        }
+    };
+    let Data {
+        encoded,
+        points,
+        lines_refused,
+        bounds: (lo, hi),
+        segments,
+    } = data;
+
+    println!(
+        "device: {} ({} segments, {} fibers, {}×{}, {} frames at {}°/frame, ≤ {} s per run)",
+        ctx.info.name,
+        segments,
+        encoded.fibers.len(),
+        width,
+        height,
+        args.frames,
+        args.step_deg,
+        args.max_seconds
+    );
+    if let Some(dir) = &args.dump_ids {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError::environment(anyhow::Error::new(e).context("--dump-ids")))?;
+    }
+
+    let fiblets = if kinds
+        .iter()
+        .any(|k| matches!(k, PipelineKind::Mesh | PipelineKind::MeshSerial))
+    {
+        Some(
+            FibletScene::new(
+                &ctx,
+                &encoded.header,
+                &encoded.blocks,
+                &encoded.fibers,
+                renderer.bytes(),
+            )
+            .map_err(gpu_error)?,
+        )
+    } else {
+        None
+    };
+    drop(encoded);
+
+    let mut results = Vec::new();
+    println!(
+        "{:<12} {:<8} {:>7} {:>10} {:>10} {:>12} {:>14} {:>9} {:>9}",
+        "pipeline",
+        "culling",
+        "frames",
+        "median ms",
+        "p95 ms",
+        "Gseg/s",
+        "segments",
+        "decoded",
+        "B/seg"
+    );
+    for &kind in &kinds {
+        let runs: Vec<Culling> = if kind == PipelineKind::Lines {
+            vec![Culling::None]
+        } else {
+            cullings.clone()
+        };
+        // the scene lives only while its pipeline is measured
+        let lines_scene = if kind == PipelineKind::Lines {
+            match (&points, &lines_refused) {
+                (Some((p, o)), _) => match LinesScene::new(&ctx, p, o, renderer.bytes()) {
+                    Ok(s) => Some(s),
+                    Err(e) => {
+                        println!("{:<12} does not fit: {e}", kind.name());
+                        results.push(json!({"pipeline": kind.name(), "error": e.to_string()}));
+                        continue;
+                    }
+                },
+                (None, reason) => {
+                    let why = reason.clone().unwrap_or_else(|| "no float32 points".into());
+                    println!("{:<12} not run: {why}", kind.name());
+                    results.push(json!({"pipeline": kind.name(), "error": why}));
+                    continue;
+                }
+            }
+        } else {
+            None
+        };
+        for culling in runs {
+            let started = Instant::now();
+            let mut frames: Vec<FrameStats> = Vec::new();
+            for i in 0..args.frames {
+                let cam = Camera::orbit(
+                    lo,
+                    hi,
+                    width,
+                    height,
+                    i as f32 * args.step_deg,
+                    args.elevation,
+                    args.zoom,
+                );
+                let stats = match (&lines_scene, &fiblets) {
+                    (Some(s), _) => renderer.draw_lines(s, &cam),
+                    (None, Some(s)) => renderer.draw_fiblets(
+                        s,
+                        &cam,
+                        kind,
+                        MeshOptions {
+                            culling,
+                            prefix_width: 0,
+                        },
+                        None,
+                    ),
+                    (None, None) => unreachable!("a scene exists for every requested pipeline"),
+                }
+                .map_err(gpu_error)?;
+                frames.push(stats);
+                if let Some(dir) = &args.dump_ids {
+                    let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
+                    let name = format!(
+                        "{}-{}-{i:04}.u32",
+                        kind.name(),
+                        format!("{culling:?}").to_lowercase()
+                    );
+                    write_file(&dir.join(name), &ids_bytes(&ids), true)?;
+                }
+                if started.elapsed().as_secs_f64() > args.max_seconds {
+                    break;
+                }
+            }
+            let mut ms: Vec<f64> = frames.iter().map(|f| f.gpu_ms).collect();
+            ms.sort_by(|a, b| a.total_cmp(b));
+            let n = frames.len() as f64;
+            let mean =
+                |f: &dyn Fn(&FrameStats) -> u64| frames.iter().map(f).sum::<u64>() as f64 / n;
+            let segs = mean(&|f| f.segments);
+            let decoded = mean(&|f| f.fiblets_decoded);
+            let tested = mean(&|f| f.fiblets_tested);
+            let median = percentile(&ms, 0.5);
+            let scene_bytes = match (&lines_scene, &fiblets) {
+                (Some(s), _) => s.bytes,
+                (None, Some(s)) => s.bytes,
+                _ => 0,
+            };
+            let bytes_per_segment = scene_bytes as f64 / segments.max(1) as f64;
+            let culling_name = format!("{culling:?}").to_lowercase();
+            println!(
+                "{:<12} {:<8} {:>7} {:>10.2} {:>10.2} {:>12.3} {:>14.0} {:>8.1}% {:>9.3}",
+                kind.name(),
+                culling_name,
+                frames.len(),
+                median,
+                percentile(&ms, 0.95),
+                segs / (median * 1e-3) / 1e9,
+                segs,
+                if tested > 0.0 {
+                    100.0 * decoded / tested
+                } else {
+                    100.0
+                },
+                bytes_per_segment
+            );
+            results.push(json!({
+                "pipeline": kind.name(),
+                "culling": culling_name,
+                "frames": frames.len(),
+                "median_ms": median,
+                "p95_ms": percentile(&ms, 0.95),
+                "frame_ms": ms,
+                "segments_drawn_mean": segs,
+                "fiblets_tested_mean": tested,
+                "fiblets_decoded_mean": decoded,
+                "culled_frustum_mean": mean(&|f| f.culled_frustum),
+                "culled_occlusion_mean": mean(&|f| f.culled_occlusion),
+                "culled_lod_mean": mean(&|f| f.culled_lod),
+                "scene_bytes": scene_bytes,
+                "bytes_per_segment": bytes_per_segment,
+                "render_target_bytes": renderer.bytes(),
+            }));
+        }
+    }
+    if let Some(path) = &args.json {
+        let doc = json!({
+            "device": ctx.info.name,
+            "width": width,
+            "height": height,
+            "frames_requested": args.frames,
+            "step_deg": args.step_deg,
+            "segments": segments,
+            "fibers": fiblets.as_ref().map(|s| s.fiber_count),
+            "fiblets": fiblets.as_ref().map(|s| s.fiblet_count),
+            "runs": results,
+        });
+        let text = serde_json::to_string_pretty(&doc)
+            .map_err(|e| CliError::environment(anyhow::Error::new(e)))?;
+        write_file(path, text.as_bytes(), args.force)?;
+    }
+    Ok(())
 }

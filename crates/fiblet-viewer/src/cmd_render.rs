@@ -1,10 +1,275 @@
-//! `fiblet render` (placeholder until its owner lands it; see docs/TEAM.md).
+//! `fiblet render`: draw a tractogram headless into a PNG, optionally with its fiber-id buffer
+//! and camera so that anyone can check the image independently.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Context as _;
+use fiblet_gpu::camera::Camera;
+use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
+use fiblet_gpu::scene::{FibletScene, LinesScene};
+use fiblet_gpu::shade::{encode_png, ShadeMode, Shader};
+use fiblet_gpu::{Context, ContextDesc, GpuError};
 
 use crate::cli_error::CliError;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Tractogram (tck, trk, vtk, trx); none renders the built-in synthetic demo.
+    pub input: Option<PathBuf>,
+    /// Output PNG.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1920x1080")]
+    pub size: String,
+    /// Camera angle around the superior axis, degrees (0: seen from the left).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub azimuth: f32,
+    /// Camera angle above the axial plane, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub elevation: f32,
+    /// Magnification (1: the whole tractogram fits the view).
+    #[arg(long, default_value_t = 1.0)]
+    pub zoom: f32,
+    /// solid, orientation (|t| → RGB) or fiber (a colour per fiber).
+    #[arg(long, default_value = "orientation")]
+    pub shading: String,
+    /// mesh (task + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet) or
+    /// lines (float32 line strips).
+    #[arg(long, default_value = "mesh")]
+    pub pipeline: String,
+    /// none or frustum.
+    #[arg(long, default_value = "frustum")]
+    pub culling: String,
+    /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
+    /// 0 = background, else fiber index + 1.
+    #[arg(long)]
+    pub ids: Option<PathBuf>,
+    /// Also write the camera as JSON (width, height, view, projection: 4×4 column-major,
+    /// RAS+ mm → Vulkan clip).
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// Use the first Vulkan device whose name contains this.
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Overwrite existing outputs.
+    #[arg(short, long)]
+    pub force: bool,
+}
 
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::usage("`fiblet render` is not built yet"))
+pub fn parse_size(s: &str) -> Result<(u32, u32), CliError> {
+    let bad = || {
+        CliError::usage(format!(
+            "--size {s:?}: expected WIDTHxHEIGHT, e.g. 1920x1080"
+        ))
+    };
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+pub fn parse_pipeline(s: &str) -> Result<PipelineKind, CliError> {
+    PipelineKind::parse(s.trim()).ok_or_else(|| {
+        CliError::usage(format!(
+            "--pipeline {s:?}: expected mesh, mesh-serial or lines"
+        ))
+    })
+}
+
+pub fn parse_culling(s: &str) -> Result<Culling, CliError> {
+    match s.trim() {
+        "none" => Ok(Culling::None),
+        "frustum" => Ok(Culling::Frustum),
+        other => Err(CliError::usage(format!(
+            "--culling {other:?}: expected none or frustum"
+        ))),
+    }
+}
+
+fn parse_shading(s: &str) -> Result<ShadeMode, CliError> {
+    match s {
+        "solid" => Ok(ShadeMode::Solid),
+        "orientation" => Ok(ShadeMode::Orientation),
+        "fiber" => Ok(ShadeMode::Fiber),
+        other => Err(CliError::usage(format!(
+            "--shading {other:?}: expected solid, orientation or fiber"
+        ))),
+    }
+}
+
+/// Whose fault a GPU error is: bad data is the input's, everything else the environment's.
+pub fn gpu_error(err: GpuError) -> CliError {
+    match err {
+        GpuError::Scene(_) => CliError::bad_input(err),
+        other => CliError::environment(other),
+    }
+}
+
+pub fn open_device(name: Option<&str>) -> Result<Arc<Context>, CliError> {
+    Context::new(&ContextDesc {
+        device_name: name.map(str::to_owned),
+        validation: None,
+    })
+    .map_err(CliError::environment)
+}
+
+/// Points (mm) and offsets of the input, or of the built-in demo.
+pub fn load(input: Option<&Path>) -> Result<(Vec<[f32; 3]>, Vec<u64>), CliError> {
+    match input {
+        None => {
+            let demo = fiblet_synth::default_demo();
+            Ok((demo.points, demo.offsets))
+        }
+        Some(path) => {
+            let t = fiblet_format::read(path)
+                .with_context(|| format!("reading {}", path.display()))
+                .map_err(CliError::bad_input)?;
+            Ok((t.points, t.offsets))
+        }
+    }
+}
+
+/// Compresses on the fly, accepting irregular steps (rendered with their larger error).
+pub fn compress(points: &[[f32; 3]], offsets: &[u64]) -> Result<fiblet_codec::Encoded, CliError> {
+    let mut params = fiblet_codec::EncodeParams::default();
+    params.irregular = fiblet_codec::Irregular::Encode;
+    fiblet_codec::encode(points, offsets, &params)
+        .context("compressing the tractogram into fiblets")
+        .map_err(CliError::bad_input)
+}
+
+pub fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            if p[k].is_finite() {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+    }
+    if lo[0] > hi[0] {
+        return ([-1.0; 3], [1.0; 3]);
+    }
+    (lo, hi)
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it into place.
+pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<(), CliError> {
+    if path.exists() && !force {
+        return Err(CliError::usage(format!(
+            "{} exists; pass -f to overwrite",
+            path.display()
+        )));
+    }
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(CliError::environment(
+            anyhow::Error::new(e).context(format!("writing {}", path.display())),
+        ));
+    }
+    Ok(())
+}
+
+/// Little-endian u32 per pixel.
+pub fn ids_bytes(ids: &[u32]) -> Vec<u8> {
+    ids.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    let (width, height) = parse_size(&args.size)?;
+    let kind = parse_pipeline(&args.pipeline)?;
+    let culling = parse_culling(&args.culling)?;
+    let shading = parse_shading(&args.shading)?;
+    for out in [Some(&args.output), args.ids.as_ref(), args.camera.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        if out.exists() && !args.force {
+            return Err(CliError::usage(format!(
+                "{} exists; pass -f to overwrite",
+                out.display()
+            )));
+        }
+    }
+    let (points, offsets) = load(args.input.as_deref())?;
+    let ctx = open_device(args.device.as_deref())?;
+    let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+    let (lo, hi) = bounds(&points);
+    let camera = Camera::orbit(
+        lo,
+        hi,
+        width,
+        height,
+        args.azimuth,
+        args.elevation,
+        args.zoom,
+    );
+    let stats: FrameStats = match kind {
+        PipelineKind::Lines => {
+            let scene =
+                LinesScene::new(&ctx, &points, &offsets, renderer.bytes()).map_err(gpu_error)?;
+            drop(points);
+            renderer.draw_lines(&scene, &camera).map_err(gpu_error)?
+        }
+        PipelineKind::Mesh | PipelineKind::MeshSerial => {
+            let enc = compress(&points, &offsets)?;
+            drop(points);
+            let scene = FibletScene::new(
+                &ctx,
+                &enc.header,
+                &enc.blocks,
+                &enc.fibers,
+                renderer.bytes(),
+            )
+            .map_err(gpu_error)?;
+            let options = MeshOptions {
+                culling,
+                prefix_width: 0,
+            };
+            renderer
+                .draw_fiblets(&scene, &camera, kind, options, None)
+                .map_err(gpu_error)?
+        }
+    };
+    let shader = Shader::new(&ctx).map_err(gpu_error)?;
+    let rgba = shader
+        .shade(&renderer.gbuffer, shading)
+        .map_err(gpu_error)?;
+    let png = encode_png(width, height, &rgba).map_err(gpu_error)?;
+    write_file(&args.output, &png, args.force)?;
+    if let Some(path) = &args.ids {
+        let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
+        write_file(path, &ids_bytes(&ids), args.force)?;
+    }
+    if let Some(path) = &args.camera {
+        write_file(path, camera.to_json().as_bytes(), args.force)?;
+    }
+    eprintln!(
+        "{}: {}×{} on {} with {}, {:.2} ms GPU, {} segments drawn",
+        args.output.display(),
+        width,
+        height,
+        ctx.info.name,
+        kind.name(),
+        stats.gpu_ms,
+        stats.segments
+    );
+    Ok(())
 }
