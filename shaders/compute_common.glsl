@@ -66,9 +66,11 @@ Block read_block(uint f, uint block_words, uint mode) {
     b.fiber = blocks[base + 3u];
     uint meta = w4 & 0xFFu;
     uint spare = (w4 >> 8) & 0xFFu;
-    b.count = (meta & 63u) | ((spare >> 7) << 6);
+    // Clamped so that a corrupt block cannot send a decode loop past its words.
+    b.count = clamp((meta & 63u) | ((spare >> 7) << 6), 1u, P.points_per_fiblet);
     b.begin_ = (meta & 0x80u) != 0u;
-    b.end_ = (meta & 0x40u) != 0u;
+    // The last block of the array has no next anchor to join, whatever it says.
+    b.end_ = (meta & 0x40u) != 0u || f + 1u >= P.fiblet_count;
     b.cap = mode == 0u ? 0u : (spare & 127u);
     // float(q) * scale: one rounded product, as the codec's `q as f32 * ANCHOR_SCALE`.
     b.p0 = vec3(float(w0 & 0xFFFFu), float(w0 >> 16), float(w1 & 0xFFFFu)) * COMPUTE_ANCHOR_SCALE;
