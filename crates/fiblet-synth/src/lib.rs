@@ -132,8 +132,9 @@ impl SynthParams {
         Ok(params)
     }
 
-    /// The paper's tractograms: `fibers` iFOD fibers at 0.1 mm (3 M ≈ 2.6 G segments,
-    /// 10 M ≈ 8.7 G; the paper's 10 M one has shorter fibers, 8.1 G).
+    /// The paper's tractograms: `fibers` iFOD fibers at 0.1 mm (500 k ≈ 0.43 G segments,
+    /// 3 M ≈ 2.58 G, 10 M ≈ 8.6 G; the paper's 10 M one has shorter fibers, 8.1 G: use
+    /// [`SynthParams::for_segments`] to match a segment count instead).
     pub fn paper_scale(fibers: u64) -> Self {
         Self::new(fibers, 0.1)
     }
@@ -142,18 +143,19 @@ impl SynthParams {
     /// angle, preset, seed), measured on the first fibers of this very seed, so the estimate is
     /// within about 1 % of what generation then makes.
     pub fn fibers_for_segments(&self, target_segments: u64) -> Result<u64, SynthError> {
+        // About 4 M probe points whatever the step (4096 fibers at 0.1 mm).
+        let probe_fibers =
+            ((4e6 * self.step_mm / PAPER_MEAN_LENGTH_MM) as u64).clamp(256, SEGMENT_PROBE_FIBERS);
         let probe = SynthParams {
-            fibers: SEGMENT_PROBE_FIBERS,
+            fibers: probe_fibers,
             ..*self
         };
-        probe.validate()?;
-        let chunk = generate_range(&probe, 0..SEGMENT_PROBE_FIBERS)?;
-        let segments = chunk.points.len() as u64 - SEGMENT_PROBE_FIBERS;
-        let mean = segments as f64 / SEGMENT_PROBE_FIBERS as f64;
+        let chunk = generate_range_par(&probe, 0..probe_fibers)?;
+        let mean = chunk.segments() as f64 / probe_fibers as f64;
         let fibers = ((target_segments as f64 / mean).round() as u64).max(1);
         if fibers > u64::from(u32::MAX) {
             return Err(SynthError::InvalidParams(format!(
-                "{target_segments} segments at {} mm need {fibers} fibers, more than 2^32",
+                "{target_segments} segments at {} mm need {fibers} fibers, more than 2^32 - 1",
                 self.step_mm
             )));
         }
