@@ -63,9 +63,12 @@ pub const MIN_POINTS_PER_FIBLET: u16 = 12;
 /// See [`MIN_POINTS_PER_FIBLET`].
 pub const MAX_POINTS_PER_FIBLET: u16 = 124;
 
-/// Default cap table of best mode (degrees), indexed by the block's spare byte.
-pub const BEST_CAPS_DEG: [f32; 16] = [
-    3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 12.5, 15.0, 18.0, 22.0, 27.0, 33.0, 40.0, 50.0, 70.0, 100.0,
+/// Default cap table of best mode (degrees), indexed by the block's spare byte: geometric, 15 %
+/// apart, so a block's cap is never much wider than its sharpest turn needs.
+pub const BEST_CAPS_DEG: [f32; 32] = [
+    2.00, 2.30, 2.64, 3.04, 3.49, 4.01, 4.61, 5.30, 6.09, 7.00, 8.05, 9.25, 10.64, 12.23, 14.06,
+    16.16, 18.57, 21.34, 24.53, 28.20, 32.42, 37.26, 42.83, 49.23, 56.58, 65.04, 74.76, 85.93,
+    98.77, 113.53, 130.50, 150.00,
 ];
 
 /// Default radial compander exponent of best mode (1.0 = off).

@@ -67,3 +67,46 @@ fn paper_vs_best_on_real_tractograms() {
         }
     }
 }
+
+#[test]
+#[ignore]
+fn where_are_the_worst_errors() {
+    let files = std::env::var("FIBLET_REAL_DATA").unwrap_or_default();
+    for f in files.split_whitespace() {
+        let Some((pts, offs)) = common::read_tck(std::path::Path::new(f)) else {
+            continue;
+        };
+        let enc = encode(&pts, &offs, &EncodeParams::best()).unwrap();
+        let (dec, _) = decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
+        let n = enc.header.points_per_fiblet as usize;
+        let mut by_pos = vec![0u32; n];
+        let mut worst = (0.0f64, 0usize, 0usize);
+        for fi in 0..offs.len() - 1 {
+            for i in offs[fi] as usize..offs[fi + 1] as usize {
+                let e = (0..3)
+                    .map(|k| (pts[i][k] as f64 - dec[i][k] as f64).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+                    * 1000.0;
+                let j = (i - offs[fi] as usize) % n;
+                if e > 0.5 * enc.report.max_error_um {
+                    by_pos[j] += 1;
+                }
+                if e > worst.0 {
+                    worst = (e, fi, i - offs[fi] as usize);
+                }
+            }
+        }
+        let w = enc.header.block_words as usize;
+        let fe = enc.fibers[worst.1];
+        let b = fe.first_block as usize + worst.2 / n;
+        let spare = (enc.blocks[b * w + 4] >> 8) & 127;
+        let m = measure_one(&pts[offs[worst.1] as usize..offs[worst.1 + 1] as usize]);
+        eprintln!("{f}: worst {:.2} µm fiber {} point {} (in block {}), cap {}°, fiber max turn {:.1}; errors > half max by position: {:?}",
+            worst.0, worst.1, worst.2, worst.2 % n, enc.header.caps_deg[spare as usize], m, by_pos);
+    }
+}
+
+fn measure_one(p: &[[f32; 3]]) -> f32 {
+    measure(p, &[0, p.len() as u64]).unwrap().max_turn_deg
+}
