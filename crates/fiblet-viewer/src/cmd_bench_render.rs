@@ -13,7 +13,7 @@ use serde_json::json;
 use crate::cli_error::CliError;
 use crate::cmd_render::{
     bounds, compress, gpu_error, ids_bytes, load, open_device, parse_culling, parse_pipeline,
-    parse_size, write_file,
+    parse_size, write_file, Cull, Pipe,
 };
 
 #[derive(clap::Args, Debug)]
@@ -41,11 +41,12 @@ pub struct Args {
     pub elevation: f32,
     #[arg(long, default_value_t = 1.0)]
     pub zoom: f32,
-    /// Comma-separated pipelines: mesh, mesh-serial, lines.
-    #[arg(long, default_value = "mesh,mesh-serial,lines")]
+    /// Comma-separated pipelines: mesh, mesh-serial, lines, compute.
+    #[arg(long, default_value = "mesh,mesh-serial,lines,compute")]
     pub pipeline: String,
-    /// Comma-separated culling schemes for the mesh pipelines: frustum, none.
-    #[arg(long, default_value = "frustum,none")]
+    /// Comma-separated culling schemes: frustum, none, two-pass (each pipeline runs those it
+    /// has; lines never culls).
+    #[arg(long, default_value = "frustum,none,two-pass")]
     pub culling: String,
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
     #[arg(long, default_value_t = 60.0)]
@@ -195,7 +196,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let ctx = open_device(args.device.as_deref())?;
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
     let budget = fiblet_gpu::scene::scene_budget(&ctx, renderer.bytes());
-    let want_lines = kinds.contains(&PipelineKind::Lines);
+    let want_lines = kinds.contains(&Pipe::Raster(PipelineKind::Lines));
 
     let data = match (args.synth_fibers, &args.input) {
         (Some(_), Some(_)) => {
@@ -254,7 +255,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
 
     let fiblets = if kinds
         .iter()
-        .any(|k| matches!(k, PipelineKind::Mesh | PipelineKind::MeshSerial))
+        .any(|k| *k != Pipe::Raster(PipelineKind::Lines))
     {
         Some(
             FibletScene::new(
@@ -285,13 +286,30 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "B/seg"
     );
     for &kind in &kinds {
-        let runs: Vec<Culling> = if kind == PipelineKind::Lines {
-            vec![Culling::None]
-        } else {
-            cullings.clone()
+        let runs: Vec<Cull> = match kind {
+            Pipe::Raster(PipelineKind::Lines) => vec![Cull::None],
+            Pipe::Raster(_) => cullings
+                .iter()
+                .copied()
+                .filter(|c| c.raster().is_some())
+                .collect(),
+            Pipe::Compute => cullings.clone(),
+        };
+        let compute = match (kind, &fiblets) {
+            (Pipe::Compute, Some(scene)) => {
+                match fiblet_gpu::compute::ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer) {
+                    Ok(c) => Some(c),
+                    Err(e) => {
+                        println!("{:<12} not run: {e}", kind.name());
+                        results.push(json!({"pipeline": kind.name(), "error": e.to_string()}));
+                        continue;
+                    }
+                }
+            }
+            _ => None,
         };
         // the scene lives only while its pipeline is measured
-        let lines_scene = if kind == PipelineKind::Lines {
+        let lines_scene = if kind == Pipe::Raster(PipelineKind::Lines) {
             match (&points, &lines_refused) {
                 (Some((p, o)), _) => match LinesScene::new(&ctx, p, o, renderer.bytes()) {
                     Ok(s) => Some(s),
@@ -324,29 +342,28 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     args.elevation,
                     args.zoom,
                 );
-                let stats = match (&lines_scene, &fiblets) {
-                    (Some(s), _) => renderer.draw_lines(s, &cam),
-                    (None, Some(s)) => renderer.draw_fiblets(
+                let stats = match (kind, &lines_scene, &fiblets, &compute) {
+                    (_, Some(s), _, _) => renderer.draw_lines(s, &cam),
+                    (_, None, Some(s), Some(c)) => c
+                        .render(s, &renderer.gbuffer, &cam.view_proj(), culling.compute())
+                        .map(FrameStats::from),
+                    (Pipe::Raster(raster), None, Some(s), None) => renderer.draw_fiblets(
                         s,
                         &cam,
-                        kind,
+                        raster,
                         MeshOptions {
-                            culling,
+                            culling: culling.raster().unwrap_or(Culling::None),
                             prefix_width: 0,
                         },
                         None,
                     ),
-                    (None, None) => unreachable!("a scene exists for every requested pipeline"),
+                    _ => unreachable!("a scene exists for every requested pipeline"),
                 }
                 .map_err(gpu_error)?;
                 frames.push(stats);
                 if let Some(dir) = &args.dump_ids {
                     let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
-                    let name = format!(
-                        "{}-{}-{i:04}.u32",
-                        kind.name(),
-                        format!("{culling:?}").to_lowercase()
-                    );
+                    let name = format!("{}-{}-{i:04}.u32", kind.name(), culling.name());
                     write_file(&dir.join(name), &ids_bytes(&ids), true)?;
                 }
                 if started.elapsed().as_secs_f64() > args.max_seconds {
@@ -367,8 +384,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 (None, Some(s)) => s.bytes,
                 _ => 0,
             };
+            // the compute backend's visibility buffer etc. count as render targets
+            let target_bytes = renderer.bytes() + compute.as_ref().map_or(0, |c| c.bytes());
             let bytes_per_segment = scene_bytes as f64 / segments.max(1) as f64;
-            let culling_name = format!("{culling:?}").to_lowercase();
+            let culling_name = culling.name();
             println!(
                 "{:<12} {:<8} {:>7} {:>10.2} {:>10.2} {:>12.3} {:>14.0} {:>8.1}% {:>9.3}",
                 kind.name(),
@@ -400,7 +419,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 "culled_lod_mean": mean(&|f| f.culled_lod),
                 "scene_bytes": scene_bytes,
                 "bytes_per_segment": bytes_per_segment,
-                "render_target_bytes": renderer.bytes(),
+                "render_target_bytes": target_bytes,
             }));
         }
     }

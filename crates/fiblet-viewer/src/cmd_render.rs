@@ -35,11 +35,11 @@ pub struct Args {
     /// solid, orientation (|t| → RGB) or fiber (a colour per fiber).
     #[arg(long, default_value = "orientation")]
     pub shading: String,
-    /// mesh (task + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet) or
-    /// lines (float32 line strips).
+    /// mesh (task + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet),
+    /// lines (float32 line strips) or compute (compute-shader rasterizer).
     #[arg(long, default_value = "mesh")]
     pub pipeline: String,
-    /// none or frustum.
+    /// none, frustum or two-pass (two-pass: compute pipeline only).
     #[arg(long, default_value = "frustum")]
     pub culling: String,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
@@ -73,20 +73,75 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), CliError> {
     Ok((w, h))
 }
 
-pub fn parse_pipeline(s: &str) -> Result<PipelineKind, CliError> {
-    PipelineKind::parse(s.trim()).ok_or_else(|| {
+/// A pipeline of `--pipeline`: the hardware-raster ones or the compute rasterizer (issue 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pipe {
+    Raster(PipelineKind),
+    Compute,
+}
+
+impl Pipe {
+    pub fn name(self) -> &'static str {
+        match self {
+            Pipe::Raster(k) => k.name(),
+            Pipe::Compute => "compute",
+        }
+    }
+}
+
+pub fn parse_pipeline(s: &str) -> Result<Pipe, CliError> {
+    let s = s.trim();
+    if s == "compute" {
+        return Ok(Pipe::Compute);
+    }
+    PipelineKind::parse(s).map(Pipe::Raster).ok_or_else(|| {
         CliError::usage(format!(
-            "--pipeline {s:?}: expected mesh, mesh-serial or lines"
+            "--pipeline {s:?}: expected mesh, mesh-serial, lines or compute"
         ))
     })
 }
 
-pub fn parse_culling(s: &str) -> Result<Culling, CliError> {
+/// Culling schemes of `--culling`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cull {
+    None,
+    Frustum,
+    /// Two-pass occlusion culling (compute pipeline).
+    TwoPass,
+}
+
+impl Cull {
+    pub fn name(self) -> &'static str {
+        match self {
+            Cull::None => "none",
+            Cull::Frustum => "frustum",
+            Cull::TwoPass => "two-pass",
+        }
+    }
+    /// The mesh pipelines' scheme, if they have this one.
+    pub fn raster(self) -> Option<Culling> {
+        match self {
+            Cull::None => Some(Culling::None),
+            Cull::Frustum => Some(Culling::Frustum),
+            Cull::TwoPass => None,
+        }
+    }
+    pub fn compute(self) -> fiblet_gpu::compute::Culling {
+        match self {
+            Cull::None => fiblet_gpu::compute::Culling::None,
+            Cull::Frustum => fiblet_gpu::compute::Culling::Frustum,
+            Cull::TwoPass => fiblet_gpu::compute::Culling::TwoPass,
+        }
+    }
+}
+
+pub fn parse_culling(s: &str) -> Result<Cull, CliError> {
     match s.trim() {
-        "none" => Ok(Culling::None),
-        "frustum" => Ok(Culling::Frustum),
+        "none" => Ok(Cull::None),
+        "frustum" => Ok(Cull::Frustum),
+        "two-pass" => Ok(Cull::TwoPass),
         other => Err(CliError::usage(format!(
-            "--culling {other:?}: expected none or frustum"
+            "--culling {other:?}: expected none, frustum or two-pass"
         ))),
     }
 }
@@ -222,13 +277,13 @@ pub fn run(args: Args) -> Result<(), CliError> {
         args.zoom,
     );
     let stats: FrameStats = match kind {
-        PipelineKind::Lines => {
+        Pipe::Raster(PipelineKind::Lines) => {
             let scene =
                 LinesScene::new(&ctx, &points, &offsets, renderer.bytes()).map_err(gpu_error)?;
             drop(points);
             renderer.draw_lines(&scene, &camera).map_err(gpu_error)?
         }
-        PipelineKind::Mesh | PipelineKind::MeshSerial => {
+        Pipe::Raster(raster) => {
             let enc = compress(&points, &offsets)?;
             drop(points);
             let scene = FibletScene::new(
@@ -239,13 +294,44 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 renderer.bytes(),
             )
             .map_err(gpu_error)?;
+            let culling = culling.raster().ok_or_else(|| {
+                CliError::usage(format!(
+                    "--culling {} is not built for the {} pipeline; use --pipeline compute",
+                    culling.name(),
+                    raster.name()
+                ))
+            })?;
             let options = MeshOptions {
                 culling,
                 prefix_width: 0,
             };
             renderer
-                .draw_fiblets(&scene, &camera, kind, options, None)
+                .draw_fiblets(&scene, &camera, raster, options, None)
                 .map_err(gpu_error)?
+        }
+        Pipe::Compute => {
+            let enc = compress(&points, &offsets)?;
+            drop(points);
+            let scene = FibletScene::new(
+                &ctx,
+                &enc.header,
+                &enc.blocks,
+                &enc.fibers,
+                renderer.bytes(),
+            )
+            .map_err(gpu_error)?;
+            let compute =
+                fiblet_gpu::compute::ComputeRasterizer::new(&ctx, &scene, &renderer.gbuffer)
+                    .map_err(gpu_error)?;
+            compute
+                .render(
+                    &scene,
+                    &renderer.gbuffer,
+                    &camera.view_proj(),
+                    culling.compute(),
+                )
+                .map_err(gpu_error)?
+                .into()
         }
     };
     let shader = Shader::new(&ctx).map_err(gpu_error)?;
