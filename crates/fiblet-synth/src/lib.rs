@@ -376,11 +376,29 @@ pub fn par_chunks(
 
 /// Streams the tractogram: chunks are generated and passed through `map` in parallel (on the
 /// current rayon pool), and `consume` receives the results one at a time, in fiber order, while
-/// the next batch is being made. At most two batches of about twice the thread count of mapped
-/// results exist at once, so memory stays bounded whatever the tractogram's size.
+/// the next batch is being made. At most two batches of mapped results exist at once: up to twice
+/// the thread count of chunks each, fewer when chunks are large (a batch holds at most about
+/// 128 M points; large chunks are then each generated in parallel), so memory stays bounded
+/// whatever the tractogram's size.
 pub fn for_each_chunk_ordered<T, E, M, C>(
     params: &SynthParams,
     chunk_fibers: u64,
+    map: M,
+    consume: C,
+) -> Result<(), E>
+where
+    T: Send,
+    E: Send + From<SynthError>,
+    M: Fn(Chunk) -> Result<T, E> + Sync,
+    C: FnMut(T) -> Result<(), E> + Send,
+{
+    ordered(params, chunk_fibers, BATCH_POINTS, map, consume)
+}
+
+fn ordered<T, E, M, C>(
+    params: &SynthParams,
+    chunk_fibers: u64,
+    batch_points: f64,
     map: M,
     mut consume: C,
 ) -> Result<(), E>
@@ -392,15 +410,24 @@ where
 {
     params.validate()?;
     let chunks = chunk_count(params, chunk_fibers);
-    let batch = (rayon::current_num_threads() as u64 * 2).max(2);
+    let threads = rayon::current_num_threads() as u64;
+    let chunk_points = chunk_fibers.max(1) as f64 * PAPER_MEAN_LENGTH_MM / params.step_mm;
+    let batch = ((batch_points / chunk_points) as u64).clamp(2, (2 * threads).max(2));
+    // Too few chunks per batch to keep every thread busy: parallelise inside each chunk.
+    let inside = batch < threads;
     let tracker = Tracker::new(params);
     let make = |index: u64| {
         let range = chunk_range(params, chunk_fibers, index);
-        let mut chunk = Chunk {
-            first_fiber: range.start,
-            ..Chunk::default()
+        let chunk = if inside {
+            generate_range_par(params, range)?
+        } else {
+            let mut chunk = Chunk {
+                first_fiber: range.start,
+                ..Chunk::default()
+            };
+            tracker.append(params.seed, range, &mut chunk.points, &mut chunk.offsets);
+            chunk
         };
-        tracker.append(params.seed, range, &mut chunk.points, &mut chunk.offsets);
         map(chunk)
     };
     let mut pending: Vec<Result<T, E>> = Vec::new();
@@ -426,6 +453,9 @@ where
         pending = made;
     }
 }
+
+/// Points one batch of [`for_each_chunk_ordered`] may hold (about 1.5 GiB of f32 points).
+const BATCH_POINTS: f64 = (1u64 << 27) as f64;
 
 /// The built-in demo: 20 000 iFOD fibers at 0.5 mm (about 3.4 M points), seed 0, small enough to
 /// render interactively on a software rasterizer.
@@ -917,6 +947,26 @@ mod unit {
         let a = Rng::for_fiber(0, 0).next_u64();
         assert_ne!(a, Rng::for_fiber(0, 1).next_u64());
         assert_ne!(a, Rng::for_fiber(1, 0).next_u64());
+    }
+
+    #[test]
+    fn large_chunks_made_in_parallel_inside_are_the_same() {
+        let p = SynthParams::new(500, 0.5);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(4)
+            .build()
+            .unwrap();
+        let mut got = Vec::new();
+        // A budget of one point per batch forces batches of 2 chunks on 4 threads.
+        pool.install(|| {
+            ordered(&p, 120, 1.0, Ok::<_, SynthError>, |c| {
+                got.push(c);
+                Ok(())
+            })
+        })
+        .unwrap();
+        assert_eq!(got.len(), 5);
+        assert_eq!(concat(got), generate_range(&p, 0..500).unwrap());
     }
 
     #[test]
