@@ -20,6 +20,7 @@
 #![deny(unsafe_code)]
 
 mod error;
+pub mod fiblet_file;
 mod mmap;
 mod nifti;
 mod source;

@@ -1,0 +1,611 @@
+//! The `.fiblet` container: a fiblet-codec stream laid out exactly as the GPU reads it.
+//!
+//! Layout (container version 1, all integers little-endian):
+//!
+//! | offset | size | what |
+//! |---|---|---|
+//! | 0 | 8 | magic `FIBLETS\0` |
+//! | 8 | 4 | container version (1) |
+//! | 12 | 4 | flags (0) |
+//! | 16 | 8 | footer offset |
+//! | 24 | 8 | footer length |
+//! | 32 | 4 | CRC-32 of the footer |
+//! | 36 | 12 | zero |
+//! | 48 | … | sections, each starting on a 16-byte boundary |
+//! | footer offset | footer length | JSON footer |
+//!
+//! Sections: `stream_header` (the codec's [`StreamHeader::to_bytes`]), `blocks` (the block array,
+//! u32 words as the GPU reads them), `fibers` (the per-fiber table, 16 bytes an entry), then one
+//! section per per-point array (`point:NAME`, f32 row-major, points × columns, in decoded point
+//! order) and per-streamline array (`streamline:NAME`). The footer lists every section with its
+//! offset, length and CRC-32, plus the source's spatial header, text keys, groups and the
+//! encoder's error report. The footer sits at the end so that the blocks stream straight to disk
+//! while they are encoded; only the fiber table is held in memory until `finish`.
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use fiblet_codec::{
+    EncodeReport, EncodedChunk, FiberEntry, StreamHeader, FIBER_ENTRY_BYTES,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{FormatError, Location};
+use crate::mmap::{map_file, Mapped};
+use crate::tractogram::{DataArray, SpatialHeader, Tractogram};
+
+const MAGIC: [u8; 8] = *b"FIBLETS\0";
+/// Version of the container layout (the bitstream inside has its own version).
+pub const CONTAINER_VERSION: u32 = 1;
+const FIXED_HEADER_BYTES: u64 = 48;
+const ALIGN: u64 = 16;
+/// The footer is JSON describing sections; anything this large is not one of ours.
+const MAX_FOOTER_BYTES: u64 = 256 << 20;
+
+/// One region of the file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Section {
+    pub name: String,
+    pub offset: u64,
+    pub len: u64,
+    pub crc32: u32,
+    /// Columns per row for data arrays (0 for the codec's sections).
+    #[serde(default)]
+    pub columns: usize,
+}
+
+/// What a `.fiblet` file carries besides the codec stream.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FibletMeta {
+    /// The source file's format name (`tck`, `trk`, …) or `synth`.
+    pub source_format: String,
+    pub spatial: Option<SpatialHeaderJson>,
+    /// The source's free-text header keys, in order (repeats kept).
+    pub header: Vec<(String, String)>,
+    pub groups: Vec<(String, Vec<u32>)>,
+}
+
+/// [`SpatialHeader`] as stored in the footer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SpatialHeaderJson {
+    pub vox_to_ras: [[f64; 4]; 4],
+    pub dimensions: [u32; 3],
+    pub voxel_sizes: [f32; 3],
+    pub voxel_order: String,
+}
+
+impl From<&SpatialHeader> for SpatialHeaderJson {
+    fn from(s: &SpatialHeader) -> Self {
+        SpatialHeaderJson {
+            vox_to_ras: s.vox_to_ras,
+            dimensions: s.dimensions,
+            voxel_sizes: s.voxel_sizes,
+            voxel_order: s.voxel_order.clone(),
+        }
+    }
+}
+
+impl From<&SpatialHeaderJson> for SpatialHeader {
+    fn from(s: &SpatialHeaderJson) -> Self {
+        SpatialHeader {
+            vox_to_ras: s.vox_to_ras,
+            dimensions: s.dimensions,
+            voxel_sizes: s.voxel_sizes,
+            voxel_order: s.voxel_order.clone(),
+        }
+    }
+}
+
+/// The encoder's report, summarised for the footer.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReportSummary {
+    pub fibers: u64,
+    pub points: u64,
+    pub bytes: u64,
+    pub mean_error_um: f64,
+    pub p99_error_um: f64,
+    pub max_error_um: f64,
+    pub worst_fiber: u64,
+    pub clamped_codes: u64,
+    pub flagged_fibers: u64,
+}
+
+impl From<&EncodeReport> for ReportSummary {
+    fn from(r: &EncodeReport) -> Self {
+        ReportSummary {
+            fibers: r.fibers,
+            points: r.points,
+            bytes: r.bytes,
+            mean_error_um: r.mean_error_um(),
+            p99_error_um: r.p99_error_um(),
+            max_error_um: r.max_error_um,
+            worst_fiber: r.worst_fiber,
+            clamped_codes: r.clamped_codes,
+            flagged_fibers: r.flagged_count,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Footer {
+    sections: Vec<Section>,
+    meta: FibletMeta,
+    report: ReportSummary,
+}
+
+/// Streams a `.fiblet` file: blocks go to disk as chunks arrive, the fiber table and the data
+/// arrays are kept until [`FibletWriter::finish`]. Dropping the writer without `finish` removes
+/// the temporary file and leaves any existing target untouched.
+pub struct FibletWriter {
+    path: PathBuf,
+    tmp: tempfile::NamedTempFile,
+    out: Option<BufWriter<File>>,
+    blocks_offset: u64,
+    blocks_len: u64,
+    blocks_crc: crc32fast::Hasher,
+    fibers: Vec<FiberEntry>,
+    point_data: Vec<DataArray>,
+    streamline_data: Vec<DataArray>,
+    meta: FibletMeta,
+}
+
+impl FibletWriter {
+    /// Starts `path` (a temporary file beside it until `finish`). `point_data` and
+    /// `streamline_data` give the names and columns of the arrays every chunk will carry.
+    pub fn create(
+        path: &Path,
+        meta: FibletMeta,
+        point_data: &[(String, usize)],
+        streamline_data: &[(String, usize)],
+    ) -> Result<FibletWriter, FormatError> {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let tmp = tempfile::Builder::new()
+            .prefix(".fiblet-")
+            .suffix(".tmp")
+            .tempfile_in(dir)
+            .map_err(|e| FormatError::io(path, e))?;
+        let file = tmp.reopen().map_err(|e| FormatError::io(path, e))?;
+        let mut out = BufWriter::with_capacity(1 << 20, file);
+        out.write_all(&[0u8; FIXED_HEADER_BYTES as usize])
+            .map_err(|e| FormatError::io(path, e))?;
+        let empty = |v: &[(String, usize)]| {
+            v.iter()
+                .map(|(name, columns)| DataArray {
+                    name: name.clone(),
+                    columns: *columns,
+                    data: Vec::new(),
+                })
+                .collect()
+        };
+        Ok(FibletWriter {
+            path: path.to_path_buf(),
+            tmp,
+            out: Some(out),
+            blocks_offset: FIXED_HEADER_BYTES,
+            blocks_len: 0,
+            blocks_crc: crc32fast::Hasher::new(),
+            fibers: Vec::new(),
+            point_data: empty(point_data),
+            streamline_data: empty(streamline_data),
+            meta,
+        })
+    }
+
+    /// Appends an encoded chunk (chunks must come in fiber order) and its data arrays, which
+    /// must match the layout given to `create`.
+    pub fn write_chunk(
+        &mut self,
+        chunk: &EncodedChunk,
+        point_data: &[DataArray],
+        streamline_data: &[DataArray],
+    ) -> Result<(), FormatError> {
+        if chunk.first_fiber != self.fibers.len() as u64 {
+            return Err(FormatError::parameter(
+                &self.path,
+                format!(
+                    "chunk starts at fiber {} but {} fibers were written: write chunks in order",
+                    chunk.first_fiber,
+                    self.fibers.len()
+                ),
+            ));
+        }
+        append_arrays(&self.path, &mut self.point_data, point_data)?;
+        append_arrays(&self.path, &mut self.streamline_data, streamline_data)?;
+        let out = self.out.as_mut().ok_or_else(|| {
+            FormatError::parameter(&self.path, "writer already finished")
+        })?;
+        let mut buf = Vec::with_capacity(chunk.blocks.len() * 4);
+        for w in &chunk.blocks {
+            buf.extend_from_slice(&w.to_le_bytes());
+        }
+        self.blocks_crc.update(&buf);
+        out.write_all(&buf).map_err(|e| FormatError::io(&self.path, e))?;
+        self.blocks_len += buf.len() as u64;
+        self.fibers.extend_from_slice(&chunk.fibers);
+        Ok(())
+    }
+
+    /// Writes the remaining sections and the footer, then renames the file onto its target.
+    pub fn finish(
+        mut self,
+        stream_header: &StreamHeader,
+        report: &EncodeReport,
+    ) -> Result<(), FormatError> {
+        let path = self.path.clone();
+        let io = |e| FormatError::io(&path, e);
+        if stream_header.fiber_count != self.fibers.len() as u64
+            || stream_header.block_count * stream_header.block_bytes() as u64 != self.blocks_len
+        {
+            return Err(FormatError::parameter(
+                &path,
+                format!(
+                    "stream header claims {} fibers / {} blocks but {} fibers / {} bytes of blocks \
+                     were written",
+                    stream_header.fiber_count,
+                    stream_header.block_count,
+                    self.fibers.len(),
+                    self.blocks_len
+                ),
+            ));
+        }
+        let mut out = self
+            .out
+            .take()
+            .ok_or_else(|| FormatError::parameter(&path, "writer already finished"))?;
+        let mut sections = vec![Section {
+            name: "blocks".into(),
+            offset: self.blocks_offset,
+            len: self.blocks_len,
+            crc32: self.blocks_crc.clone().finalize(),
+            columns: 0,
+        }];
+        let mut pos = self.blocks_offset + self.blocks_len;
+        let mut put = |out: &mut BufWriter<File>,
+                       name: String,
+                       columns: usize,
+                       bytes: &[u8],
+                       pos: &mut u64|
+         -> Result<(), FormatError> {
+            let pad = (ALIGN - *pos % ALIGN) % ALIGN;
+            out.write_all(&vec![0u8; pad as usize]).map_err(io)?;
+            *pos += pad;
+            out.write_all(bytes).map_err(io)?;
+            sections.push(Section {
+                name,
+                offset: *pos,
+                len: bytes.len() as u64,
+                crc32: crc32fast::hash(bytes),
+                columns,
+            });
+            *pos += bytes.len() as u64;
+            Ok(())
+        };
+        put(&mut out, "stream_header".into(), 0, &stream_header.to_bytes(), &mut pos)?;
+        let mut fib = Vec::with_capacity(self.fibers.len() * FIBER_ENTRY_BYTES);
+        for f in &self.fibers {
+            fib.extend_from_slice(&f.to_bytes());
+        }
+        put(&mut out, "fibers".into(), 0, &fib, &mut pos)?;
+        drop(fib);
+        for (prefix, arrays) in [
+            ("point:", &self.point_data),
+            ("streamline:", &self.streamline_data),
+        ] {
+            for a in arrays {
+                put(
+                    &mut out,
+                    format!("{prefix}{}", a.name),
+                    a.columns,
+                    &f32_bytes(&a.data),
+                    &mut pos,
+                )?;
+            }
+        }
+        let footer = Footer {
+            sections,
+            meta: self.meta.clone(),
+            report: ReportSummary::from(report),
+        };
+        let json = serde_json::to_vec(&footer).map_err(|e| {
+            FormatError::parameter(&path, format!("cannot serialise the footer: {e}"))
+        })?;
+        out.write_all(&json).map_err(io)?;
+        let mut file = out.into_inner().map_err(|e| io(e.into_error()))?;
+        let mut fixed = Vec::with_capacity(FIXED_HEADER_BYTES as usize);
+        fixed.extend_from_slice(&MAGIC);
+        fixed.extend_from_slice(&CONTAINER_VERSION.to_le_bytes());
+        fixed.extend_from_slice(&0u32.to_le_bytes());
+        fixed.extend_from_slice(&pos.to_le_bytes());
+        fixed.extend_from_slice(&(json.len() as u64).to_le_bytes());
+        fixed.extend_from_slice(&crc32fast::hash(&json).to_le_bytes());
+        fixed.resize(FIXED_HEADER_BYTES as usize, 0);
+        file.seek(SeekFrom::Start(0)).map_err(io)?;
+        file.write_all(&fixed).map_err(io)?;
+        file.sync_all().map_err(io)?;
+        drop(file);
+        self.tmp
+            .persist(&path)
+            .map_err(|e| FormatError::io(&path, e.error))?;
+        Ok(())
+    }
+}
+
+fn append_arrays(
+    path: &Path,
+    into: &mut [DataArray],
+    from: &[DataArray],
+) -> Result<(), FormatError> {
+    if into.len() != from.len() || into.iter().zip(from).any(|(a, b)| a.columns != b.columns) {
+        return Err(FormatError::parameter(
+            path,
+            "chunk data arrays differ from the layout given to FibletWriter::create",
+        ));
+    }
+    for (a, b) in into.iter_mut().zip(from) {
+        a.data.extend_from_slice(&b.data);
+    }
+    Ok(())
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    let mut b = Vec::with_capacity(v.len() * 4);
+    for x in v {
+        b.extend_from_slice(&x.to_le_bytes());
+    }
+    b
+}
+
+/// Writes a whole encoded tractogram (see [`FibletWriter`] for streaming).
+pub fn write_fiblet(
+    path: &Path,
+    encoded: &fiblet_codec::Encoded,
+    meta: FibletMeta,
+    point_data: &[DataArray],
+    streamline_data: &[DataArray],
+) -> Result<(), FormatError> {
+    let names = |v: &[DataArray]| {
+        v.iter()
+            .map(|a| (a.name.clone(), a.columns))
+            .collect::<Vec<_>>()
+    };
+    let mut w = FibletWriter::create(path, meta, &names(point_data), &names(streamline_data))?;
+    let chunk = EncodedChunk {
+        first_fiber: 0,
+        blocks: encoded.blocks.clone(),
+        fibers: encoded.fibers.clone(),
+        report: encoded.report.clone(),
+    };
+    w.write_chunk(&chunk, point_data, streamline_data)?;
+    w.finish(&encoded.header, &encoded.report)
+}
+
+/// A `.fiblet` file opened for reading: memory-mapped, every section's checksum verified, the
+/// block array available as the bytes the GPU uploads without copying.
+pub struct FibletFile {
+    path: PathBuf,
+    bytes: Mapped,
+    pub header: StreamHeader,
+    pub meta: FibletMeta,
+    pub report: ReportSummary,
+    sections: Vec<Section>,
+}
+
+impl FibletFile {
+    pub fn open(path: &Path) -> Result<FibletFile, FormatError> {
+        let mut file = File::open(path).map_err(|e| FormatError::io(path, e))?;
+        let bytes = map_file(&mut file).map_err(|e| FormatError::io(path, e))?;
+        let bad = |at: u64, what: String| FormatError::format(path, Location::Byte(at), what);
+        let len = bytes.len() as u64;
+        if len < FIXED_HEADER_BYTES {
+            return Err(bad(
+                len,
+                format!("file is {len} bytes, shorter than the {FIXED_HEADER_BYTES}-byte header"),
+            ));
+        }
+        if bytes[0..8] != MAGIC {
+            return Err(bad(0, "not a .fiblet file (magic FIBLETS missing)".into()));
+        }
+        let u32_at = |o: usize| {
+            let mut a = [0u8; 4];
+            a.copy_from_slice(&bytes[o..o + 4]);
+            u32::from_le_bytes(a)
+        };
+        let u64_at = |o: usize| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(&bytes[o..o + 8]);
+            u64::from_le_bytes(a)
+        };
+        let version = u32_at(8);
+        if version != CONTAINER_VERSION {
+            return Err(FormatError::unsupported(
+                path,
+                format!(
+                    "container version {version}; this build reads version {CONTAINER_VERSION}"
+                ),
+            ));
+        }
+        let (foff, flen, fcrc) = (u64_at(16), u64_at(24), u32_at(32));
+        if flen > MAX_FOOTER_BYTES || foff < FIXED_HEADER_BYTES || foff.checked_add(flen) != Some(len)
+        {
+            return Err(bad(
+                16,
+                format!(
+                    "footer at {foff} of {flen} bytes does not end the {len}-byte file \
+                     (truncated or not finished)"
+                ),
+            ));
+        }
+        let footer_bytes = &bytes[foff as usize..(foff + flen) as usize];
+        if crc32fast::hash(footer_bytes) != fcrc {
+            return Err(bad(foff, "footer checksum mismatch (file damaged)".into()));
+        }
+        let footer: Footer = serde_json::from_slice(footer_bytes)
+            .map_err(|e| bad(foff, format!("footer is not valid: {e}")))?;
+        for s in &footer.sections {
+            let end = s.offset.checked_add(s.len);
+            if s.offset < FIXED_HEADER_BYTES || end.is_none_or(|e| e > foff) {
+                return Err(bad(
+                    s.offset,
+                    format!("section {} ({} bytes) lies outside the data area", s.name, s.len),
+                ));
+            }
+            let data = &bytes[s.offset as usize..(s.offset + s.len) as usize];
+            if crc32fast::hash(data) != s.crc32 {
+                return Err(bad(
+                    s.offset,
+                    format!("section {} checksum mismatch (file damaged)", s.name),
+                ));
+            }
+        }
+        let find = |name: &str| {
+            footer
+                .sections
+                .iter()
+                .find(|s| s.name == name)
+                .cloned()
+                .ok_or_else(|| bad(foff, format!("section {name} missing")))
+        };
+        let hs = find("stream_header")?;
+        let (header, _) = StreamHeader::from_bytes(
+            &bytes[hs.offset as usize..(hs.offset + hs.len) as usize],
+        )
+        .map_err(|e| bad(hs.offset, format!("stream header: {e}")))?;
+        let blocks = find("blocks")?;
+        let fibers = find("fibers")?;
+        if blocks.offset % 4 != 0
+            || Some(blocks.len) != header.block_count.checked_mul(header.block_bytes() as u64)
+        {
+            return Err(bad(
+                blocks.offset,
+                format!(
+                    "block section of {} bytes does not hold the {} blocks of {} bytes the header \
+                     claims",
+                    blocks.len,
+                    header.block_count,
+                    header.block_bytes()
+                ),
+            ));
+        }
+        if Some(fibers.len) != header.fiber_count.checked_mul(FIBER_ENTRY_BYTES as u64) {
+            return Err(bad(
+                fibers.offset,
+                format!(
+                    "fiber table of {} bytes does not hold the {} fibers the header claims",
+                    fibers.len, header.fiber_count
+                ),
+            ));
+        }
+        for s in &footer.sections {
+            let rows = if let Some(_n) = s.name.strip_prefix("point:") {
+                header.point_count
+            } else if s.name.starts_with("streamline:") {
+                header.fiber_count
+            } else {
+                continue;
+            };
+            if s.columns == 0 || Some(s.len) != rows.checked_mul(4 * s.columns as u64) {
+                return Err(bad(
+                    s.offset,
+                    format!(
+                        "array {} of {} bytes does not hold {rows} rows of {} columns",
+                        s.name, s.len, s.columns
+                    ),
+                ));
+            }
+        }
+        Ok(FibletFile {
+            path: path.to_path_buf(),
+            bytes,
+            header,
+            meta: footer.meta,
+            report: footer.report,
+            sections: footer.sections,
+        })
+    }
+
+    fn section_bytes(&self, name: &str) -> &[u8] {
+        match self.sections.iter().find(|s| s.name == name) {
+            Some(s) => &self.bytes[s.offset as usize..(s.offset + s.len) as usize],
+            None => &[],
+        }
+    }
+
+    /// The block array exactly as stored (little-endian u32 words): upload it as it is.
+    pub fn block_bytes(&self) -> &[u8] {
+        self.section_bytes("blocks")
+    }
+
+    /// The block array as words (copied; the GPU path uses [`FibletFile::block_bytes`]).
+    pub fn blocks(&self) -> Vec<u32> {
+        self.block_bytes()
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    }
+
+    /// The per-fiber table as stored (16 bytes an entry).
+    pub fn fiber_bytes(&self) -> &[u8] {
+        self.section_bytes("fibers")
+    }
+
+    pub fn fibers(&self) -> Vec<FiberEntry> {
+        self.fiber_bytes()
+            .chunks_exact(FIBER_ENTRY_BYTES)
+            .map(|c| {
+                let mut a = [0u8; FIBER_ENTRY_BYTES];
+                a.copy_from_slice(c);
+                FiberEntry::from_bytes(&a)
+            })
+            .collect()
+    }
+
+    /// Per-point and per-streamline arrays carried through from the source.
+    pub fn data_arrays(&self) -> (Vec<DataArray>, Vec<DataArray>) {
+        let mut point = Vec::new();
+        let mut streamline = Vec::new();
+        for s in &self.sections {
+            let (list, name) = if let Some(n) = s.name.strip_prefix("point:") {
+                (&mut point, n)
+            } else if let Some(n) = s.name.strip_prefix("streamline:") {
+                (&mut streamline, n)
+            } else {
+                continue;
+            };
+            let data = self.bytes[s.offset as usize..(s.offset + s.len) as usize]
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            list.push(DataArray {
+                name: name.to_string(),
+                columns: s.columns,
+                data,
+            });
+        }
+        (point, streamline)
+    }
+
+    /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.
+    pub fn to_tractogram(&self) -> Result<Tractogram, FormatError> {
+        let (points, offsets) =
+            fiblet_codec::decode_sequential(&self.header, &self.blocks(), &self.fibers())
+                .map_err(|e| {
+                    FormatError::format(&self.path, Location::Byte(0), format!("decoding: {e}"))
+                })?;
+        let (point_data, streamline_data) = self.data_arrays();
+        let mut t = Tractogram::new();
+        t.points = points;
+        t.offsets = offsets;
+        t.point_data = point_data;
+        t.streamline_data = streamline_data;
+        t.groups = self.meta.groups.clone();
+        t.spatial = self.meta.spatial.as_ref().map(SpatialHeader::from);
+        t.header = self.meta.header.clone();
+        t.check()
+            .map_err(|e| FormatError::format(&self.path, Location::Byte(0), e))?;
+        Ok(t)
+    }
+}

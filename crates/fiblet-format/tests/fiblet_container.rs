@@ -1,0 +1,106 @@
+//! The `.fiblet` container: write → open → decode round trip, data arrays and header carried
+//! through, and damaged files refused with an error naming the byte.
+
+use fiblet_codec::{encode, EncodeParams};
+use fiblet_format::fiblet_file::{write_fiblet, FibletFile, FibletMeta};
+use fiblet_format::{DataArray, FormatError};
+
+fn helix(n_fibers: usize, n_points: usize) -> (Vec<[f32; 3]>, Vec<u64>) {
+    let mut pts = Vec::new();
+    let mut offsets = vec![0u64];
+    for f in 0..n_fibers {
+        // a helix of radius 5 mm and pitch chosen so each step is exactly 0.5 mm
+        let (r, c) = (5.0f64, 1.0f64);
+        let dt = 0.5 / (r * r + c * c).sqrt();
+        for i in 0..n_points {
+            let t = i as f64 * dt + f as f64;
+            pts.push([
+                (r * t.cos() + f as f64 * 3.0) as f32,
+                (r * t.sin()) as f32,
+                (c * t) as f32,
+            ]);
+        }
+        offsets.push(pts.len() as u64);
+    }
+    (pts, offsets)
+}
+
+fn sample(dir: &std::path::Path) -> (std::path::PathBuf, fiblet_codec::Encoded, Vec<DataArray>) {
+    let (pts, offsets) = helix(7, 150);
+    let enc = encode(&pts, &offsets, &EncodeParams::default()).unwrap();
+    let fa = DataArray {
+        name: "fa".into(),
+        columns: 1,
+        data: (0..enc.header.point_count).map(|i| i as f32 * 0.25).collect(),
+    };
+    let path = dir.join("s.fiblet");
+    let meta = FibletMeta {
+        source_format: "tck".into(),
+        header: vec![("step_size".into(), "0.5".into()), ("roi".into(), "a".into())],
+        ..Default::default()
+    };
+    write_fiblet(&path, &enc, meta, &[fa.clone()], &[]).unwrap();
+    (path, enc, vec![fa])
+}
+
+#[test]
+fn round_trip_keeps_blocks_fibers_arrays_and_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, enc, arrays) = sample(dir.path());
+    let f = FibletFile::open(&path).unwrap();
+    assert_eq!(f.header, enc.header);
+    assert_eq!(f.blocks(), enc.blocks);
+    assert_eq!(f.fibers(), enc.fibers);
+    assert_eq!(f.block_bytes().len(), enc.blocks.len() * 4);
+    let t = f.to_tractogram().unwrap();
+    let (want, want_off) =
+        fiblet_codec::decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
+    assert_eq!(t.points, want);
+    assert_eq!(t.offsets, want_off);
+    assert_eq!(t.point_data, arrays);
+    assert_eq!(t.header_value("step_size"), Some("0.5"));
+    assert!((f.report.max_error_um - enc.report.max_error_um).abs() < 1e-9);
+}
+
+#[test]
+fn damaged_files_are_refused_with_a_location() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, _, _) = sample(dir.path());
+    let good = std::fs::read(&path).unwrap();
+    let bad = dir.path().join("bad.fiblet");
+    for cut in [0usize, 10, 47, 60, good.len() / 2, good.len() - 1] {
+        std::fs::write(&bad, &good[..cut]).unwrap();
+        let err = FibletFile::open(&bad).err().expect("truncated file accepted");
+        assert!(err.is_bad_input(), "{err}");
+        assert!(err.to_string().contains("bad.fiblet"), "{err}");
+    }
+    // one flipped bit in the block array
+    let mut flipped = good.clone();
+    flipped[100] ^= 0x10;
+    std::fs::write(&bad, &flipped).unwrap();
+    let err = FibletFile::open(&bad).err().expect("damaged blocks accepted");
+    assert!(
+        matches!(err, FormatError::Format { .. }) && err.to_string().contains("checksum"),
+        "{err}"
+    );
+    let mut magic = good;
+    magic[0] = b'X';
+    std::fs::write(&bad, &magic).unwrap();
+    assert!(FibletFile::open(&bad).is_err());
+}
+
+#[test]
+fn an_unfinished_writer_leaves_no_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("never.fiblet");
+    let w = fiblet_format::fiblet_file::FibletWriter::create(
+        &path,
+        FibletMeta::default(),
+        &[],
+        &[],
+    )
+    .unwrap();
+    drop(w);
+    assert!(!path.exists());
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+}
