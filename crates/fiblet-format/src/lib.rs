@@ -288,7 +288,7 @@ pub const CHUNK_POINTS: usize = 1 << 20;
 
 impl TractogramReader {
     /// Opens a file for chunked reading. `.tck` and `.trk` are read incrementally from the
-    /// file; `.vtk` and `.trx` are read whole and then handed out in chunks.
+    /// file in bounded memory; `.vtk` and `.trx` are read whole and then handed out in chunks.
     pub fn open(path: &Path) -> Result<TractogramReader, FormatError> {
         let format = format_of(path)?;
         Self::open_with(path, format, true)
@@ -391,8 +391,8 @@ pub struct TractogramWriter {
 enum WriterImpl {
     Tck(tck::TckWriter),
     Trk(trk::TrkWriter),
-    /// Formats whose layout needs everything before writing (counts up front, arrays in
-    /// separate members) collect in memory.
+    Vtk(vtk::VtkWriter),
+    /// TRX keeps each array in its own zip member, so everything is collected first.
     Whole {
         format: Format,
         t: Tractogram,
@@ -413,8 +413,11 @@ impl TractogramWriter {
             Format::Trk => {
                 WriterImpl::Trk(trk::TrkWriter::create(path, meta, opts, &mut warnings)?)
             }
-            Format::Vtk | Format::Trx => {
-                if format == Format::Trx && meta.spatial.is_none() && opts.reference.is_none() {
+            Format::Vtk => {
+                WriterImpl::Vtk(vtk::VtkWriter::create(path, meta, opts, &mut warnings)?)
+            }
+            Format::Trx => {
+                if meta.spatial.is_none() && opts.reference.is_none() {
                     return Err(trx::needs_reference(path));
                 }
                 let mut t = meta.empty_chunk();
@@ -444,6 +447,7 @@ impl TractogramWriter {
         match &mut self.inner {
             WriterImpl::Tck(w) => w.write_chunk(chunk),
             WriterImpl::Trk(w) => w.write_chunk(chunk),
+            WriterImpl::Vtk(w) => w.write_chunk(chunk),
             WriterImpl::Whole { t, .. } => {
                 let same = |a: &[DataArray], b: &[DataArray]| {
                     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.columns == y.columns)
@@ -495,12 +499,9 @@ impl TractogramWriter {
         match self.inner {
             WriterImpl::Tck(w) => w.finish()?,
             WriterImpl::Trk(w) => w.finish()?,
-            WriterImpl::Whole { format, t, opts } => {
-                let w = match format {
-                    Format::Vtk => vtk::write(&self.path, &t, &opts)?,
-                    _ => trx::write(&self.path, &t, &opts)?,
-                };
-                warnings.extend(w);
+            WriterImpl::Vtk(w) => w.finish()?,
+            WriterImpl::Whole { t, opts, .. } => {
+                warnings.extend(trx::write(&self.path, &t, &opts)?)
             }
         }
         Ok(warnings)

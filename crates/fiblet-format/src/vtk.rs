@@ -839,18 +839,6 @@ pub(crate) fn write(
     opts: &WriteOptions,
 ) -> Result<Vec<Warning>, FormatError> {
     let mut warnings = Vec::new();
-    if t.spatial.is_some() {
-        warnings.push(Warning::new(path, "vtk cannot hold the spatial header (voxel-to-RAS affine, dimensions, voxel sizes, voxel order); dropped (points stay in RAS+ mm)"));
-    }
-    if !t.header.is_empty() {
-        warnings.push(Warning::new(
-            path,
-            format!(
-                "vtk cannot hold free-text header keys; dropped: {}",
-                crate::names(t.header.iter().map(|k| &k.0))
-            ),
-        ));
-    }
     if !t.groups.is_empty() {
         warnings.push(Warning::new(
             path,
@@ -860,115 +848,240 @@ pub(crate) fn write(
             ),
         ));
     }
-    let n_pts = t.points.len() as u64;
-    let n_sl = t.n_streamlines() as u64;
-    // Legacy 4.2 (readable by MRtrix and every VTK) unless the int32 cell array overflows.
-    let legacy = n_pts + n_sl <= i32::MAX as u64;
-    let ascii = opts.vtk_ascii;
-    let tmp = temp_for(path)?;
-    let mut o = BufWriter::with_capacity(4 << 20, tmp);
-    let io = |e: std::io::Error| FormatError::io(path, e);
-    let version = if legacy { "4.2" } else { "5.1" };
-    write!(o, "# vtk DataFile Version {version}\nfiblets tractogram\n{}\nDATASET POLYDATA\nPOINTS {n_pts} float\n", if ascii { "ASCII" } else { "BINARY" }).map_err(io)?;
-    let floats = |o: &mut BufWriter<tempfile::NamedTempFile>,
-                  v: &mut dyn Iterator<Item = f32>,
-                  per_line: usize|
-     -> std::io::Result<()> {
-        if ascii {
-            let mut line = String::new();
-            for (i, x) in v.enumerate() {
-                if i % per_line != 0 {
-                    line.push(' ');
-                }
-                line.push_str(&format!("{x}"));
-                if i % per_line == per_line - 1 {
-                    line.push('\n');
-                    o.write_all(line.as_bytes())?;
-                    line.clear();
-                }
-            }
-            if !line.is_empty() {
-                line.push('\n');
-                o.write_all(line.as_bytes())?;
-            }
-        } else {
-            for x in v {
-                o.write_all(&x.to_be_bytes())?;
-            }
-            o.write_all(b"\n")?;
+    let mut w = VtkWriter::create(
+        path,
+        &crate::Meta::of(crate::Format::Vtk, t),
+        opts,
+        &mut warnings,
+    )?;
+    w.write_chunk(t)?;
+    w.finish()?;
+    Ok(warnings)
+}
+
+/// Streams points to the file as chunks arrive (the POINTS count and version are patched
+/// in place at the end, as MRtrix does); only offsets and attached data stay in memory,
+/// because VTK puts LINES and attributes after all points.
+pub(crate) struct VtkWriter {
+    path: std::path::PathBuf,
+    out: BufWriter<tempfile::NamedTempFile>,
+    ascii: bool,
+    version_at: u64,
+    count_at: u64,
+    offsets: Vec<u64>,
+    point_data: Vec<DataArray>,
+    streamline_data: Vec<DataArray>,
+    text: String,
+}
+
+const COUNT_WIDTH: usize = 20;
+
+impl VtkWriter {
+    pub fn create(
+        path: &Path,
+        meta: &crate::Meta,
+        opts: &WriteOptions,
+        warnings: &mut Vec<Warning>,
+    ) -> Result<VtkWriter, FormatError> {
+        if meta.spatial.is_some() {
+            warnings.push(Warning::new(path, "vtk cannot hold the spatial header (voxel-to-RAS affine, dimensions, voxel sizes, voxel order); dropped (points stay in RAS+ mm)"));
+        }
+        if !meta.header.is_empty() {
+            warnings.push(Warning::new(
+                path,
+                format!(
+                    "vtk cannot hold free-text header keys; dropped: {}",
+                    crate::names(meta.header.iter().map(|k| &k.0))
+                ),
+            ));
+        }
+        let ascii = opts.vtk_ascii;
+        let head = format!(
+            "# vtk DataFile Version 4.2\nfiblets tractogram\n{}\nDATASET POLYDATA\nPOINTS ",
+            if ascii { "ASCII" } else { "BINARY" }
+        );
+        let version_at = "# vtk DataFile Version ".len() as u64;
+        let count_at = head.len() as u64;
+        let tmp = temp_for(path)?;
+        let mut out = BufWriter::with_capacity(4 << 20, tmp);
+        write!(out, "{head}{:<COUNT_WIDTH$} float\n", 0).map_err(|e| FormatError::io(path, e))?;
+        let mk = |v: &[(String, usize)]| {
+            v.iter()
+                .map(|(n, c)| DataArray {
+                    name: n.clone(),
+                    columns: *c,
+                    data: Vec::new(),
+                })
+                .collect()
+        };
+        Ok(VtkWriter {
+            path: path.to_path_buf(),
+            out,
+            ascii,
+            version_at,
+            count_at,
+            offsets: vec![0],
+            point_data: mk(&meta.point_data),
+            streamline_data: mk(&meta.streamline_data),
+            text: String::new(),
+        })
+    }
+
+    fn floats(&mut self, v: &mut dyn Iterator<Item = f32>, per_line: usize) -> std::io::Result<()> {
+        write_floats(&mut self.out, &mut self.text, self.ascii, v, per_line)
+    }
+
+    pub fn write_chunk(&mut self, t: &Tractogram) -> Result<(), FormatError> {
+        let base = *self.offsets.last().unwrap_or(&0);
+        self.offsets
+            .extend(t.offsets.iter().skip(1).map(|o| o + base));
+        let mut it = t.points.iter().flatten().copied();
+        self.floats(&mut it, 9)
+            .map_err(|e| FormatError::io(&self.path, e))?;
+        for (a, b) in self.point_data.iter_mut().zip(&t.point_data) {
+            a.data.extend_from_slice(&b.data);
+        }
+        for (a, b) in self.streamline_data.iter_mut().zip(&t.streamline_data) {
+            a.data.extend_from_slice(&b.data);
         }
         Ok(())
-    };
-    floats(&mut o, &mut t.points.iter().flatten().copied(), 9).map_err(io)?;
-    if legacy {
-        writeln!(o, "LINES {n_sl} {}", n_sl + n_pts).map_err(io)?;
-        for i in 0..t.n_streamlines() {
-            let (a, b) = (t.offsets[i], t.offsets[i + 1]);
-            if ascii {
-                let mut s = (b - a).to_string();
-                for p in a..b {
-                    s.push(' ');
-                    s.push_str(&p.to_string());
-                }
-                s.push('\n');
-                o.write_all(s.as_bytes()).map_err(io)?;
-            } else {
-                o.write_all(&((b - a) as i32).to_be_bytes()).map_err(io)?;
-                for p in a..b {
-                    o.write_all(&(p as i32).to_be_bytes()).map_err(io)?;
-                }
-            }
-        }
+    }
+
+    pub fn finish(mut self) -> Result<(), FormatError> {
+        let path = self.path.clone();
+        let io = |e: std::io::Error| FormatError::io(&path, e);
+        let o = &mut self.out;
+        let n_pts = *self.offsets.last().unwrap_or(&0);
+        let n_sl = (self.offsets.len() - 1) as u64;
+        let ascii = self.ascii;
         if !ascii {
             o.write_all(b"\n").map_err(io)?;
         }
-    } else {
-        writeln!(o, "LINES {} {n_pts}\nOFFSETS vtktypeint64", n_sl + 1).map_err(io)?;
-        let ints = |o: &mut BufWriter<tempfile::NamedTempFile>,
-                    v: &mut dyn Iterator<Item = u64>|
-         -> std::io::Result<()> {
-            if ascii {
-                for (i, x) in v.enumerate() {
-                    write!(
-                        o,
-                        "{}{x}",
-                        if i % 9 == 0 && i > 0 {
-                            "\n"
-                        } else if i > 0 {
-                            " "
-                        } else {
-                            ""
-                        }
-                    )?;
+        // Legacy 4.2 (readable by MRtrix and every VTK) unless the int32 cell array overflows.
+        let legacy = n_pts + n_sl <= i32::MAX as u64;
+        if legacy {
+            writeln!(o, "LINES {n_sl} {}", n_sl + n_pts).map_err(io)?;
+            let mut line = String::new();
+            for w in self.offsets.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                if ascii {
+                    line.clear();
+                    line.push_str(&(b - a).to_string());
+                    for p in a..b {
+                        line.push(' ');
+                        line.push_str(&p.to_string());
+                    }
+                    line.push('\n');
+                    o.write_all(line.as_bytes()).map_err(io)?;
+                } else {
+                    o.write_all(&((b - a) as i32).to_be_bytes()).map_err(io)?;
+                    for p in a..b {
+                        o.write_all(&(p as i32).to_be_bytes()).map_err(io)?;
+                    }
                 }
-                o.write_all(b"\n")
-            } else {
-                for x in v {
-                    o.write_all(&(x as i64).to_be_bytes())?;
-                }
-                o.write_all(b"\n")
             }
-        };
-        ints(&mut o, &mut t.offsets.iter().copied()).map_err(io)?;
-        writeln!(o, "CONNECTIVITY vtktypeint64").map_err(io)?;
-        ints(&mut o, &mut (0..n_pts)).map_err(io)?;
-    }
-    for (kw, rows, arrays) in [
-        ("POINT_DATA", n_pts, &t.point_data),
-        ("CELL_DATA", n_sl, &t.streamline_data),
-    ] {
-        if arrays.is_empty() {
-            continue;
+            if !ascii {
+                o.write_all(b"\n").map_err(io)?;
+            }
+        } else {
+            writeln!(o, "LINES {} {n_pts}\nOFFSETS vtktypeint64", n_sl + 1).map_err(io)?;
+            write_ints(o, ascii, &mut self.offsets.iter().copied()).map_err(io)?;
+            writeln!(o, "CONNECTIVITY vtktypeint64").map_err(io)?;
+            write_ints(o, ascii, &mut (0..n_pts)).map_err(io)?;
         }
-        writeln!(o, "{kw} {rows}\nFIELD FieldData {}", arrays.len()).map_err(io)?;
-        for a in arrays {
-            writeln!(o, "{} {} {rows} float", encode_name(&a.name), a.columns).map_err(io)?;
-            floats(&mut o, &mut a.data.iter().copied(), a.columns.max(1) * 3).map_err(io)?;
+        for (kw, rows, arrays) in [
+            ("POINT_DATA", n_pts, &self.point_data),
+            ("CELL_DATA", n_sl, &self.streamline_data),
+        ] {
+            if arrays.is_empty() {
+                continue;
+            }
+            writeln!(o, "{kw} {rows}\nFIELD FieldData {}", arrays.len()).map_err(io)?;
+            for a in arrays {
+                writeln!(o, "{} {} {rows} float", encode_name(&a.name), a.columns).map_err(io)?;
+                write_floats(
+                    o,
+                    &mut self.text,
+                    ascii,
+                    &mut a.data.iter().copied(),
+                    a.columns.max(1) * 3,
+                )
+                .map_err(io)?;
+            }
+        }
+        let mut tmp = self
+            .out
+            .into_inner()
+            .map_err(|e| FormatError::io(&path, e.into_error()))?;
+        if !legacy {
+            crate::patch_at(&mut tmp, self.version_at, b"5.1", &path)?;
+        }
+        let count = format!("{n_pts:<COUNT_WIDTH$}");
+        crate::patch_at(&mut tmp, self.count_at, count.as_bytes(), &path)?;
+        persist(tmp, &path)
+    }
+}
+
+fn write_floats(
+    o: &mut BufWriter<tempfile::NamedTempFile>,
+    line: &mut String,
+    ascii: bool,
+    v: &mut dyn Iterator<Item = f32>,
+    per_line: usize,
+) -> std::io::Result<()> {
+    if ascii {
+        line.clear();
+        for (i, x) in v.enumerate() {
+            if i % per_line != 0 {
+                line.push(' ');
+            }
+            // Rust prints the shortest text that parses back to the same float32.
+            line.push_str(&format!("{x}"));
+            if i % per_line == per_line - 1 {
+                line.push('\n');
+                o.write_all(line.as_bytes())?;
+                line.clear();
+            }
+        }
+        if !line.is_empty() {
+            line.push('\n');
+            o.write_all(line.as_bytes())?;
+            line.clear();
+        }
+    } else {
+        let mut buf = Vec::with_capacity(1 << 16);
+        for x in v {
+            buf.extend_from_slice(&x.to_be_bytes());
+            if buf.len() >= 1 << 16 {
+                o.write_all(&buf)?;
+                buf.clear();
+            }
+        }
+        o.write_all(&buf)?;
+    }
+    Ok(())
+}
+
+fn write_ints(
+    o: &mut BufWriter<tempfile::NamedTempFile>,
+    ascii: bool,
+    v: &mut dyn Iterator<Item = u64>,
+) -> std::io::Result<()> {
+    if ascii {
+        for (i, x) in v.enumerate() {
+            let sep = if i == 0 {
+                ""
+            } else if i % 9 == 0 {
+                "\n"
+            } else {
+                " "
+            };
+            write!(o, "{sep}{x}")?;
+        }
+    } else {
+        for x in v {
+            o.write_all(&(x as i64).to_be_bytes())?;
         }
     }
-    let tmp = o
-        .into_inner()
-        .map_err(|e| FormatError::io(path, e.into_error()))?;
-    persist(tmp, path)?;
-    Ok(warnings)
+    o.write_all(b"\n")
 }

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Read throughput of `fiblet info` against nibabel's loader on the same >= 1 GB .tck and .trk,
+# from the page cache, one run each; plus peak RSS of a streamed tck -> trk conversion.
+# Not a test. Usage: bash bench/read_throughput.sh [WORKDIR] [PYTHON]
+#   WORKDIR: where the ~2 GB of files go (default /tmp/fiblet-bench)
+#   PYTHON:  a python with nibabel (default: python3)
+# Env: STREAMLINES (default 100000), POINTS (default 834, so the .tck is ~1.0 GB).
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+WORK="${1:-/tmp/fiblet-bench}"
+PY="${2:-python3}"
+N="${STREAMLINES:-100000}"
+M="${POINTS:-834}"
+TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
+mkdir -p "$WORK"
+cd "$ROOT"
+cargo build --release -q -p fiblet-viewer
+cargo build --release -q -p fiblet-format --example make_big
+FIBLET="$TARGET/release/fiblet"
+TCK="$WORK/big.tck"
+TRK="$WORK/big.trk"
+[ -s "$TCK" ] || "$TARGET/release/examples/make_big" "$TCK" "$N" "$M"
+if [ ! -s "$TRK" ]; then
+  echo "== streamed convert tck -> trk (peak RSS)"
+  /usr/bin/time -v "$FIBLET" convert "$TCK" "$TRK" -f --quiet \
+      --reference "$ROOT/tests/data/peers/mask.nii.gz" 2> "$WORK/convert.time" || { cat "$WORK/convert.time"; exit 1; }
+  grep -E "Maximum resident|Elapsed" "$WORK/convert.time"
+fi
+secs() { local s e; s=$(date +%s.%N); "$@" > /dev/null; e=$(date +%s.%N); echo "$e - $s" | bc -l; }
+for f in "$TCK" "$TRK"; do
+  bytes=$(stat -c %s "$f")
+  cat "$f" > /dev/null   # into the page cache
+  t_cat=$(secs cat "$f")
+  t_fib=$(secs "$FIBLET" info "$f")
+  t_nib=$(secs "$PY" -c "import nibabel as nib, sys; t = nib.streamlines.load(sys.argv[1]); print(len(t.streamlines))" "$f")
+  printf '%s: %.3f GB | cat %.2f GB/s | fiblet info %.2f GB/s (%.2f s) | nibabel %.2f GB/s (%.2f s)\n' \
+    "$(basename "$f")" "$(echo "$bytes/1e9" | bc -l)" \
+    "$(echo "$bytes/1e9/$t_cat" | bc -l)" "$(echo "$bytes/1e9/$t_fib" | bc -l)" "$t_fib" \
+    "$(echo "$bytes/1e9/$t_nib" | bc -l)" "$t_nib"
+done
+"$FIBLET" info "$TCK" | head -12
