@@ -18,8 +18,9 @@ void main() {
     uint i = uint(gl_VertexIndex);
     vec3 p = point(i);
     // The strip's provoking vertex is a segment's first vertex, so its tangent is to the next
-    // point. A fiber's last vertex never provokes; the buffer has one padding point after the end.
-    vec3 t = point(i + 1) - p;
+    // point. A fiber's last vertex never provokes (clamped only to stay inside the buffer).
+    uint last = uint(points.length()) / 3u - 1u;
+    vec3 t = point(min(i + 1u, last)) - p;
     o_fiber = uint(gl_InstanceIndex) + 1u;
     o_tangent = pack_direction(dot(t, t) > 0.0 ? t : vec3(1.0, 0.0, 0.0));
     gl_Position = frame.view_proj * vec4(p, 1.0);

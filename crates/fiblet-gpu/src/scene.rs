@@ -40,7 +40,7 @@ pub struct LinesScene {
     pub fiber_count: u64,
     pub point_count: u64,
     pub segment_count: u64,
-    /// Device bytes of this scene (points, padding point and draws).
+    /// Device bytes of this scene (points and draws).
     pub bytes: u64,
 }
 
@@ -65,7 +65,7 @@ impl LinesScene {
             )));
         }
         let fiber_count = (offsets.len() - 1) as u64;
-        let point_bytes = (points.len() as u64 + 1) * 12;
+        let point_bytes = points.len() as u64 * 12;
         let draw_bytes = fiber_count.max(1) * 16;
         check_budget(
             ctx,
@@ -87,17 +87,11 @@ impl LinesScene {
             }
         }
         let draw_count = (draws.len() / 4) as u32;
-        let mut flat: Vec<f32> = Vec::with_capacity(points.len() * 3 + 3);
-        for p in points {
-            flat.extend_from_slice(p);
-        }
-        // the padding point read by the last vertex's tangent
-        flat.extend_from_slice(&points.last().copied().unwrap_or([0.0; 3]));
         let points_buf = Buffer::device_local_with_data(
             ctx,
             "line points",
             vk::BufferUsageFlags::STORAGE_BUFFER,
-            bytemuck::cast_slice(&flat),
+            bytemuck::cast_slice(points),
         )?;
         if draws.is_empty() {
             draws.extend_from_slice(&[0, 0, 0, 0]);

@@ -113,7 +113,13 @@ fn synthesize(
     let mut blocks = Vec::new();
     let mut table = Vec::new();
     let mut report = fiblet_codec::EncodeReport::default();
+    // reserved from the expected size, so that growing does not need twice the memory
+    let expected_points =
+        (fibers as f64 * (fiblet_synth::PAPER_MEAN_LENGTH_MM / step + 1.0) * 1.1) as u64;
     let mut points: Vec<[f32; 3]> = Vec::new();
+    if keep_points_up_to > 0 && expected_points * 12 <= keep_points_up_to {
+        points.reserve(expected_points as usize);
+    }
     let mut offsets = vec![0u64];
     let mut keep = keep_points_up_to > 0;
     let mut refused = None;
