@@ -563,6 +563,7 @@ fn encode_fiber(
         let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let p1 = q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let mut chosen = cap;
+        let mut greedy_decoded = false;
         if count >= 3 {
             let g1 = anchor_frame(ctx.p.mode, p0, p1);
             let run = |c: usize, s: &mut Scratch| -> (u32, f64) {
@@ -588,15 +589,20 @@ fn encode_fiber(
                 clamped
             };
             let mut last_clamped = 0;
+            let mut runs = 0;
             for c in lo..=cap {
+                runs += 1;
                 last_clamped = try_cap(c, s, &mut best);
             }
             // a clamped turn (closed-loop corrections can exceed the input's turns): widen
             let mut c = cap;
             while ctx.p.per_fiblet_caps && last_clamped > 0 && c + 1 < ncaps {
                 c += 1;
+                runs += 1;
                 last_clamped = try_cap(c, s, &mut best);
             }
+            // greedy's positions are the decoder's (same operations): no second decode
+            greedy_decoded = ctx.p.beam_width <= 1 && runs == 1;
             if let Some((_, clamped, c)) = best {
                 chosen = c;
                 if clamped > 0 {
@@ -621,7 +627,12 @@ fn encode_fiber(
         let info = parse_block(&words_out, ctx.p.points_per_fiblet);
         let lut = &ctx.t.luts[chosen];
         // the reported error is that of the sequential decoder on the very words written
-        decode_block_seq(ctx.p.mode, lut, step, &words_out, &info, &mut s.decoded);
+        if greedy_decoded {
+            s.decoded[0] = p0;
+            s.decoded[1] = p1;
+        } else {
+            decode_block_seq(ctx.p.mode, lut, step, &words_out, &info, &mut s.decoded);
+        }
         for j in 0..count {
             let d = to_mm(ctx.h, s.decoded[j]);
             let p = pts[start + j];
@@ -716,6 +727,7 @@ fn greedy(
         s.codes[j] = code;
         g = matmul(&g, &lut[code as usize]);
         o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
+        s.decoded[j] = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
         let t = s.target[j];
         let e2 = (p1[0] + o[0]) as f64 - t[0];
         let e2 = e2 * e2

@@ -136,6 +136,8 @@ proptest! {
         let (dec, _) = decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
         let (mean, max) = common::errors_um(&pts, &dec);
         prop_assert!(max <= enc.report.max_error_um + 1e-9, "decoded max {max} > reported {}", enc.report.max_error_um);
+        // the encoder simulates the decoder exactly: the same bits, hence the same maximum
+        prop_assert_eq!(max, enc.report.max_error_um);
         prop_assert!((mean - enc.report.mean_error_um()).abs() <= 1e-6 * mean.max(1.0));
         prop_assert!(enc.report.p99_error_um() <= enc.report.max_error_um + ERROR_BIN_UM);
     }
