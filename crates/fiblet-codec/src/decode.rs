@@ -478,6 +478,67 @@ fn check_table(
 
 const GROUP: usize = 2048;
 
+/// Blocks decoded in lockstep by the sequential decoder: independent dependency chains keep
+/// the core's floating-point units busy (each block's arithmetic is unchanged).
+const LANES: usize = 4;
+
+#[derive(Clone, Copy)]
+struct Job {
+    block: usize,
+    info: BlockInfo,
+    cap: usize,
+    step: f32,
+    pos: usize,
+}
+
+fn decode_seq_lanes<F: Real>(
+    h: &StreamHeader,
+    luts: &[Vec<Mat<F>>],
+    blocks: &[u32],
+    words: usize,
+    jobs: &[Job],
+    out: &mut [[F; 3]],
+) {
+    let mut g = [[F::ZERO; 9]; LANES];
+    let mut o = [[F::ZERO; 3]; LANES];
+    let mut p1 = [[F::ZERO; 3]; LANES];
+    let mut cnt = [0usize; LANES];
+    let mut st = [F::ZERO; LANES];
+    let mut maxc = 0;
+    for (l, jb) in jobs.iter().enumerate() {
+        let p0 = dequant::<F>(jb.info.q0);
+        out[jb.pos] = p0;
+        cnt[l] = jb.info.count;
+        maxc = maxc.max(cnt[l]);
+        st[l] = F::from_f32(jb.step);
+        if cnt[l] >= 2 {
+            p1[l] = dequant::<F>(jb.info.q1);
+            out[jb.pos + 1] = p1[l];
+            g[l] = anchor_frame(h.mode, p0, p1[l]);
+        }
+    }
+    for j in 2..maxc {
+        for (l, jb) in jobs.iter().enumerate() {
+            if j < cnt[l] {
+                let code = block_byte(&blocks[jb.block * words..(jb.block + 1) * words], 16 + j);
+                g[l] = matmul(&g[l], &luts[jb.cap][code as usize]);
+                let s = st[l];
+                o[l] = [
+                    o[l][0] + s * g[l][0],
+                    o[l][1] + s * g[l][3],
+                    o[l][2] + s * g[l][6],
+                ];
+                out[jb.pos + j] = [p1[l][0] + o[l][0], p1[l][1] + o[l][1], p1[l][2] + o[l][2]];
+            }
+        }
+    }
+    for (l, jb) in jobs.iter().enumerate() {
+        for p in &mut out[jb.pos..jb.pos + cnt[l]] {
+            *p = to_mm(h, *p);
+        }
+    }
+}
+
 fn decode_all<F: Real>(
     h: &StreamHeader,
     blocks: &[u32],
@@ -512,6 +573,7 @@ fn decode_all<F: Real>(
             let end = (g + GROUP).min(fibers.len());
             let mut pos = 0usize;
             let mut scratch = vec![[0.0f32; 3]; n];
+            let mut pending: Vec<Job> = Vec::with_capacity(LANES);
             for (fi, f) in fibers.iter().enumerate().take(end).skip(g) {
                 let nb = f.block_count(h.points_per_fiblet);
                 let step = f.step;
@@ -522,11 +584,24 @@ fn decode_all<F: Real>(
                     let info = parse_block(w, h.points_per_fiblet);
                     let expect = (f.point_count as usize - bi as usize * n).min(n);
                     let cap = check_block(&tables, &info, fi as u64, bi, nb, expect, block_index)?;
+                    if let Order::Sequential = order {
+                        pending.push(Job {
+                            block: block_index as usize,
+                            info,
+                            cap,
+                            step,
+                            pos,
+                        });
+                        if pending.len() == LANES {
+                            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
+                            pending.clear();
+                        }
+                        pos += expect;
+                        continue;
+                    }
                     let dst = &mut out[pos..pos + expect];
                     match order {
-                        Order::Sequential => {
-                            decode_block_seq(h.mode, &luts[cap], F::from_f32(step), w, &info, dst)
-                        }
+                        Order::Sequential => {}
                         Order::Prefix(width) => {
                             decode_block_prefix(
                                 h.mode,
@@ -549,6 +624,7 @@ fn decode_all<F: Real>(
                     pos += expect;
                 }
             }
+            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
             Ok(())
         })?;
     Ok((points, offsets))
