@@ -14,13 +14,29 @@ layout(std430, binding = 3) buffer Counters { uint counters[]; };
 
 #include "fiblet.glsl"
 
-layout(push_constant) uniform Push { uint first_fiblet; } pc;
+// One bit per fiblet: drawn and not occluded last frame (two-pass culling).
+layout(std430, binding = 6) buffer Visibility { uint visible[]; };
+// Max depth pyramid of this frame's first pass; level l is `levels[l]` = (width, height, offset).
+layout(std430, binding = 7) readonly buffer Pyramid { float pyramid[]; };
+layout(std430, binding = 8) readonly buffer PyramidInfo {
+    uint level_count;
+    uint pad1;
+    uint pad2;
+    uint pad3;
+    uvec4 levels[PYRAMID_MAX_LEVELS];
+} pyr;
+
+// pass 0: one pass (frustum or no culling); 1: two-pass, early (fiblets visible last frame);
+// 2: two-pass, late (everything else, tested against the pyramid of pass 1).
+layout(push_constant) uniform Push { uint first_fiblet; uint pass; } pc;
 
 struct Payload { uint fiblet[TASK_WORKGROUP]; };
 taskPayloadSharedEXT Payload payload;
 
 shared uint s_kept;
 shared uint s_segments;
+shared uint s_occluded;
+shared uint s_frustum;
 
 // METHOD §4: the fiblet lies in a sphere of radius R around its first point; keep it when the
 // centre lies in the frustum dilated by R.
@@ -34,18 +50,79 @@ bool in_dilated_frustum(vec3 p_mm) {
         && w < frame.cull.w + r;
 }
 
+// Whether the sphere (centre c, radius r, mm) lies wholly behind the pass-1 depth: its bounding
+// cube's corners bound its screen rectangle and its nearest depth (METHOD §4 uses the same
+// sphere; the test is conservative, so no visible fiblet is culled).
+bool sphere_occluded(vec3 c, float r) {
+    vec2 lo = vec2(1e30);
+    vec2 hi = vec2(-1e30);
+    float near_z = 1.0;
+    for (uint k = 0u; k < 8u; k++) {
+        vec3 corner = c + r * vec3((k & 1u) != 0u ? 1.0 : -1.0, (k & 2u) != 0u ? 1.0 : -1.0, (k & 4u) != 0u ? 1.0 : -1.0);
+        vec4 h = frame.view_proj * vec4(corner, 1.0);
+        if (h.w <= frame.cull.z * 0.5) {
+            return false; // reaches behind the near plane: keep
+        }
+        vec3 ndc = h.xyz / h.w;
+        lo = min(lo, ndc.xy);
+        hi = max(hi, ndc.xy);
+        near_z = min(near_z, ndc.z);
+    }
+    vec2 size = frame.viewport.xy;
+    // pixels whose diamond a line inside the rectangle can cross, plus a pixel of margin
+    ivec2 p0 = ivec2(floor((lo * 0.5 + 0.5) * size)) - 1;
+    ivec2 p1 = ivec2(floor((hi * 0.5 + 0.5) * size)) + 1;
+    p0 = clamp(p0, ivec2(0), ivec2(size) - 1);
+    p1 = clamp(p1, ivec2(0), ivec2(size) - 1);
+    if (p1.x < p0.x || p1.y < p0.y) {
+        return false;
+    }
+    uint level = 0u;
+    while (level + 1u < pyr.level_count && max(p1.x - p0.x, p1.y - p0.y) >> level > 1) {
+        level++;
+    }
+    uvec4 L = pyr.levels[level];
+    uvec2 t0 = uvec2(p0) >> level;
+    uvec2 t1 = min(uvec2(p1) >> level, L.xy - 1u);
+    float far_depth = 0.0;
+    for (uint y = t0.y; y <= t1.y; y++) {
+        for (uint x = t0.x; x <= t1.x; x++) {
+            far_depth = max(far_depth, pyramid[L.z + y * L.x + x]);
+        }
+    }
+    return near_z > far_depth;
+}
+
 void main() {
     if (gl_LocalInvocationIndex == 0u) {
         s_kept = 0u;
         s_segments = 0u;
+        s_occluded = 0u;
+        s_frustum = 0u;
     }
     barrier();
     uint group = gl_WorkGroupID.x + gl_WorkGroupID.y * gl_NumWorkGroups.x;
     uint f = pc.first_fiblet + group * TASK_WORKGROUP + gl_LocalInvocationIndex;
     if (f < frame.fiblet_count) {
         bool keep = true;
+        vec3 p0 = box_to_mm(anchor0(f * frame.block_words));
         if ((frame.flags & FLAG_FRUSTUM_CULL) != 0u) {
-            keep = in_dilated_frustum(box_to_mm(anchor0(f * frame.block_words)));
+            keep = in_dilated_frustum(p0);
+            if (!keep && pc.pass != 1u) {
+                atomicAdd(s_frustum, 1u);
+            }
+        }
+        uint bit = 1u << (f & 31u);
+        if (pc.pass == 1u) {
+            keep = keep && (visible[f >> 5] & bit) != 0u;
+        } else if (pc.pass == 2u) {
+            bool occluded = keep && sphere_occluded(p0, frame.sphere_radius_mm);
+            bool now = keep && !occluded;
+            uint old = now ? atomicOr(visible[f >> 5], bit) : atomicAnd(visible[f >> 5], ~bit);
+            if (occluded) {
+                atomicAdd(s_occluded, 1u);
+            }
+            keep = now && (old & bit) == 0u;
         }
         if (keep) {
             payload.fiblet[atomicAdd(s_kept, 1u)] = f;
@@ -63,8 +140,12 @@ void main() {
         uint first = pc.first_fiblet + group * TASK_WORKGROUP;
         uint tested = first < frame.fiblet_count ? min(TASK_WORKGROUP, frame.fiblet_count - first) : 0u;
         uint c = (group % COUNTER_COPIES) * COUNTER_WORDS;
-        atomicAdd(counters[c + COUNTER_TESTED], tested);
-        atomicAdd(counters[c + COUNTER_CULLED_FRUSTUM], tested - kept);
+        // in two-pass culling each fiblet is tested (and culled) once, in the late pass
+        if (pc.pass != 1u) {
+            atomicAdd(counters[c + COUNTER_TESTED], tested);
+        }
+        atomicAdd(counters[c + COUNTER_CULLED_FRUSTUM], s_frustum);
+        atomicAdd(counters[c + COUNTER_CULLED_OCCLUSION], s_occluded);
         atomicAdd(counters[c + COUNTER_DECODED], kept);
         atomicAdd(counters[c + COUNTER_SEGMENTS], s_segments);
     }

@@ -23,5 +23,7 @@
 // (workgroup w adds to copy w mod COUNTER_COPIES) so that the atomics do not all hit one address.
 #define COUNTER_WORDS 8
 #define COUNTER_COPIES 32
+// Levels of the depth pyramid the task shader can address (a 32768-pixel-wide image).
+#define PYRAMID_MAX_LEVELS 16
 
 #endif

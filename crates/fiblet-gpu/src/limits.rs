@@ -17,6 +17,8 @@ pub const PREFIX_MAX_SLOTS: u32 = define(LIMITS_GLSL, "PREFIX_MAX_SLOTS");
 pub const FIBLETS_PER_DRAW: u32 = define(LIMITS_GLSL, "FIBLETS_PER_DRAW");
 /// Workgroup edge of screen-space compute passes.
 pub const SCREEN_WORKGROUP: u32 = define(LIMITS_GLSL, "SCREEN_WORKGROUP");
+/// Depth pyramid levels the task shader can address.
+pub const PYRAMID_MAX_LEVELS: u32 = define(LIMITS_GLSL, "PYRAMID_MAX_LEVELS");
 /// 32-bit words of the counters buffer.
 pub const COUNTER_WORDS: u32 = define(LIMITS_GLSL, "COUNTER_WORDS");
 

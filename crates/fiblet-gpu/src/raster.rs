@@ -12,6 +12,7 @@ use crate::context::Context;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, COLOR_FORMATS, DEPTH_FORMAT};
 use crate::layout::{self, FrameParams};
+use crate::limits::PYRAMID_MAX_LEVELS;
 use crate::limits::{COUNTER_WORDS, FIBLETS_PER_DRAW, MAX_POINTS_PER_FIBLET, TASK_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, GraphicsDesc, Pipeline};
 use crate::scene::{FibletScene, LinesScene};
@@ -58,6 +59,11 @@ pub enum Culling {
     /// Bounding sphere against the dilated frustum (METHOD §4).
     #[default]
     Frustum,
+    /// Frustum, then two-pass occlusion culling: draw the fiblets visible last frame, build a
+    /// max depth pyramid of that depth, test every other fiblet's sphere against it and draw
+    /// those that may be visible; one visibility bit per fiblet carries over to the next frame.
+    /// No visible fiblet is missed, whatever the camera does.
+    TwoPass,
 }
 
 /// What one frame did, from GPU timestamps and counters.
@@ -93,7 +99,175 @@ pub struct Renderer {
     lines: Option<Pipeline>,
     mesh: Option<Pipeline>,
     mesh_serial: Option<Pipeline>,
+    occlusion: Occlusion,
     ctx: Arc<Context>,
+}
+
+/// Buffers of two-pass occlusion culling.
+struct Occlusion {
+    /// One bit per fiblet of `for_scene`.
+    visible: Buffer,
+    /// (block buffer, fiblet count) the bits belong to; other scenes start with none visible.
+    for_scene: Option<(vk::Buffer, u64)>,
+    depth: Buffer,
+    pyramid: Buffer,
+    info: Buffer,
+    layout: Vec<(u32, u32, u32)>,
+    build: Pipeline,
+}
+
+/// Levels of a max pyramid over `width` × `height`: (width, height, offset in floats), from
+/// the full size down to 1 × 1.
+pub fn pyramid_levels(width: u32, height: u32) -> Vec<(u32, u32, u32)> {
+    let mut levels = Vec::new();
+    let (mut w, mut h, mut offset) = (width.max(1), height.max(1), 0u32);
+    loop {
+        levels.push((w, h, offset));
+        offset += w * h;
+        if (w == 1 && h == 1) || levels.len() == PYRAMID_MAX_LEVELS as usize {
+            break;
+        }
+        w = w.div_ceil(2);
+        h = h.div_ceil(2);
+    }
+    levels
+}
+
+fn storage_buffer(ctx: &Arc<Context>, name: &str, size: u64) -> Result<Buffer> {
+    Buffer::new(
+        ctx,
+        &BufferDesc {
+            name,
+            size: size.max(16),
+            usage: vk::BufferUsageFlags::STORAGE_BUFFER
+                | vk::BufferUsageFlags::TRANSFER_DST
+                | vk::BufferUsageFlags::TRANSFER_SRC,
+            location: MemoryLocation::GpuOnly,
+        },
+    )
+}
+
+impl Occlusion {
+    fn new(ctx: &Arc<Context>, width: u32, height: u32) -> Result<Occlusion> {
+        let layout = pyramid_levels(width, height);
+        let floats: u64 = layout.iter().map(|&(w, h, _)| u64::from(w * h)).sum();
+        let mut info_words = vec![0u32; 4 + 4 * PYRAMID_MAX_LEVELS as usize];
+        info_words[0] = layout.len() as u32;
+        for (i, &(w, h, o)) in layout.iter().enumerate() {
+            info_words[4 + 4 * i..8 + 4 * i].copy_from_slice(&[w, h, o, 0]);
+        }
+        Ok(Occlusion {
+            visible: storage_buffer(ctx, "visibility bits", 16)?,
+            for_scene: None,
+            depth: storage_buffer(ctx, "depth copy", u64::from(width) * u64::from(height) * 4)?,
+            pyramid: storage_buffer(ctx, "depth pyramid", floats * 4)?,
+            info: Buffer::device_local_with_data(
+                ctx,
+                "pyramid levels",
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+                bytemuck::cast_slice(&info_words),
+            )?,
+            layout,
+            build: Pipeline::compute(
+                ctx,
+                shaders::DEPTH_PYRAMID_COMP,
+                &[Binding::storage_buffer(0), Binding::storage_buffer(1)],
+                32,
+            )?,
+        })
+    }
+
+    fn bytes(&self) -> u64 {
+        self.depth.size + self.pyramid.size + self.info.size
+    }
+
+    /// Makes the visibility bits belong to `scene` (all clear when it is new).
+    fn bind_scene(&mut self, ctx: &Arc<Context>, scene: &FibletScene) -> Result<()> {
+        let key = (scene.blocks.raw, scene.fiblet_count);
+        if self.for_scene != Some(key) {
+            self.visible =
+                storage_buffer(ctx, "visibility bits", scene.fiblet_count.div_ceil(32) * 4)?;
+            command::submit(ctx, |cmd| {
+                command::fill_buffer(ctx, cmd, self.visible.raw, 0);
+                Ok(())
+            })?;
+            self.for_scene = Some(key);
+        }
+        Ok(())
+    }
+
+    /// Records depth image → buffer → max pyramid.
+    fn record_pyramid(&self, ctx: &Context, cmd: vk::CommandBuffer, gbuffer: &GBuffer) {
+        let region = [vk::BufferImageCopy {
+            buffer_offset: 0,
+            buffer_row_length: 0,
+            buffer_image_height: 0,
+            image_subresource: vk::ImageSubresourceLayers {
+                aspect_mask: vk::ImageAspectFlags::DEPTH,
+                mip_level: 0,
+                base_array_layer: 0,
+                layer_count: 1,
+            },
+            image_offset: vk::Offset3D::default(),
+            image_extent: vk::Extent3D {
+                width: gbuffer.width,
+                height: gbuffer.height,
+                depth: 1,
+            },
+        }];
+        let depth = &gbuffer.depth;
+        let src = vk::ImageLayout::TRANSFER_SRC_OPTIMAL;
+        command::image_barrier(
+            ctx,
+            cmd,
+            depth.raw,
+            depth.aspect(),
+            crate::gbuffer::LAYOUT,
+            src,
+        );
+        // SAFETY: `cmd` is recording outside rendering; the depth image was just moved to
+        // TRANSFER_SRC_OPTIMAL and the buffer holds width × height f32.
+        unsafe {
+            ctx.device
+                .cmd_copy_image_to_buffer(cmd, depth.raw, src, self.depth.raw, &region)
+        };
+        command::image_barrier(
+            ctx,
+            cmd,
+            depth.raw,
+            depth.aspect(),
+            src,
+            crate::gbuffer::LAYOUT,
+        );
+        command::full_barrier(ctx, cmd);
+        self.build.bind(cmd);
+        self.build.push_descriptors(
+            cmd,
+            &[
+                Descriptor::Buffer(0, &self.depth),
+                Descriptor::Buffer(1, &self.pyramid),
+            ],
+        );
+        for (l, &(w, h, offset)) in self.layout.iter().enumerate() {
+            let (src_w, src_h, src_o) = if l == 0 {
+                (w, h, 0)
+            } else {
+                self.layout[l - 1]
+            };
+            let push = [src_o, src_w, src_h, offset, w, h, u32::from(l == 0), 0];
+            self.build.push_constants(cmd, bytemuck::cast_slice(&push));
+            // SAFETY: `cmd` is recording with the pyramid pipeline bound and its buffers pushed.
+            unsafe {
+                ctx.device.cmd_dispatch(
+                    cmd,
+                    w.div_ceil(crate::limits::SCREEN_WORKGROUP),
+                    h.div_ceil(crate::limits::SCREEN_WORKGROUP),
+                    1,
+                )
+            };
+            command::full_barrier(ctx, cmd);
+        }
+    }
 }
 
 const FRAME_BINDINGS: [Binding; 5] = [
@@ -146,7 +320,9 @@ impl Renderer {
                 location: MemoryLocation::GpuOnly,
             },
         )?;
+        let occlusion = Occlusion::new(ctx, width, height)?;
         Ok(Renderer {
+            occlusion,
             gbuffer,
             frame,
             counters,
@@ -162,7 +338,7 @@ impl Renderer {
 
     /// Device bytes of the render targets and per-frame buffers.
     pub fn bytes(&self) -> u64 {
-        self.gbuffer.bytes() + self.frame.size + self.counters.size
+        self.gbuffer.bytes() + self.frame.size + self.counters.size + self.occlusion.bytes()
     }
 
     pub fn context(&self) -> &Arc<Context> {
@@ -221,14 +397,16 @@ impl Renderer {
                 ),
             ];
             let mut bindings = FRAME_BINDINGS.to_vec();
-            bindings.push(Binding::storage_buffer(5));
+            for b in 5..=8 {
+                bindings.push(Binding::storage_buffer(b));
+            }
             *slot = Some(Pipeline::graphics(
                 &self.ctx,
                 &GraphicsDesc {
                     name: "fiblets",
                     stages: &stages,
                     bindings: &bindings,
-                    push_constant_bytes: 4,
+                    push_constant_bytes: 8,
                     topology: vk::PrimitiveTopology::LINE_LIST,
                     bresenham: true,
                     color_formats: &COLOR_FORMATS,
@@ -282,9 +460,7 @@ impl Renderer {
             self.timestamps.reset(cmd);
             self.timestamps
                 .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
-            self.gbuffer.begin_rendering(cmd);
             draw(self, cmd)?;
-            self.gbuffer.end_rendering(cmd);
             self.timestamps
                 .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 1);
             let region = [vk::BufferCopy {
@@ -334,6 +510,7 @@ impl Renderer {
             let Some(p) = r.lines.as_ref() else {
                 return Err(GpuError::Parameter("lines pipeline".into()));
             };
+            r.gbuffer.begin_rendering(cmd);
             p.bind(cmd);
             p.push_descriptors(
                 cmd,
@@ -358,6 +535,7 @@ impl Renderer {
                 };
                 first += n;
             }
+            r.gbuffer.end_rendering(cmd);
             Ok(())
         })?;
         stats.segments = scene.segment_count;
@@ -406,8 +584,12 @@ impl Renderer {
         let mut flags = scene.mode << 16;
         if capture.is_some() {
             flags |= layout::FLAG_CAPTURE;
-        } else if options.culling == Culling::Frustum {
+        } else if options.culling != Culling::None {
             flags |= layout::FLAG_FRUSTUM_CULL;
+        }
+        let two_pass = options.culling == Culling::TwoPass && capture.is_none();
+        if two_pass {
+            self.occlusion.bind_scene(&self.ctx, scene)?;
         }
         params.flags = flags;
         let fiblets = scene.fiblet_count;
@@ -423,27 +605,42 @@ impl Renderer {
             let Some(mesh) = r.ctx.mesh.as_ref() else {
                 return Err(GpuError::Parameter("mesh shader functions".into()));
             };
-            p.bind(cmd);
-            p.push_descriptors(
-                cmd,
-                &[
-                    Descriptor::Buffer(0, &r.frame),
-                    Descriptor::Buffer(1, &scene.blocks),
-                    Descriptor::Buffer(2, &scene.fibers),
-                    Descriptor::Buffer(3, &r.counters),
-                    Descriptor::Buffer(4, &scene.rotations),
-                    Descriptor::Buffer(5, capture.unwrap_or(&r.capture_dummy)),
-                ],
-            );
-            let mut first = 0u64;
-            while first < fiblets {
-                let n = (fiblets - first).min(u64::from(FIBLETS_PER_DRAW)) as u32;
-                p.push_constants(cmd, &(first as u32).to_le_bytes());
-                // SAFETY: `cmd` is recording inside dynamic rendering with the mesh pipeline
-                // bound and its descriptors pushed; the group count is within the limits
-                // (FIBLETS_PER_DRAW / TASK_WORKGROUP workgroups).
-                unsafe { mesh.cmd_draw_mesh_tasks(cmd, n.div_ceil(TASK_WORKGROUP), 1, 1) };
-                first += u64::from(n);
+            let draw_pass = |pass: u32| {
+                r.gbuffer.begin_rendering(cmd);
+                p.bind(cmd);
+                p.push_descriptors(
+                    cmd,
+                    &[
+                        Descriptor::Buffer(0, &r.frame),
+                        Descriptor::Buffer(1, &scene.blocks),
+                        Descriptor::Buffer(2, &scene.fibers),
+                        Descriptor::Buffer(3, &r.counters),
+                        Descriptor::Buffer(4, &scene.rotations),
+                        Descriptor::Buffer(5, capture.unwrap_or(&r.capture_dummy)),
+                        Descriptor::Buffer(6, &r.occlusion.visible),
+                        Descriptor::Buffer(7, &r.occlusion.pyramid),
+                        Descriptor::Buffer(8, &r.occlusion.info),
+                    ],
+                );
+                let mut first = 0u64;
+                while first < fiblets {
+                    let n = (fiblets - first).min(u64::from(FIBLETS_PER_DRAW)) as u32;
+                    let push = [first as u32, pass];
+                    p.push_constants(cmd, bytemuck::cast_slice(&push));
+                    // SAFETY: `cmd` is recording inside dynamic rendering with the mesh
+                    // pipeline bound and its descriptors pushed; the group count is within the
+                    // limits (FIBLETS_PER_DRAW / TASK_WORKGROUP workgroups).
+                    unsafe { mesh.cmd_draw_mesh_tasks(cmd, n.div_ceil(TASK_WORKGROUP), 1, 1) };
+                    first += u64::from(n);
+                }
+                r.gbuffer.end_rendering(cmd);
+            };
+            if two_pass {
+                draw_pass(1);
+                r.occlusion.record_pyramid(&r.ctx, cmd, &r.gbuffer);
+                draw_pass(2);
+            } else {
+                draw_pass(0);
             }
             Ok(())
         })

@@ -264,7 +264,12 @@ fn mesh_pipeline_matches_cpu_reference() {
                 if culling == Culling::None {
                     unculled = gpu.clone();
                 } else {
-                    assert_eq!(gpu, unculled, "{} {name}: culling changed pixels", kind.name());
+                    assert_eq!(
+                        gpu,
+                        unculled,
+                        "{} {name}: culling changed pixels",
+                        kind.name()
+                    );
                 }
                 check(
                     &ctx,
@@ -280,4 +285,63 @@ fn mesh_pipeline_matches_cpu_reference() {
             }
         }
     }
+}
+
+/// Two-pass occlusion culling never changes a pixel: the same camera path drawn with it and
+/// without culling gives identical fiber ids, at 1.14° per frame and at 60° jumps.
+#[test]
+fn two_pass_culling_loses_no_pixel() {
+    let Some(ctx) = testing::context() else {
+        return;
+    };
+    if !ctx.info.mesh_shader {
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "CI device lacks mesh shaders"
+        );
+        return;
+    }
+    // dense enough (small fiblets, small image) that whole spheres hide behind nearer fibers
+    let t = tractogram(1500);
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 12;
+    let enc = encode(&t, &params);
+    let (w, h) = (128, 128);
+    let mut r = Renderer::new(&ctx, w, h).unwrap();
+    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    let mut occluded = 0;
+    for (step, frames) in [(1.14f32, 6), (60.0, 6)] {
+        for i in 0..frames {
+            let cam = Camera::orbit(t.lo, t.hi, w, h, 20.0 + step * i as f32, 15.0, 1.3);
+            let none = MeshOptions {
+                culling: Culling::None,
+                prefix_width: 0,
+            };
+            let two = MeshOptions {
+                culling: Culling::TwoPass,
+                prefix_width: 0,
+            };
+            r.draw_fiblets(&scene, &cam, PipelineKind::Mesh, none, None)
+                .unwrap();
+            let reference = r.gbuffer.read_fiber_ids().unwrap();
+            let stats = r
+                .draw_fiblets(&scene, &cam, PipelineKind::Mesh, two, None)
+                .unwrap();
+            let culled = r.gbuffer.read_fiber_ids().unwrap();
+            let wrong = reference
+                .iter()
+                .zip(&culled)
+                .filter(|(a, b)| a != b)
+                .count();
+            eprintln!(
+                "step {step}° frame {i}: {} of {} fiblets decoded, {} occluded, {wrong} wrong pixels",
+                stats.fiblets_decoded, stats.fiblets_tested, stats.culled_occlusion
+            );
+            assert_eq!(stats.fiblets_tested, scene.fiblet_count);
+            assert_eq!(wrong, 0, "step {step}° frame {i}: {wrong} pixels differ");
+            occluded += stats.culled_occlusion;
+        }
+    }
+    assert!(occluded > 0, "occlusion culling never culled anything");
+    testing::assert_no_validation_messages(&ctx);
 }
