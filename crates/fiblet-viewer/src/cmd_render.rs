@@ -39,7 +39,7 @@ pub struct Args {
     /// lines (float32 line strips) or compute (compute-shader rasterizer).
     #[arg(long, default_value = "mesh")]
     pub pipeline: String,
-    /// none, frustum or two-pass (two-pass: compute pipeline only).
+    /// none, frustum or two-pass (frustum, then occlusion against this frame's depth pyramid).
     #[arg(long, default_value = "frustum")]
     pub culling: String,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
@@ -106,7 +106,7 @@ pub fn parse_pipeline(s: &str) -> Result<Pipe, CliError> {
 pub enum Cull {
     None,
     Frustum,
-    /// Two-pass occlusion culling (compute pipeline).
+    /// Two-pass occlusion culling.
     TwoPass,
 }
 
@@ -123,7 +123,7 @@ impl Cull {
         match self {
             Cull::None => Some(Culling::None),
             Cull::Frustum => Some(Culling::Frustum),
-            Cull::TwoPass => None,
+            Cull::TwoPass => Some(Culling::TwoPass),
         }
     }
     pub fn compute(self) -> fiblet_gpu::compute::Culling {
