@@ -17,7 +17,7 @@
 #define COUNTER_DECODED 4
 #define COUNTER_SEGMENTS 5
 
-// One per frame, std430, 208 bytes.
+// One per frame, std430, 224 bytes.
 struct FrameParams {
     mat4 view_proj;      // RAS+ mm → Vulkan clip
     mat4 view;           // RAS+ mm → eye (looking down −z)
@@ -32,6 +32,10 @@ struct FrameParams {
     uint block_words;
     float sphere_radius_mm; // N·δ_max (plus margins): every fiblet lies in this sphere
     uint pad0;
+    // Device addresses (buffer_reference) of the block array and of the float32 points: those
+    // exceed the 4 GiB a storage-buffer descriptor may span on some GPUs, and 2³¹ words.
+    uvec2 blocks_address;
+    uvec2 points_address;
 };
 
 // Octahedral unit vector → two snorm16, packed in one uint (tangent G-buffer channel).

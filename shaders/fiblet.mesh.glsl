@@ -9,6 +9,8 @@
 // any subgroup size (8 on lavapipe, 32 on NVIDIA). With SERIAL defined: one thread decodes the
 // whole fiblet sequentially (`decode_sequential`'s order), the paper's "mesh, 1 thread" row.
 #extension GL_EXT_mesh_shader : require
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_KHR_shader_subgroup_basic : require
 #include "common.glsl"
 
@@ -16,7 +18,6 @@ layout(local_size_x = MESH_WORKGROUP) in;
 layout(lines, max_vertices = MESH_MAX_VERTICES, max_primitives = MESH_MAX_PRIMITIVES) out;
 
 layout(std430, binding = 0) readonly buffer Frame { FrameParams frame; };
-layout(std430, binding = 1) readonly buffer Blocks { uint blocks[]; };
 // One f32 step (box units) per fiber: word 2 of each 4-word fiber entry.
 layout(std430, binding = 2) readonly buffer Fibers { uint fibers[]; };
 // Rotation tables: 256 row-major 3×3 f32 matrices per cap.
@@ -171,12 +172,12 @@ void store_rot(uint e, MAT m) {
 void main() {
     uint f = payload.fiblet[gl_WorkGroupID.x];
     uint t = gl_LocalInvocationIndex;
-    uint base = f * frame.block_words;
+    Block base = block_at(f);
     uint meta = block_byte(base, 16u);
     uint spare = block_byte(base, 17u);
     uint count = (meta & 63u) | ((spare >> 7) << 6);
     bool is_end = (meta & 0x40u) != 0u;
-    uint fiber = blocks[base + 3u];
+    uint fiber = base.w[3];
     uint mode = frame.flags >> 16;
     uint cap = mode == MODE_BEST ? (spare & 127u) : 0u;
     float step = uintBitsToFloat(fibers[4u * fiber + 2u]);
@@ -302,7 +303,7 @@ void main() {
         s_extra = 0u;
     }
     for (uint v = t; v < verts; v += MESH_WORKGROUP) {
-        vec3 p = v < count ? s_points[v] : anchor0(base + frame.block_words);
+        vec3 p = v < count ? s_points[v] : anchor0(block_at(f + 1u));
         vec3 mm = box_to_mm(p);
         s_points[v] = mm;
         s_clip[v] = frame.view_proj * vec4(mm, 1.0);

@@ -4,12 +4,13 @@
 // compacted through shared memory with an atomic, which needs no assumption on how many
 // subgroups a workgroup has.
 #extension GL_EXT_mesh_shader : require
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #include "common.glsl"
 
 layout(local_size_x = TASK_WORKGROUP) in;
 
 layout(std430, binding = 0) readonly buffer Frame { FrameParams frame; };
-layout(std430, binding = 1) readonly buffer Blocks { uint blocks[]; };
 layout(std430, binding = 3) buffer Counters { uint counters[]; };
 
 #include "fiblet.glsl"
@@ -105,7 +106,7 @@ void main() {
     uint f = pc.first_fiblet + group * TASK_WORKGROUP + gl_LocalInvocationIndex;
     if (f < frame.fiblet_count) {
         bool keep = true;
-        vec3 p0 = box_to_mm(anchor0(f * frame.block_words));
+        vec3 p0 = box_to_mm(anchor0(block_at(f)));
         if ((frame.flags & FLAG_FRUSTUM_CULL) != 0u) {
             keep = in_dilated_frustum(p0);
             if (!keep && pc.pass != 1u) {
@@ -127,7 +128,7 @@ void main() {
         if (keep) {
             payload.fiblet[atomicAdd(s_kept, 1u)] = f;
             // The mesh shader draws count − 1 segments, plus the join unless the fiber ends.
-            uint base = f * frame.block_words;
+            Block base = block_at(f);
             uint meta = block_byte(base, 16u);
             uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
             uint segments = max(count, 1u) - 1u + ((meta & 0x40u) != 0u ? 0u : 1u);

@@ -218,6 +218,16 @@ impl Buffer {
         Ok(staging.read()?.to_vec())
     }
 
+    /// The buffer's device address (it must have `SHADER_DEVICE_ADDRESS` usage), as the
+    /// (low, high) 32-bit halves a shader's `uvec2` takes.
+    pub fn device_address(&self) -> [u32; 2] {
+        let info = vk::BufferDeviceAddressInfo::default().buffer(self.raw);
+        // SAFETY: the buffer is alive and bound to memory allocated with the device-address flag
+        // (the allocator is created with buffer_device_address on).
+        let a = unsafe { self.ctx.device.get_buffer_device_address(&info) };
+        [a as u32, (a >> 32) as u32]
+    }
+
     /// Descriptor info for the whole buffer.
     pub fn info(&self) -> vk::DescriptorBufferInfo {
         vk::DescriptorBufferInfo {

@@ -332,7 +332,8 @@ impl Context {
                 .host_query_reset(f12.host_query_reset != 0)
                 .scalar_block_layout(f12.scalar_block_layout != 0)
                 .storage_buffer8_bit_access(f12.storage_buffer8_bit_access != 0)
-                .buffer_device_address(f12.buffer_device_address != 0);
+                // required by Vulkan 1.3; scenes are addressed through it
+                .buffer_device_address(true);
             let mut en13 = vk::PhysicalDeviceVulkan13Features::default()
                 .dynamic_rendering(true)
                 .synchronization2(f13.synchronization2 != 0)
@@ -407,7 +408,7 @@ impl Context {
                 device: device.clone(),
                 physical_device: physical,
                 debug_settings: Default::default(),
-                buffer_device_address: f12.buffer_device_address != 0,
+                buffer_device_address: true,
                 allocation_sizes: Default::default(),
             });
             let allocator = match allocator {

@@ -31,9 +31,14 @@ pub struct FrameParams {
     pub block_words: u32,
     pub sphere_radius_mm: f32,
     pub pad0: u32,
+    /// Device address of the block array (low, high 32 bits).
+    pub blocks_address: [u32; 2],
+    /// Device address of the float32 points (lines pipeline).
+    pub points_address: [u32; 2],
 }
 
-const _: () = assert!(std::mem::size_of::<FrameParams>() == 208);
+const _: () = assert!(std::mem::size_of::<FrameParams>() == 224);
+const _: () = assert!(std::mem::offset_of!(FrameParams, blocks_address) == 208);
 const _: () = assert!(std::mem::offset_of!(FrameParams, box_) == 128);
 const _: () = assert!(std::mem::offset_of!(FrameParams, cull) == 160);
 const _: () = assert!(std::mem::offset_of!(FrameParams, fiblet_count) == 176);
@@ -66,6 +71,7 @@ mod tests {
         let names: Vec<&str> = body
             .lines()
             .skip(1)
+            .filter(|l| !l.trim_start().starts_with("//"))
             .filter_map(|l| l.split(';').next())
             .filter_map(|d| d.split_whitespace().nth(1))
             .collect();
@@ -84,7 +90,9 @@ mod tests {
                 "fiber_count",
                 "block_words",
                 "sphere_radius_mm",
-                "pad0"
+                "pad0",
+                "blocks_address",
+                "points_address"
             ]
         );
     }

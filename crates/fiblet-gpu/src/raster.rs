@@ -356,8 +356,8 @@ impl Renderer {
                 &GraphicsDesc {
                     name: "lines",
                     stages: &stages,
-                    bindings: &FRAME_BINDINGS[..2],
-                    push_constant_bytes: 0,
+                    bindings: &FRAME_BINDINGS[..1],
+                    push_constant_bytes: 4,
                     topology: vk::PrimitiveTopology::LINE_STRIP,
                     bresenham: true,
                     color_formats: &COLOR_FORMATS,
@@ -396,7 +396,11 @@ impl Renderer {
                     shaders::GBUFFER_PERPRIM_FRAG,
                 ),
             ];
-            let mut bindings = FRAME_BINDINGS.to_vec();
+            let mut bindings: Vec<Binding> = FRAME_BINDINGS
+                .iter()
+                .copied()
+                .filter(|b| b.binding != 1)
+                .collect();
             for b in 5..=8 {
                 bindings.push(Binding::storage_buffer(b));
             }
@@ -439,6 +443,8 @@ impl Renderer {
             block_words: 0,
             sphere_radius_mm: 0.0,
             pad0: 0,
+            blocks_address: [0; 2],
+            points_address: [0; 2],
         }
     }
 
@@ -504,7 +510,8 @@ impl Renderer {
     pub fn draw_lines(&mut self, scene: &LinesScene, camera: &Camera) -> Result<FrameStats> {
         self.gbuffer.check_size(camera.width, camera.height)?;
         self.lines_pipeline()?;
-        let params = self.frame_params(camera);
+        let mut params = self.frame_params(camera);
+        params.points_address = scene.points.device_address();
         let max_draws = 1u32 << 20;
         let mut stats = self.frame(&params, |r, cmd| {
             let Some(p) = r.lines.as_ref() else {
@@ -512,13 +519,8 @@ impl Renderer {
             };
             r.gbuffer.begin_rendering(cmd);
             p.bind(cmd);
-            p.push_descriptors(
-                cmd,
-                &[
-                    Descriptor::Buffer(0, &r.frame),
-                    Descriptor::Buffer(1, &scene.points),
-                ],
-            );
+            p.push_descriptors(cmd, &[Descriptor::Buffer(0, &r.frame)]);
+            p.push_constants(cmd, &(scene.point_count as u32).to_le_bytes());
             let mut first = 0u32;
             while first < scene.draw_count {
                 let n = (scene.draw_count - first).min(max_draws);
@@ -575,6 +577,7 @@ impl Renderer {
         self.mesh_pipeline(serial)?;
         let mut params = self.frame_params(camera);
         params.box_ = scene.box_;
+        params.blocks_address = scene.blocks.device_address();
         params.fiblet_count = scene.fiblet_count as u32;
         params.points_per_fiblet = scene.points_per_fiblet;
         params.block_words = scene.block_words;
@@ -612,7 +615,6 @@ impl Renderer {
                     cmd,
                     &[
                         Descriptor::Buffer(0, &r.frame),
-                        Descriptor::Buffer(1, &scene.blocks),
                         Descriptor::Buffer(2, &scene.fibers),
                         Descriptor::Buffer(3, &r.counters),
                         Descriptor::Buffer(4, &scene.rotations),

@@ -90,7 +90,7 @@ impl LinesScene {
         let points_buf = Buffer::device_local_with_data(
             ctx,
             "line points",
-            vk::BufferUsageFlags::STORAGE_BUFFER,
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS,
             bytemuck::cast_slice(points),
         )?;
         if draws.is_empty() {
@@ -211,7 +211,7 @@ impl FibletScene {
         let blocks_buf = Buffer::device_local_with_data(
             ctx,
             "fiblet blocks",
-            vk::BufferUsageFlags::STORAGE_BUFFER,
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS,
             bytemuck::cast_slice(blocks),
         )?;
         let fibers_buf = Buffer::device_local_with_data(
