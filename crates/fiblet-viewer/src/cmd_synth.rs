@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use fiblet_codec::{BoxTransform, EncodeReport, EncodedChunk, Encoder, StreamParams};
+use fiblet_format::fiblet_file::{FibletMeta, FibletWriter, SpatialHeaderJson};
 use fiblet_format::{Format, Meta, SpatialHeader, Tractogram, TractogramWriter, WriteOptions};
 use fiblet_synth::{Preset, SynthParams};
 
@@ -232,8 +233,6 @@ impl From<fiblet_synth::SynthError> for CliError {
     }
 }
 
-// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
-#[cfg_attr(not(test), allow(dead_code))]
 fn codec_params(mode: &str, params: &SynthParams) -> Result<StreamParams, CliError> {
     // The envelope is known before any fiber exists, so the box is fixed up front.
     let env = fiblet_synth::envelope();
@@ -251,8 +250,6 @@ fn codec_params(mode: &str, params: &SynthParams) -> Result<StreamParams, CliErr
     }
 }
 
-// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
-#[cfg_attr(not(test), allow(dead_code))]
 /// Fibers per encoder call: the encoder parallelises over groups of fibers inside a call, so a
 /// call holds a few groups per thread; raw points exist for one call at a time (≈ 20 MiB per
 /// thread at 0.1 mm).
@@ -262,8 +259,6 @@ fn fibers_per_encode(params: &SynthParams) -> u64 {
     threads.max(1) * per_thread
 }
 
-// Wired into `write_fiblet` once the .fiblet container writer lands; tested now.
-#[cfg_attr(not(test), allow(dead_code))]
 /// Generates and encodes the tractogram in order, handing each encoded chunk to `sink` while
 /// the next one is being made (generation and encoding in parallel on the pool, the sink on
 /// one thread beside them). Memory: one call's raw points plus two encoded chunks.
@@ -305,11 +300,34 @@ fn encode_stream(
     Ok((encoder, report))
 }
 
-fn write_fiblet(_args: &Args, _params: &SynthParams) -> Result<Made, CliError> {
-    Err(CliError::usage(
-        "writing .fiblet from `fiblet synth` needs the .fiblet container writer, which has not \
-         landed yet; write .tck, .trk, .vtk or .trx",
-    ))
+fn write_fiblet(args: &Args, params: &SynthParams) -> Result<Made, CliError> {
+    let stream = codec_params(&args.mode, params)?;
+    let meta = FibletMeta {
+        source_format: "synth".into(),
+        spatial: Some(SpatialHeaderJson::from(&spatial())),
+        header: header(params),
+        groups: Vec::new(),
+    };
+    let mut writer = FibletWriter::create(&args.output, meta, &[], &[]).map_err(format_error)?;
+    let (encoder, report) = encode_stream(params, stream, |chunk| {
+        writer.write_chunk(chunk, &[], &[]).map_err(format_error)
+    })?;
+    writer
+        .finish(encoder.header(), &report)
+        .map_err(format_error)?;
+    if !args.quiet {
+        eprintln!(
+            "{}: {} mode, {:.3} bytes/point, error mean {:.2} µm, max {:.2} µm",
+            args.output.display(),
+            args.mode,
+            report.bytes_per_point(),
+            report.mean_error_um(),
+            report.max_error_um
+        );
+    }
+    Ok(Made {
+        points: encoder.header().point_count,
+    })
 }
 
 #[cfg(test)]
@@ -439,6 +457,42 @@ mod tests {
             Cli::try_parse_from(["synth", "-o", q, "--fibers", "3", "--segments", "9"]).is_err()
         );
         assert!(!fresh.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn fiblet_output_reads_back_with_the_requested_step_and_angle() {
+        let dir = scratch("fiblet");
+        let out = dir.join("s.fiblet");
+        run(args(&[
+            "-o",
+            out.to_str().unwrap(),
+            "--fibers",
+            "400",
+            "--step",
+            "0.2",
+            "--max-angle",
+            "10",
+            "--mode",
+            "paper",
+            "--quiet",
+        ]))
+        .unwrap();
+        let file = fiblet_format::fiblet_file::FibletFile::open(&out).unwrap();
+        let t = file.to_tractogram().unwrap();
+        assert_eq!(t.n_streamlines(), 400);
+        let original = fiblet_synth::generate_range(
+            &SynthParams {
+                max_angle_deg: 10.0,
+                ..SynthParams::new(400, 0.2)
+            },
+            0..400,
+        )
+        .unwrap();
+        assert_eq!(t.offsets, original.offsets);
+        let m = fiblet_codec::measure(&t.points, &t.offsets).unwrap();
+        // Decoded: the codec's 16-bit anchors and quantised directions blur the step a little.
+        assert!((m.mean_step_mm - 0.2).abs() < 0.002, "{}", m.mean_step_mm);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
