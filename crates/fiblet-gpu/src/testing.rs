@@ -7,8 +7,9 @@ use crate::error::GpuError;
 
 /// A device for a test, with validation on when the layer is installed (set
 /// `FIBLET_VALIDATION=0` to turn it off). Returns `None` (test skipped) when there is no Vulkan,
-/// except under `CI=true`, where a missing device fails the test.
+/// except under `CI=true`, where a missing device or validation layer fails the test.
 pub fn context() -> Option<Arc<Context>> {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
     let wanted = std::env::var("FIBLET_VALIDATION").map_or(true, |v| v != "0");
     let device_name = std::env::var("FIBLET_TEST_DEVICE").ok();
     let open = |validation| {
@@ -20,7 +21,8 @@ pub fn context() -> Option<Arc<Context>> {
     let result = match open(wanted) {
         Err(GpuError::MissingFeature { feature, .. })
             if feature.contains("VK_LAYER_KHRONOS_validation")
-                && std::env::var("FIBLET_VALIDATION").is_err() =>
+                && std::env::var("FIBLET_VALIDATION").is_err()
+                && !ci =>
         {
             open(false)
         }
@@ -29,7 +31,7 @@ pub fn context() -> Option<Arc<Context>> {
     match result {
         Ok(ctx) => Some(ctx),
         Err(e) => {
-            if std::env::var("CI").is_ok_and(|v| v == "true") {
+            if ci {
                 panic!("CI=true but no usable Vulkan device: {e}");
             }
             eprintln!("skipping GPU test: {e}");
