@@ -191,8 +191,10 @@ pub fn load(input: Option<&Path>) -> Result<(Vec<[f32; 3]>, Vec<u64>), CliError>
 
 /// Compresses on the fly, accepting irregular steps (rendered with their larger error).
 pub fn compress(points: &[[f32; 3]], offsets: &[u64]) -> Result<fiblet_codec::Encoded, CliError> {
-    let mut params = fiblet_codec::EncodeParams::default();
-    params.irregular = fiblet_codec::Irregular::Encode;
+    let params = fiblet_codec::EncodeParams {
+        irregular: fiblet_codec::Irregular::Encode,
+        ..Default::default()
+    };
     fiblet_codec::encode(points, offsets, &params)
         .context("compressing the tractogram into fiblets")
         .map_err(CliError::bad_input)
