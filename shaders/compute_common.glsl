@@ -26,7 +26,7 @@ struct ComputeParams {
     float radius;            // bounding-sphere radius in box units ((N + 1) * max step + margin)
     uint mode;               // 0 = paper (one cap, frame vector C), 1 = best (minimal rotations)
     uint pyramid_levels;
-    uint pad0;
+    float max_step;          // largest fiber step, box units
     uvec4 level_offset[4];   // start (in floats) of pyramid level l: level_offset[l / 4][l % 4]
 };
 

@@ -44,11 +44,39 @@ layout(push_constant) uniform Push {
 
 // ---- culling ----
 
-bool sphere_in_frustum(vec3 c, float r) {
+// The box c +- e against the frustum planes: outside when entirely behind one plane.
+bool box_in_frustum(vec3 c, vec3 e) {
     for (int i = 0; i < 6; i++) {
-        if (dot(P.planes[i].xyz, c) + P.planes[i].w < -r) return false;
+        vec3 n = P.planes[i].xyz;
+        if (dot(n, c) + P.planes[i].w < -dot(abs(n), e)) return false;
     }
     return true;
+}
+
+// An axis-aligned box holding the fiblet and its join. Every point x of the path from P0 to the
+// next fiblet's first point Pn satisfies |x - P0| + |x - Pn| <= L (the path's length), so the
+// fiblet lies in the spheroid with foci P0, Pn and major axis L, whose box is much smaller than
+// the sphere of radius N*delta around P0 when the fiber is smooth. L = (count + 1) * delta_max
+// plus four grid steps: delta per step, one more for the first segment's anchor rounding and
+// the join's encoder error. The last fiblet of a fiber lies within count * delta_max of P0.
+void fiblet_box(uint f, Block b, out vec3 c, out vec3 e) {
+    float grid = 4.0 / 65535.0;
+    if (b.end_) {
+        c = b.p0;
+        e = vec3(float(b.count) * P.max_step + grid);
+        return;
+    }
+    vec3 pn = next_anchor(f, P.block_words);
+    float len = (float(b.count) + 1.0) * P.max_step + grid;
+    vec3 chord = pn - b.p0;
+    float cl = length(chord);
+    float a = 0.5 * max(len, cl);
+    float foc = 0.5 * cl;
+    float bm = sqrt(max(a * a - foc * foc, 0.0));
+    vec3 u = cl > 0.0 ? chord / cl : vec3(1.0, 0.0, 0.0);
+    c = 0.5 * (b.p0 + pn);
+    // Support of the spheroid along each axis, plus one ulp-scale cushion for the arithmetic.
+    e = sqrt(a * a * u * u + bm * bm * (vec3(1.0) - u * u)) * 1.0001 + vec3(1e-6);
 }
 
 uint level_offset(uint l) {
@@ -74,9 +102,9 @@ float pyramid_max(uvec2 lo, uvec2 hi) {
     return m;
 }
 
-// compute/model.rs sphere_occluded: the bounding cube's corners bound the sphere's screen
-// rectangle and nearest depth (x/w, y/w, z/w are linear-fractional: extremes at corners).
-bool sphere_occluded(vec3 c, float r) {
+// compute/model.rs sphere_occluded, for a box: its corners bound its screen rectangle and
+// nearest depth (x/w, y/w, z/w are linear-fractional: extremes at corners).
+bool box_occluded(vec3 c, vec3 r) {
     vec2 size = P.viewport.xy;
     vec3 lo = vec3(1e30);
     vec3 hi = vec3(-1e30);
@@ -167,8 +195,15 @@ void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
     float db = x_major ? d.y : d.x;
     int n_major = int(x_major ? size.x : size.y);
     int n_minor = int(x_major ? size.y : size.x);
-    int lo = max(int(floor(min(a0, a0 + da))) - 1, 0);
-    int hi = min(int(floor(max(a0, a0 + da))) + 1, n_major - 1);
+    // The columns whose diamond the segment may leave (compute/model.rs major_range): with
+    // |slope| <= 1 it leaves through the diamond's forward edges, at a major coordinate in
+    // [c, c + 1/2] (backwards [c - 1/2, c]) that lies on the segment. The reference scans one
+    // more column each side and finds nothing there; 1e-3 pixel of cushion for rounding.
+    const float EPS = 1e-3;
+    int lo = da > 0.0 ? int(floor(a0 - EPS)) : int(ceil(a0 + da - 0.5 - EPS));
+    int hi = da > 0.0 ? int(floor(a0 + da - 0.5 + EPS)) : int(ceil(a0 + EPS)) - 1;
+    lo = max(lo, 0);
+    hi = min(hi, n_major - 1);
     for (int i = lo; i <= hi; i++) {
         float centre = float(i) + 0.5;
         float t = (centre - a0) / da;
@@ -198,6 +233,11 @@ void draw_fiblet(uint f) {
     // Last point of the fiblet (for the join), known to the lane that decodes it.
     vec3 last_point = count >= 2u ? b.p1 : b.p0;
     uint last_lane = 0u;
+    // Lanes that draw the first segment (P0-P1) and the join: idle slots past the last code
+    // when there are (N = 60: 64 slots for 58 codes), so that no lane draws more than K.
+    uint m_slots = count >= 2u ? count - 2u : 0u;
+    uint seg0_lane = m_slots + 1u < LANES * K ? (m_slots + 1u) / K : 0u;
+    uint join_lane = m_slots < LANES * K ? m_slots / K : LANES - 1u;
     if (count >= 3u) {
         uint m = count - 2u;
         Rot g1 = anchor_frame(P.mode, b.p0, b.p1);
@@ -254,10 +294,10 @@ void draw_fiblet(uint f) {
         last_lane = (m - 1u) / K;
         last_point = subgroupShuffle(last_point, last_lane);
     }
-    if (lane == 0u && count >= 2u) {
+    if (lane == seg0_lane && count >= 2u) {
         raster_segment(clip_of(b.p0), clip_of(b.p1), f, 0u);
     }
-    if (lane == last_lane && !b.end_) {
+    if (lane == join_lane && !b.end_) {
         raster_segment(clip_of(last_point), clip_of(next_anchor(f, P.block_words)), f, count - 1u);
     }
 }
@@ -279,8 +319,10 @@ void main() {
         bool occlusion_culled = false;
         if (f < P.fiblet_count) {
             Block b = read_block(f, P.block_words, P.mode);
-            vec3 centre = b.p0;
-            bool in_frustum = pc.frustum_on == 0u || sphere_in_frustum(centre, P.radius);
+            vec3 centre;
+            vec3 extent;
+            fiblet_box(f, b, centre, extent);
+            bool in_frustum = pc.frustum_on == 0u || box_in_frustum(centre, extent);
             if (pc.pass_ == 0u) {
                 tested = true;
                 frustum_culled = !in_frustum;
@@ -291,7 +333,7 @@ void main() {
             } else {
                 tested = true;
                 uint bit = 1u << (f & 31u);
-                bool occluded = !in_frustum || sphere_occluded(centre, P.radius);
+                bool occluded = !in_frustum || box_occluded(centre, extent);
                 uint old = occluded ? atomicAnd(visbits[f >> 5], ~bit) : atomicOr(visbits[f >> 5], bit);
                 bool drawn_in_pass1 = (old & bit) != 0u && in_frustum;
                 frustum_culled = !in_frustum;

@@ -123,6 +123,26 @@ fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
     best
 }
 
+/// The columns (major-axis pixel indices) whose diamond the segment may leave. With |slope| ≤ 1
+/// a segment moving towards +major leaves a diamond through its two forward edges, at a major
+/// coordinate x in [c, c + ½] (c the centre), and x must lie in (a0, a0 + da]: so
+/// c ∈ (a0 − ½, a0 + da], likewise backwards. `cpu_raster` scans one more column on each side
+/// (and finds nothing there); this range keeps a 10⁻³ pixel cushion for rounding.
+pub fn major_range(a0: f32, da: f32) -> (i64, i64) {
+    const EPS: f32 = 1e-3;
+    if da > 0.0 {
+        (
+            (a0 - EPS).floor() as i64,
+            (a0 + da - 0.5 + EPS).floor() as i64,
+        )
+    } else {
+        (
+            (a0 + da - 0.5 - EPS).ceil() as i64,
+            (a0 + EPS).ceil() as i64 - 1,
+        )
+    }
+}
+
 /// Rasterises one segment (clip coordinates) into `vis` with `word_of(depth)`.
 ///
 /// The rule of `cpu_raster.rs` and of `compute_raster.comp.glsl`, operation for operation:
@@ -155,8 +175,9 @@ pub fn raster_segment(vis: &mut Visibility, a: Vec4, b: Vec4, word_of: impl Fn(f
     } else {
         (pa.y, pa.x, d.y, d.x, vis.height, vis.width)
     };
-    let lo = (a0.min(a0 + da).floor() as i64 - 1).max(0);
-    let hi = (a0.max(a0 + da).floor() as i64 + 1).min(i64::from(n_major) - 1);
+    let (lo, hi) = major_range(a0, da);
+    let lo = lo.max(0);
+    let hi = hi.min(i64::from(n_major) - 1);
     for i in lo..=hi {
         let centre = i as f32 + 0.5;
         let t = (centre - a0) / da;
@@ -586,6 +607,42 @@ mod tests {
             occluded_total > 0,
             "the scene should be dense enough to occlude something"
         );
+    }
+
+    #[test]
+    fn model_draws_the_pixels_of_the_cpu_reference() {
+        // Random short and long segments, some crossing the screen edges and the near plane:
+        // the model (hence the shader) lights the pixels cpu_raster lights.
+        let mut rng = Rng(5);
+        let (w, h) = (64u32, 48u32);
+        let vp = camera(20.0, 2.5, w, h);
+        let mut points = Vec::new();
+        let mut offsets = vec![0u64];
+        let mut fiblets = Vec::new();
+        for fiber in 0..400u32 {
+            let a = rng.unit() * 1.5;
+            let len = if fiber % 3 == 0 {
+                0.01
+            } else {
+                0.3 * rng.next()
+            };
+            let b = a + rng.unit() * len;
+            points.extend_from_slice(&[a.to_array(), b.to_array()]);
+            offsets.push(points.len() as u64);
+            fiblets.push(ModelFiblet {
+                fiber,
+                points: vec![a, b],
+            });
+        }
+        let reference = crate::cpu_raster::rasterize_polylines(&points, &offsets, vp, w, h);
+        let mut vis = Visibility::new(w, h);
+        for (i, f) in fiblets.iter().enumerate() {
+            raster_fiblet(&mut vis, &vp, P, i as u32, f);
+        }
+        let mine = vis.fiber_ids(P, |f| f);
+        let a = crate::cpu_raster::compare_ids(&mine, &reference);
+        assert!(a.covered > 300, "{a:?}");
+        assert_eq!(a.same, a.covered, "{a:?}");
     }
 
     #[test]

@@ -21,7 +21,8 @@ pub struct ComputeParams {
     pub radius: f32,
     pub mode: u32,
     pub pyramid_levels: u32,
-    pub pad0: u32,
+    /// Largest fiber step δ, box units (the culling bounds).
+    pub max_step: f32,
     pub level_offset: [u32; 16],
 }
 
@@ -143,7 +144,7 @@ mod tests {
                 "radius",
                 "mode",
                 "pyramid_levels",
-                "pad0",
+                "max_step",
                 "level_offset"
             ]
         );

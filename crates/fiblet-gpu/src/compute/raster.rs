@@ -310,7 +310,7 @@ impl ComputeRasterizer {
             radius,
             mode: s.mode,
             pyramid_levels: self.pyramid_layout.levels.len() as u32,
-            pad0: 0,
+            max_step: s.max_step_mm / scale,
             level_offset,
         }
     }
