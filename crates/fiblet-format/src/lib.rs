@@ -251,10 +251,15 @@ pub(crate) fn temp_for(path: &Path) -> Result<tempfile::NamedTempFile, FormatErr
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    tempfile::Builder::new()
-        .prefix(".fiblet-tmp-")
-        .tempfile_in(&dir)
-        .map_err(|e| FormatError::io(path, e))
+    let mut b = tempfile::Builder::new();
+    b.prefix(".fiblet-tmp-");
+    // tempfile creates 0600 files; an output should get the usual 0666 & !umask.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        b.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    b.tempfile_in(&dir).map_err(|e| FormatError::io(path, e))
 }
 
 pub(crate) fn persist(tmp: tempfile::NamedTempFile, path: &Path) -> Result<(), FormatError> {

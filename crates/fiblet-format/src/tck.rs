@@ -265,11 +265,10 @@ impl TckReader {
         let tsize = self.dtype.size();
         let mut t = Tractogram::new();
         t.points = std::mem::take(&mut self.carry);
-        if self.src.is_mapped() {
-            // Every triplet is at least 12 bytes, so this bounds the allocation by the file.
-            t.points
-                .reserve((self.src.remaining() / tsize as u64) as usize);
-        }
+        // Every triplet is at least 12 bytes, so this bounds the allocation by the file.
+        let cap = (self.src.remaining() / tsize as u64)
+            .min((self.chunk_points as u64).saturating_add(1 << 16));
+        t.points.reserve(cap as usize);
         // Big blocks from the map (no copy); a few MB at a time from a file.
         let block = if self.src.is_mapped() {
             usize::MAX / 2 / tsize * tsize
@@ -357,22 +356,41 @@ fn scan(
     pts: &mut Vec<[f32; 3]>,
     offs: &mut Vec<u64>,
 ) -> (bool, usize) {
+    // Find the x components that are not finite; copy each run of ordinary points between
+    // them in one `extend`, which sizes the vector once per run instead of once per point.
     macro_rules! run {
         ($n:expr, $conv:expr) => {{
-            for (i, c) in bytes.chunks_exact(3 * $n).enumerate() {
+            let step = 3 * $n;
+            let mut run_start = 0usize;
+            let conv3 = |c: &[u8]| {
+                [
+                    $conv(&c[0..$n]) as f32,
+                    $conv(&c[$n..2 * $n]) as f32,
+                    $conv(&c[2 * $n..3 * $n]) as f32,
+                ]
+            };
+            for (i, c) in bytes.chunks_exact(step).enumerate() {
                 let x = $conv(&c[0..$n]);
-                if x.is_finite() {
-                    pts.push([
-                        x as f32,
-                        $conv(&c[$n..2 * $n]) as f32,
-                        $conv(&c[2 * $n..3 * $n]) as f32,
-                    ]);
-                } else if x.is_nan() {
-                    offs.push(pts.len() as u64);
-                } else {
-                    return (true, (i + 1) * 3 * $n);
+                if !x.is_finite() {
+                    pts.extend(
+                        bytes[run_start * step..i * step]
+                            .chunks_exact(step)
+                            .map(conv3),
+                    );
+                    run_start = i + 1;
+                    if x.is_nan() {
+                        offs.push(pts.len() as u64);
+                    } else {
+                        return (true, (i + 1) * step);
+                    }
                 }
             }
+            let whole = bytes.len() / step;
+            pts.extend(
+                bytes[run_start * step..whole * step]
+                    .chunks_exact(step)
+                    .map(conv3),
+            );
             (false, bytes.len())
         }};
     }

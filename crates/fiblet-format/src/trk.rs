@@ -371,10 +371,9 @@ impl TrkReader {
         t.point_data = mk(&h.scalars);
         t.streamline_data = mk(&h.properties);
         let per_point = 3 + h.n_scalars;
-        if self.src.is_mapped() {
-            let cap = (self.src.remaining() / (4 * per_point as u64)) as usize;
-            t.points.reserve(cap);
-        }
+        let cap = (self.src.remaining() / (4 * per_point as u64))
+            .min((self.chunk_points as u64).saturating_add(1 << 16));
+        t.points.reserve(cap as usize);
         let a = h.to_rasmm;
         let be = h.be;
         let f = |b: &[u8]| {
@@ -460,16 +459,26 @@ impl TrkReader {
                 .take(need as usize)
                 .map_err(|e| FormatError::io(&self.path, e))?;
             let (pts_b, props_b) = rec.split_at(m as usize * per_point * 4);
-            for p in pts_b.chunks_exact(per_point * 4) {
-                let v = [f(&p[0..4]) as f64, f(&p[4..8]) as f64, f(&p[8..12]) as f64];
-                let r = space::apply(&a, v);
-                t.points.push([r[0] as f32, r[1] as f32, r[2] as f32]);
-                if per_point > 3 {
-                    let mut k = 12;
-                    for arr in t.point_data.iter_mut() {
-                        for _ in 0..arr.columns {
-                            arr.data.push(f(&p[k..k + 4]));
-                            k += 4;
+            if per_point == 3 && !be {
+                // The common case gets a loop the compiler can keep tight.
+                t.points.extend(pts_b.chunks_exact(12).map(|p| {
+                    let g =
+                        |o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]) as f64;
+                    let r = space::apply(&a, [g(0), g(4), g(8)]);
+                    [r[0] as f32, r[1] as f32, r[2] as f32]
+                }));
+            } else {
+                for p in pts_b.chunks_exact(per_point * 4) {
+                    let v = [f(&p[0..4]) as f64, f(&p[4..8]) as f64, f(&p[8..12]) as f64];
+                    let r = space::apply(&a, v);
+                    t.points.push([r[0] as f32, r[1] as f32, r[2] as f32]);
+                    if per_point > 3 {
+                        let mut k = 12;
+                        for arr in t.point_data.iter_mut() {
+                            for _ in 0..arr.columns {
+                                arr.data.push(f(&p[k..k + 4]));
+                                k += 4;
+                            }
                         }
                     }
                 }

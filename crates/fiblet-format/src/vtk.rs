@@ -781,7 +781,7 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
     t.offsets = offs.iter().map(|&o| o as u64).collect();
     let n_lines = t.n_streamlines() as u64;
     for a in point_attrs {
-        if a.data.len() as u64 != n_pts * a.columns as u64 {
+        if n_pts.checked_mul(a.columns as u64) != Some(a.data.len() as u64) {
             return Err(FormatError::format(
                 path,
                 Location::Byte(0),

@@ -51,6 +51,18 @@ impl Stats {
         }
     }
 
+    /// Bounding box over a whole chunk in one flat pass (vectorises).
+    fn add_bbox(&mut self, pts: &[[f32; 3]]) {
+        for p in pts {
+            for c in 0..3 {
+                self.bbox_min[c] = self.bbox_min[c].min(p[c]);
+                self.bbox_max[c] = self.bbox_max[c].max(p[c]);
+            }
+        }
+    }
+
+    /// Segment lengths and turns of one streamline, in float32 (the points' own precision:
+    /// lengths to ~1e-7 relative, turns to ~0.02 degrees) to keep up with the reader.
     fn add(&mut self, pts: &[[f32; 3]]) {
         let n = pts.len() as u64;
         self.streamlines += 1;
@@ -61,34 +73,35 @@ impl Stats {
             self.empty += 1;
             return;
         }
-        for p in pts {
-            for c in 0..3 {
-                self.bbox_min[c] = self.bbox_min[c].min(p[c]);
-                self.bbox_max[c] = self.bbox_max[c].max(p[c]);
-            }
-        }
-        let mut prev: Option<[f64; 3]> = None;
+        let (mut sum, mut mn, mut mx) = (0f64, f32::INFINITY, 0f32);
+        let mut min_cos = 1f32;
+        let mut angles = 0u64;
+        let mut prev = [0f32; 3];
+        let mut prev_len = 0f32;
         for w in pts.windows(2) {
-            let d = [
-                w[1][0] as f64 - w[0][0] as f64,
-                w[1][1] as f64 - w[0][1] as f64,
-                w[1][2] as f64 - w[0][2] as f64,
-            ];
+            let d = [w[1][0] - w[0][0], w[1][1] - w[0][1], w[1][2] - w[0][2]];
             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            self.seg_n += 1;
-            self.seg_sum += len;
-            self.seg_min = self.seg_min.min(len);
-            self.seg_max = self.seg_max.max(len);
+            sum += len as f64;
+            mn = mn.min(len);
+            mx = mx.max(len);
             if len > 0.0 {
-                let u = [d[0] / len, d[1] / len, d[2] / len];
-                if let Some(v) = prev {
-                    let c = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
-                    self.min_cos = self.min_cos.min(c);
-                    self.angles += 1;
+                if prev_len > 0.0 {
+                    let c = (d[0] * prev[0] + d[1] * prev[1] + d[2] * prev[2]) / (len * prev_len);
+                    min_cos = min_cos.min(c);
+                    angles += 1;
                 }
-                prev = Some(u);
+                prev = d;
+                prev_len = len;
             }
         }
+        if n > 1 {
+            self.seg_n += n - 1;
+            self.seg_sum += sum;
+            self.seg_min = self.seg_min.min(mn as f64);
+            self.seg_max = self.seg_max.max(mx as f64);
+        }
+        self.min_cos = self.min_cos.min(min_cos as f64);
+        self.angles += angles;
     }
 }
 
@@ -96,11 +109,33 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let path = &args.file;
     let mut r = TractogramReader::open(path).map_err(input_error)?;
     let mut s = Stats::new();
-    while let Some(chunk) = r.next_chunk().map_err(input_error)? {
-        for i in 0..chunk.n_streamlines() {
-            s.add(chunk.streamline(i));
+    // Reading and statistics run on two threads, so the slower of the two sets the pace.
+    let read_result = std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<fiblet_format::Tractogram>(2);
+        let reader = scope.spawn(move || -> Result<TractogramReader, FormatError> {
+            while let Some(chunk) = r.next_chunk()? {
+                if tx.send(chunk).is_err() {
+                    break;
+                }
+            }
+            Ok(r)
+        });
+        for chunk in rx {
+            s.add_bbox(&chunk.points);
+            for i in 0..chunk.n_streamlines() {
+                s.add(chunk.streamline(i));
+            }
         }
-    }
+        reader.join()
+    });
+    let r = match read_result {
+        Ok(res) => res.map_err(input_error)?,
+        Err(_) => {
+            return Err(CliError::environment(anyhow::anyhow!(
+                "the reader thread panicked"
+            )))
+        }
+    };
     let meta = r.meta().clone();
     let seg_mean = if s.seg_n > 0 {
         s.seg_sum / s.seg_n as f64
