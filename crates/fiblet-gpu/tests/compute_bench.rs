@@ -10,6 +10,7 @@
 //! (default 1920x1080), `FIBLET_BENCH_FRAMES` (most frames per configuration, default 60),
 //! `FIBLET_BENCH_SECONDS` (wall-time budget per configuration, default 6),
 //! `FIBLET_BENCH_LINES_MAX` (largest scene also drawn as float32 lines, default 0.5e9 segments),
+//! `FIBLET_BENCH_MESH_MAX` (largest scene also drawn by the mesh pipeline, default all),
 //! `FIBLET_BENCH_OUT` (a file for the JSON lines).
 
 #![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
@@ -137,6 +138,7 @@ fn compute_bench() {
     let frames = env_num("FIBLET_BENCH_FRAMES", 60.0) as usize;
     let seconds = env_num("FIBLET_BENCH_SECONDS", 6.0);
     let lines_max = env_num("FIBLET_BENCH_LINES_MAX", 0.5e9) as u64;
+    let mesh_max = env_num("FIBLET_BENCH_MESH_MAX", 1e18) as u64;
     let mut json = Vec::new();
     println!(
         "device: {} (subgroup {})",
@@ -210,7 +212,7 @@ fn compute_bench() {
             });
             report("compute", name, &r);
         }
-        if ctx.info.mesh_shader {
+        if ctx.info.mesh_shader && target <= mesh_max {
             for (name, culling) in [
                 ("none", raster::Culling::None),
                 ("frustum", raster::Culling::Frustum),
