@@ -39,9 +39,14 @@ pub struct Args {
     /// Worker threads [default: all cores].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
-    /// .fiblet output: codec mode, best or paper.
-    #[arg(long, value_name = "MODE", default_value = "best")]
+    /// .fiblet output: codec mode, paper or best. Paper is the default here because it encodes
+    /// about 20 times faster than best's beam search, which paper-scale tractograms need.
+    #[arg(long, value_name = "MODE", default_value = "paper")]
     pub mode: String,
+    /// .fiblet output, best mode: beam width of the encoder's search (1 = greedy, fastest)
+    /// [default: the codec's].
+    #[arg(long, value_name = "N")]
+    pub beam: Option<u16>,
     /// Overwrite the output if it exists.
     #[arg(short = 'f', long)]
     pub force: bool,
@@ -301,7 +306,10 @@ fn encode_stream(
 }
 
 fn write_fiblet(args: &Args, params: &SynthParams) -> Result<Made, CliError> {
-    let stream = codec_params(&args.mode, params)?;
+    let mut stream = codec_params(&args.mode, params)?;
+    if let Some(beam) = args.beam {
+        stream.beam_width = beam;
+    }
     let meta = FibletMeta {
         source_format: "synth".into(),
         spatial: Some(SpatialHeaderJson::from(&spatial())),
