@@ -26,16 +26,15 @@ if [ ! -s "$TRK" ]; then
       --reference "$ROOT/tests/data/peers/mask.nii.gz" 2> "$WORK/convert.time" || { cat "$WORK/convert.time"; exit 1; }
   grep -E "Maximum resident|Elapsed" "$WORK/convert.time"
 fi
-secs() { local s e; s=$(date +%s.%N); "$@" > /dev/null; e=$(date +%s.%N); echo "$e - $s" | bc -l; }
+secs() { local s e; s=$(date +%s.%N); "$@" > /dev/null; e=$(date +%s.%N); awk -v s="$s" -v e="$e" 'BEGIN{printf "%.3f", e - s}'; }
+rate() { awk -v b="$1" -v t="$2" 'BEGIN{printf "%.2f", b / 1e9 / t}'; }
+echo "== $(nproc) cores, load: $(cut -d' ' -f1-3 /proc/loadavg)"
 for f in "$TCK" "$TRK"; do
   bytes=$(stat -c %s "$f")
   cat "$f" > /dev/null   # into the page cache
   t_cat=$(secs cat "$f")
   t_fib=$(secs "$FIBLET" info "$f")
   t_nib=$(secs "$PY" -c "import nibabel as nib, sys; t = nib.streamlines.load(sys.argv[1]); print(len(t.streamlines))" "$f")
-  printf '%s: %.3f GB | cat %.2f GB/s | fiblet info %.2f GB/s (%.2f s) | nibabel %.2f GB/s (%.2f s)\n' \
-    "$(basename "$f")" "$(echo "$bytes/1e9" | bc -l)" \
-    "$(echo "$bytes/1e9/$t_cat" | bc -l)" "$(echo "$bytes/1e9/$t_fib" | bc -l)" "$t_fib" \
-    "$(echo "$bytes/1e9/$t_nib" | bc -l)" "$t_nib"
+  echo "$(basename "$f"): $(rate "$bytes" 1) GB | cat $(rate "$bytes" "$t_cat") GB/s | fiblet info $(rate "$bytes" "$t_fib") GB/s (${t_fib} s) | nibabel $(rate "$bytes" "$t_nib") GB/s (${t_nib} s)"
 done
 "$FIBLET" info "$TCK" | head -12
