@@ -133,6 +133,9 @@ pub struct FibletScene {
     pub box_: [f32; 4],
     /// Largest step of any fiber, mm (for the bounding sphere N·δ).
     pub max_step_mm: f32,
+    /// Radius of the sphere around a fiblet's first point that holds it and the next fiblet's
+    /// first point, the largest over the scene (mm, before float margins).
+    pub radius_mm: f32,
     /// Device bytes of blocks + fiber table + rotation tables.
     pub bytes: u64,
     /// Bounding box of the anchors, mm (for the camera).
@@ -194,15 +197,53 @@ impl FibletScene {
         }
         let scale = header.box_transform.scale_mm;
         let origin = header.box_transform.origin_mm;
+        // The bounding box of the anchors, and the radius (box units) of a sphere around each
+        // fiblet's first point holding all its points and the next fiblet's first point:
+        // decoded steps are exactly δ long, so point j lies within |P1 − P0| + (j − 1)·δ of P0,
+        // and the join ends at the next anchor. The largest over all fiblets is exact, unlike
+        // the paper's N·δ, which irregular or re-anchored fibers can exceed.
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
-        for b in blocks.chunks_exact(words) {
-            let q = [b[0] & 0xFFFF, b[0] >> 16, b[1] & 0xFFFF];
+        let anchor = |b: &[u32], second: bool| -> [f32; 3] {
+            let q = if second {
+                [b[1] >> 16, b[2] & 0xFFFF, b[2] >> 16]
+            } else {
+                [b[0] & 0xFFFF, b[0] >> 16, b[1] & 0xFFFF]
+            };
+            q.map(|v| v as f32 * fiblet_codec::ANCHOR_SCALE)
+        };
+        let dist = |a: [f32; 3], b: [f32; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        let mut radius_box = 0.0f32;
+        let all: Vec<&[u32]> = blocks.chunks_exact(words).collect();
+        for (i, b) in all.iter().enumerate() {
+            let p0 = anchor(b, false);
             for k in 0..3 {
-                let mm = origin[k] + scale * (q[k] as f32 * fiblet_codec::ANCHOR_SCALE);
+                let mm = origin[k] + scale * p0[k];
                 lo[k] = lo[k].min(mm);
                 hi[k] = hi[k].max(mm);
             }
+            let meta = b[4] & 0xFF;
+            let count = (meta & 63) | (((b[4] >> 8) & 0xFF) >> 7) << 6;
+            let step = fibers.get(b[3] as usize).map_or(0.0, |f| {
+                if f.step.is_finite() {
+                    f.step
+                } else {
+                    0.0
+                }
+            });
+            let mut r = if count >= 2 {
+                dist(anchor(b, true), p0) + count.saturating_sub(2) as f32 * step
+            } else {
+                0.0
+            };
+            if meta & 0x40 == 0 {
+                if let Some(next) = all.get(i + 1) {
+                    r = r.max(dist(anchor(next, false), p0));
+                }
+            }
+            radius_box = radius_box.max(r);
         }
         if fiblet_count == 0 {
             lo = origin;
@@ -240,14 +281,15 @@ impl FibletScene {
             mode: u32::from(header.mode.to_byte()),
             box_: [origin[0], origin[1], origin[2], scale],
             max_step_mm: max_step * scale,
+            radius_mm: radius_box * scale,
             bounds: (lo, hi),
         })
     }
 
-    /// Radius (mm) of a sphere around a fiblet's first point that holds the whole fiblet and
-    /// the next fiblet's first point: N steps, with room for anchor rounding.
+    /// Radius (mm) of a sphere around any fiblet's first point that holds the whole fiblet and
+    /// the next fiblet's first point (`radius_mm` with room for float rounding).
     pub fn sphere_radius_mm(&self) -> f32 {
         let grid = self.box_[3] / 65535.0;
-        self.points_per_fiblet as f32 * self.max_step_mm * 1.01 + 4.0 * grid
+        self.radius_mm * 1.001 + 2.0 * grid
     }
 }
