@@ -51,16 +51,6 @@ impl Stats {
         }
     }
 
-    /// Bounding box over a whole chunk in one flat pass (vectorises).
-    fn add_bbox(&mut self, pts: &[[f32; 3]]) {
-        for p in pts {
-            for c in 0..3 {
-                self.bbox_min[c] = self.bbox_min[c].min(p[c]);
-                self.bbox_max[c] = self.bbox_max[c].max(p[c]);
-            }
-        }
-    }
-
     /// Segment lengths and turns of one streamline, in float32 (the points' own precision:
     /// lengths to ~1e-7 relative, turns to ~0.02 degrees) to keep up with the reader.
     fn add(&mut self, pts: &[[f32; 3]]) {
@@ -78,7 +68,13 @@ impl Stats {
         let mut angles = 0u64;
         let mut prev = [0f32; 3];
         let mut prev_len = 0f32;
+        let (mut lo, mut hi) = (pts[0], pts[0]);
         for w in pts.windows(2) {
+            // The bounding box rides along while the point is in registers.
+            for c in 0..3 {
+                lo[c] = if w[1][c] < lo[c] { w[1][c] } else { lo[c] };
+                hi[c] = if w[1][c] > hi[c] { w[1][c] } else { hi[c] };
+            }
             let d = [w[1][0] - w[0][0], w[1][1] - w[0][1], w[1][2] - w[0][2]];
             let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             sum += len as f64;
@@ -93,6 +89,10 @@ impl Stats {
                 prev = d;
                 prev_len = len;
             }
+        }
+        for c in 0..3 {
+            self.bbox_min[c] = self.bbox_min[c].min(lo[c]);
+            self.bbox_max[c] = self.bbox_max[c].max(hi[c]);
         }
         if n > 1 {
             self.seg_n += n - 1;
@@ -121,7 +121,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
             Ok(r)
         });
         for chunk in rx {
-            s.add_bbox(&chunk.points);
             for i in 0..chunk.n_streamlines() {
                 s.add(chunk.streamline(i));
             }
