@@ -904,7 +904,7 @@ impl VtkWriter {
         let count_at = head.len() as u64;
         let tmp = temp_for(path)?;
         let mut out = BufWriter::with_capacity(4 << 20, tmp);
-        write!(out, "{head}{:<COUNT_WIDTH$} float\n", 0).map_err(|e| FormatError::io(path, e))?;
+        writeln!(out, "{head}{:<COUNT_WIDTH$} float", 0).map_err(|e| FormatError::io(path, e))?;
         let mk = |v: &[(String, usize)]| {
             v.iter()
                 .map(|(n, c)| DataArray {
