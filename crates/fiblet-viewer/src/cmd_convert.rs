@@ -91,6 +91,12 @@ fn output_error(e: FormatError) -> CliError {
 /// inputs into tck/trk outputs; vtk/trx sides are whole-file by layout.
 fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
     let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
+    if args.reference.is_some() && reader.meta().spatial.is_some() {
+        eprintln!(
+            "warning: {} has its own spatial header, which is kept; --reference is not used",
+            args.input.display()
+        );
+    }
     let mut writer =
         TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
     let bar = if args.quiet {
