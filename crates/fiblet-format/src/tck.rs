@@ -486,6 +486,17 @@ impl TckWriter {
         const NAN: [u8; 4] = f32::NAN.to_le_bytes();
         for i in 0..t.n_streamlines() {
             let s = t.streamline(i);
+            if let Some(j) = s.iter().position(|p| !p[0].is_finite()) {
+                // A non-finite x is a delimiter in .tck: writing it would split or end the file.
+                return Err(FormatError::parameter(
+                    &self.path,
+                    format!(
+                        "streamline {} point {j} has x = {}, which .tck reads as a delimiter",
+                        self.count + i as u64,
+                        s[j][0]
+                    ),
+                ));
+            }
             self.buf.clear();
             self.buf.reserve(s.len() * 12 + 12);
             for p in s {
