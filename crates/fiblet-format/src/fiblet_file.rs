@@ -26,9 +26,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-use fiblet_codec::{
-    EncodeReport, EncodedChunk, FiberEntry, StreamHeader, FIBER_ENTRY_BYTES,
-};
+use fiblet_codec::{EncodeReport, EncodedChunk, FiberEntry, StreamHeader, FIBER_ENTRY_BYTES};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{FormatError, Location};
@@ -215,15 +213,17 @@ impl FibletWriter {
         }
         append_arrays(&self.path, &mut self.point_data, point_data)?;
         append_arrays(&self.path, &mut self.streamline_data, streamline_data)?;
-        let out = self.out.as_mut().ok_or_else(|| {
-            FormatError::parameter(&self.path, "writer already finished")
-        })?;
+        let out = self
+            .out
+            .as_mut()
+            .ok_or_else(|| FormatError::parameter(&self.path, "writer already finished"))?;
         let mut buf = Vec::with_capacity(chunk.blocks.len() * 4);
         for w in &chunk.blocks {
             buf.extend_from_slice(&w.to_le_bytes());
         }
         self.blocks_crc.update(&buf);
-        out.write_all(&buf).map_err(|e| FormatError::io(&self.path, e))?;
+        out.write_all(&buf)
+            .map_err(|e| FormatError::io(&self.path, e))?;
         self.blocks_len += buf.len() as u64;
         self.fibers.extend_from_slice(&chunk.fibers);
         Ok(())
@@ -284,7 +284,13 @@ impl FibletWriter {
             *pos += bytes.len() as u64;
             Ok(())
         };
-        put(&mut out, "stream_header".into(), 0, &stream_header.to_bytes(), &mut pos)?;
+        put(
+            &mut out,
+            "stream_header".into(),
+            0,
+            &stream_header.to_bytes(),
+            &mut pos,
+        )?;
         let mut fib = Vec::with_capacity(self.fibers.len() * FIBER_ENTRY_BYTES);
         for f in &self.fibers {
             fib.extend_from_slice(&f.to_bytes());
@@ -429,7 +435,9 @@ impl FibletFile {
             ));
         }
         let (foff, flen, fcrc) = (u64_at(16), u64_at(24), u32_at(32));
-        if flen > MAX_FOOTER_BYTES || foff < FIXED_HEADER_BYTES || foff.checked_add(flen) != Some(len)
+        if flen > MAX_FOOTER_BYTES
+            || foff < FIXED_HEADER_BYTES
+            || foff.checked_add(flen) != Some(len)
         {
             return Err(bad(
                 16,
@@ -450,7 +458,10 @@ impl FibletFile {
             if s.offset < FIXED_HEADER_BYTES || end.is_none_or(|e| e > foff) {
                 return Err(bad(
                     s.offset,
-                    format!("section {} ({} bytes) lies outside the data area", s.name, s.len),
+                    format!(
+                        "section {} ({} bytes) lies outside the data area",
+                        s.name, s.len
+                    ),
                 ));
             }
             let data = &bytes[s.offset as usize..(s.offset + s.len) as usize];
@@ -470,10 +481,9 @@ impl FibletFile {
                 .ok_or_else(|| bad(foff, format!("section {name} missing")))
         };
         let hs = find("stream_header")?;
-        let (header, _) = StreamHeader::from_bytes(
-            &bytes[hs.offset as usize..(hs.offset + hs.len) as usize],
-        )
-        .map_err(|e| bad(hs.offset, format!("stream header: {e}")))?;
+        let (header, _) =
+            StreamHeader::from_bytes(&bytes[hs.offset as usize..(hs.offset + hs.len) as usize])
+                .map_err(|e| bad(hs.offset, format!("stream header: {e}")))?;
         let blocks = find("blocks")?;
         let fibers = find("fibers")?;
         if blocks.offset % 4 != 0
@@ -591,10 +601,9 @@ impl FibletFile {
     /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.
     pub fn to_tractogram(&self) -> Result<Tractogram, FormatError> {
         let (points, offsets) =
-            fiblet_codec::decode_sequential(&self.header, &self.blocks(), &self.fibers())
-                .map_err(|e| {
-                    FormatError::format(&self.path, Location::Byte(0), format!("decoding: {e}"))
-                })?;
+            fiblet_codec::decode_sequential(&self.header, &self.blocks(), &self.fibers()).map_err(
+                |e| FormatError::format(&self.path, Location::Byte(0), format!("decoding: {e}")),
+            )?;
         let (point_data, streamline_data) = self.data_arrays();
         let mut t = Tractogram::new();
         t.points = points;

@@ -31,12 +31,17 @@ fn sample(dir: &std::path::Path) -> (std::path::PathBuf, fiblet_codec::Encoded, 
     let fa = DataArray {
         name: "fa".into(),
         columns: 1,
-        data: (0..enc.header.point_count).map(|i| i as f32 * 0.25).collect(),
+        data: (0..enc.header.point_count)
+            .map(|i| i as f32 * 0.25)
+            .collect(),
     };
     let path = dir.join("s.fiblet");
     let meta = FibletMeta {
         source_format: "tck".into(),
-        header: vec![("step_size".into(), "0.5".into()), ("roi".into(), "a".into())],
+        header: vec![
+            ("step_size".into(), "0.5".into()),
+            ("roi".into(), "a".into()),
+        ],
         ..Default::default()
     };
     write_fiblet(&path, &enc, meta, &[fa.clone()], &[]).unwrap();
@@ -70,7 +75,9 @@ fn damaged_files_are_refused_with_a_location() {
     let bad = dir.path().join("bad.fiblet");
     for cut in [0usize, 10, 47, 60, good.len() / 2, good.len() - 1] {
         std::fs::write(&bad, &good[..cut]).unwrap();
-        let err = FibletFile::open(&bad).err().expect("truncated file accepted");
+        let err = FibletFile::open(&bad)
+            .err()
+            .expect("truncated file accepted");
         assert!(err.is_bad_input(), "{err}");
         assert!(err.to_string().contains("bad.fiblet"), "{err}");
     }
@@ -78,7 +85,9 @@ fn damaged_files_are_refused_with_a_location() {
     let mut flipped = good.clone();
     flipped[100] ^= 0x10;
     std::fs::write(&bad, &flipped).unwrap();
-    let err = FibletFile::open(&bad).err().expect("damaged blocks accepted");
+    let err = FibletFile::open(&bad)
+        .err()
+        .expect("damaged blocks accepted");
     assert!(
         matches!(err, FormatError::Format { .. }) && err.to_string().contains("checksum"),
         "{err}"
@@ -93,13 +102,9 @@ fn damaged_files_are_refused_with_a_location() {
 fn an_unfinished_writer_leaves_no_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("never.fiblet");
-    let w = fiblet_format::fiblet_file::FibletWriter::create(
-        &path,
-        FibletMeta::default(),
-        &[],
-        &[],
-    )
-    .unwrap();
+    let w =
+        fiblet_format::fiblet_file::FibletWriter::create(&path, FibletMeta::default(), &[], &[])
+            .unwrap();
     drop(w);
     assert!(!path.exists());
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
