@@ -8,6 +8,11 @@
 // Bits of FrameParams.flags.
 #define FLAG_FRUSTUM_CULL 1u
 #define FLAG_CAPTURE 2u
+#define FLAG_LOD 4u
+// Payload entries: fiblet index, top bit set when the fiblet is drawn as one far-LOD segment.
+#define PAYLOAD_LOD 0x80000000u
+// A fiblet whose bounding sphere projects under this many pixels is drawn as one segment.
+#define LOD_PIXELS 4.0
 
 // Indices into the counters buffer.
 #define COUNTER_TESTED 0

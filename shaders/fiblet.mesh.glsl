@@ -170,7 +170,9 @@ void store_rot(uint e, MAT m) {
 }
 
 void main() {
-    uint f = payload.fiblet[gl_WorkGroupID.x];
+    uint entry = payload.fiblet[gl_WorkGroupID.x];
+    uint f = entry & ~PAYLOAD_LOD;
+    bool lod = (entry & PAYLOAD_LOD) != 0u;
     uint t = gl_LocalInvocationIndex;
     Block base = block_at(f);
     uint meta = block_byte(base, 16u);
@@ -187,6 +189,15 @@ void main() {
     vec3 p1 = anchor1(base);
     uint m = count > 2u ? count - 2u : 0u;
 
+    if (lod) {
+        // one segment to the next fiblet's first point (or, at the fiber's end, to P1)
+        if (t == 0u) {
+            s_points[0] = p0;
+            s_points[1] = !is_end ? anchor0(block_at(f + 1u)) : (count >= 2u ? p1 : p0);
+        }
+        count = 2u;
+        is_end = true;
+    } else {
 #ifdef SERIAL
     if (t == 0u) {
         s_points[0] = p0;
@@ -294,6 +305,7 @@ void main() {
         s_points[1] = p1;
     }
 #endif
+    }
     barrier();
 
     // The strip joins the next fiblet of the same fiber with one more segment.

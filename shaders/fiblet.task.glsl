@@ -38,6 +38,7 @@ shared uint s_kept;
 shared uint s_segments;
 shared uint s_occluded;
 shared uint s_frustum;
+shared uint s_lod;
 
 // METHOD §4: the fiblet lies in a sphere of radius R around its first point; keep it when the
 // centre lies in the frustum dilated by R.
@@ -100,6 +101,7 @@ void main() {
         s_segments = 0u;
         s_occluded = 0u;
         s_frustum = 0u;
+        s_lod = 0u;
     }
     barrier();
     uint group = gl_WorkGroupID.x + gl_WorkGroupID.y * gl_NumWorkGroups.x;
@@ -126,13 +128,24 @@ void main() {
             keep = now && (old & bit) == 0u;
         }
         if (keep) {
-            payload.fiblet[atomicAdd(s_kept, 1u)] = f;
+            // METHOD §4 far level of detail: a sphere under LOD_PIXELS on screen becomes one
+            // segment from the first point to the next fiblet's (or its second point).
+            bool lod = false;
+            if ((frame.flags & FLAG_LOD) != 0u) {
+                float w = (frame.view_proj * vec4(p0, 1.0)).w;
+                float cot_y = sqrt(max(frame.cull.y * frame.cull.y - 1.0, 0.0));
+                lod = w > 0.0 && 2.0 * frame.sphere_radius_mm * cot_y * 0.5 * frame.viewport.y < LOD_PIXELS * w;
+            }
+            payload.fiblet[atomicAdd(s_kept, 1u)] = f | (lod ? PAYLOAD_LOD : 0u);
             // The mesh shader draws count − 1 segments, plus the join unless the fiber ends.
             Block base = block_at(f);
             uint meta = block_byte(base, 16u);
             uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
-            uint segments = max(count, 1u) - 1u + ((meta & 0x40u) != 0u ? 0u : 1u);
+            uint segments = lod ? 1u : max(count, 1u) - 1u + ((meta & 0x40u) != 0u ? 0u : 1u);
             atomicAdd(s_segments, segments);
+            if (lod) {
+                atomicAdd(s_lod, 1u);
+            }
         }
     }
     barrier();
@@ -147,6 +160,7 @@ void main() {
         }
         atomicAdd(counters[c + COUNTER_CULLED_FRUSTUM], s_frustum);
         atomicAdd(counters[c + COUNTER_CULLED_OCCLUSION], s_occluded);
+        atomicAdd(counters[c + COUNTER_CULLED_LOD], s_lod);
         atomicAdd(counters[c + COUNTER_DECODED], kept);
         atomicAdd(counters[c + COUNTER_SEGMENTS], s_segments);
     }

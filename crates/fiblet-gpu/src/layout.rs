@@ -5,6 +5,7 @@ use bytemuck::{Pod, Zeroable};
 /// Bits of [`FrameParams::flags`] (low 16 bits; the high 16 hold the codec mode byte).
 pub const FLAG_FRUSTUM_CULL: u32 = 1;
 pub const FLAG_CAPTURE: u32 = 2;
+pub const FLAG_LOD: u32 = 4;
 
 /// Indices into the counters buffer.
 pub const COUNTER_TESTED: usize = 0;

@@ -100,6 +100,7 @@ pub struct Renderer {
     mesh: Option<Pipeline>,
     mesh_serial: Option<Pipeline>,
     occlusion: Occlusion,
+    far_lod: bool,
     ctx: Arc<Context>,
 }
 
@@ -323,6 +324,7 @@ impl Renderer {
         let occlusion = Occlusion::new(ctx, width, height)?;
         Ok(Renderer {
             occlusion,
+            far_lod: false,
             gbuffer,
             frame,
             counters,
@@ -334,6 +336,13 @@ impl Renderer {
             mesh_serial: None,
             ctx: ctx.clone(),
         })
+    }
+
+    /// Far level of detail for the mesh pipelines (METHOD §4, off by default): a fiblet whose
+    /// sphere projects under 4 pixels is drawn as one segment to the next fiblet's first point.
+    /// It changes pixels by design, so culling is judged with it off.
+    pub fn set_far_lod(&mut self, on: bool) {
+        self.far_lod = on;
     }
 
     /// Device bytes of the render targets and per-frame buffers.
@@ -589,6 +598,9 @@ impl Renderer {
             flags |= layout::FLAG_CAPTURE;
         } else if options.culling != Culling::None {
             flags |= layout::FLAG_FRUSTUM_CULL;
+        }
+        if self.far_lod && capture.is_none() {
+            flags |= layout::FLAG_LOD;
         }
         let two_pass = options.culling == Culling::TwoPass && capture.is_none();
         if two_pass {

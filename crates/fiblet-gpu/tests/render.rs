@@ -345,3 +345,53 @@ fn two_pass_culling_loses_no_pixel() {
     assert!(occluded > 0, "occlusion culling never culled anything");
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// Far level of detail draws far fiblets as one segment each: fewer segments, a similar image.
+#[test]
+fn far_lod_draws_one_segment_per_small_fiblet() {
+    let Some(ctx) = testing::context() else {
+        return;
+    };
+    if !ctx.info.mesh_shader {
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "CI device lacks mesh shaders"
+        );
+        return;
+    }
+    let t = tractogram(200);
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 12;
+    let enc = encode(&t, &params);
+    let mut r = Renderer::new(&ctx, W, H).unwrap();
+    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    // far away: the tractogram spans about a fifth of the image
+    let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 0.2);
+    let options = MeshOptions {
+        culling: Culling::None,
+        prefix_width: 0,
+    };
+    let full = r
+        .draw_fiblets(&scene, &cam, PipelineKind::Mesh, options, None)
+        .unwrap();
+    let full_ids = r.gbuffer.read_fiber_ids().unwrap();
+    r.set_far_lod(true);
+    let lod = r
+        .draw_fiblets(&scene, &cam, PipelineKind::Mesh, options, None)
+        .unwrap();
+    let lod_ids = r.gbuffer.read_fiber_ids().unwrap();
+    r.set_far_lod(false);
+    eprintln!(
+        "LOD: {} of {} fiblets as one segment, {} segments instead of {}, {:.1} % pixels agree",
+        lod.culled_lod,
+        lod.fiblets_tested,
+        lod.segments,
+        full.segments,
+        100.0 * compare_ids(&full_ids, &lod_ids).ratio()
+    );
+    assert_eq!(full.culled_lod, 0);
+    assert!(lod.culled_lod > 0);
+    assert!(lod.segments < full.segments);
+    assert!(lod_ids.iter().any(|&v| v != 0));
+    testing::assert_no_validation_messages(&ctx);
+}

@@ -12,8 +12,8 @@ use serde_json::json;
 
 use crate::cli_error::CliError;
 use crate::cmd_render::{
-    bounds, compress, gpu_error, ids_bytes, load, open_device, parse_culling, parse_pipeline,
-    parse_size, write_file, Cull, Pipe,
+    bounds, compress, gpu_error, ids_bytes, load, open_device, parse_culling, parse_on_off,
+    parse_pipeline, parse_size, write_file, Cull, Pipe,
 };
 
 #[derive(clap::Args, Debug)]
@@ -48,6 +48,9 @@ pub struct Args {
     /// has; lines never culls).
     #[arg(long, default_value = "frustum,none,two-pass")]
     pub culling: String,
+    /// Far level of detail for the mesh pipelines: on or off.
+    #[arg(long, default_value = "off")]
+    pub lod: String,
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
     #[arg(long, default_value_t = 60.0)]
     pub max_seconds: f64,
@@ -200,7 +203,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
         }
     }
     let ctx = open_device(args.device.as_deref())?;
+    let lod = parse_on_off("--lod", &args.lod)?;
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+    renderer.set_far_lod(lod);
     let budget = fiblet_gpu::scene::scene_budget(&ctx, renderer.bytes());
     let want_lines = kinds.contains(&Pipe::Raster(PipelineKind::Lines));
 
@@ -436,6 +441,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "height": height,
             "frames_requested": args.frames,
             "step_deg": args.step_deg,
+            "far_lod": lod,
             "segments": segments,
             "fibers": fiblets.as_ref().map(|s| s.fiber_count),
             "fiblets": fiblets.as_ref().map(|s| s.fiblet_count),

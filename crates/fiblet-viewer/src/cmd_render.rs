@@ -42,6 +42,10 @@ pub struct Args {
     /// none, frustum or two-pass (frustum, then occlusion against this frame's depth pyramid).
     #[arg(long, default_value = "frustum")]
     pub culling: String,
+    /// Far level of detail for the mesh pipelines: on or off (a fiblet under 4 pixels is drawn
+    /// as one segment; changes pixels by design).
+    #[arg(long, default_value = "off")]
+    pub lod: String,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
     /// 0 = background, else fiber index + 1.
     #[arg(long)]
@@ -249,8 +253,19 @@ pub fn ids_bytes(ids: &[u32]) -> Vec<u8> {
     ids.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
+pub fn parse_on_off(flag: &str, s: &str) -> Result<bool, CliError> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        other => Err(CliError::usage(format!(
+            "{flag} {other:?}: expected on or off"
+        ))),
+    }
+}
+
 pub fn run(args: Args) -> Result<(), CliError> {
     let (width, height) = parse_size(&args.size)?;
+    let lod = parse_on_off("--lod", &args.lod)?;
     let kind = parse_pipeline(&args.pipeline)?;
     let culling = parse_culling(&args.culling)?;
     let shading = parse_shading(&args.shading)?;
@@ -268,6 +283,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let (points, offsets) = load(args.input.as_deref())?;
     let ctx = open_device(args.device.as_deref())?;
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+    renderer.set_far_lod(lod);
     let (lo, hi) = bounds(&points);
     let camera = Camera::orbit(
         lo,
