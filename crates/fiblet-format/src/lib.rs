@@ -163,27 +163,58 @@ pub fn read(path: &Path) -> Result<Tractogram, FormatError> {
 pub fn read_with_warnings(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
     let format = format_of(path)?;
     match format {
-        Format::Tck | Format::Trk => {
-            let mut r = TractogramReader::open_with(path, format, false)?;
-            let mut t = r.meta.empty_chunk();
-            while let Some(c) = r.next_chunk()? {
-                if t.points.is_empty() && t.n_streamlines() == 0 {
-                    t.points = c.points;
-                    t.offsets = c.offsets;
-                    t.point_data = c.point_data;
-                    t.streamline_data = c.streamline_data;
-                } else {
-                    t.append(&c);
-                }
-            }
-            t.spatial = r.meta.spatial.clone();
-            t.header = r.meta.header.clone();
-            Ok((t, r.warnings))
-        }
+        Format::Tck | Format::Trk => collect(TractogramReader::open_with(path, format, false)?),
         Format::Vtk => vtk::read(path),
         Format::Trx => trx::read(path),
         Format::Fiblet => Err(fiblet_unsupported(path)),
     }
+}
+
+/// Parses a tractogram held in memory; `name` is used in messages only. The same parsers
+/// as [`read`], for data that is not a file (and for fuzzing).
+pub fn read_bytes(
+    bytes: Vec<u8>,
+    format: Format,
+    name: &Path,
+) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+    let mut warnings = Vec::new();
+    let (meta, inner) = match format {
+        Format::Tck => {
+            let (r, m) =
+                tck::TckReader::from_parts(name, mmap::Mapped::Owned(bytes), None, &mut warnings)?;
+            (m, ReaderImpl::Tck(r))
+        }
+        Format::Trk => {
+            let src = source::Source::from_map(mmap::Mapped::Owned(bytes), 0);
+            let (r, m) = trk::TrkReader::from_source(name, src, usize::MAX, &mut warnings)?;
+            (m, ReaderImpl::Trk(r))
+        }
+        Format::Vtk => return vtk::parse(&bytes, name),
+        Format::Trx => return trx::read_bytes(&bytes, name),
+        Format::Fiblet => return Err(fiblet_unsupported(name)),
+    };
+    collect(TractogramReader {
+        meta,
+        inner,
+        warnings,
+    })
+}
+
+fn collect(mut r: TractogramReader) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+    let mut t = r.meta.empty_chunk();
+    while let Some(c) = r.next_chunk()? {
+        if t.points.is_empty() && t.n_streamlines() == 0 {
+            t.points = c.points;
+            t.offsets = c.offsets;
+            t.point_data = c.point_data;
+            t.streamline_data = c.streamline_data;
+        } else {
+            t.append(&c);
+        }
+    }
+    t.spatial = r.meta.spatial.clone();
+    t.header = r.meta.header.clone();
+    Ok((t, r.warnings))
 }
 
 fn fiblet_unsupported(path: &Path) -> FormatError {

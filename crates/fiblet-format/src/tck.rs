@@ -212,6 +212,16 @@ impl TckReader {
     ) -> Result<(TckReader, Meta), FormatError> {
         let mut file = open_input(path)?;
         let map = map_file(&mut file).map_err(|e| FormatError::io(path, e))?;
+        Self::from_parts(path, map, streaming.then_some(file), warnings)
+    }
+
+    /// `file` given: stream the body from it; otherwise read the body from `map`.
+    pub fn from_parts(
+        path: &Path,
+        map: crate::mmap::Mapped,
+        file: Option<std::fs::File>,
+        warnings: &mut Vec<Warning>,
+    ) -> Result<(TckReader, Meta), FormatError> {
         let h = parse_header(&map, path, warnings)?;
         if matches!(h.dtype, DataType::F64Le | DataType::F64Be) {
             warnings.push(Warning::new(
@@ -220,7 +230,7 @@ impl TckReader {
             ));
         }
         let len = map.len() as u64;
-        let (src, chunk_points) = if streaming {
+        let (src, chunk_points) = if let Some(mut file) = file {
             drop(map);
             use std::io::{Seek, SeekFrom};
             file.seek(SeekFrom::Start(h.data_offset))

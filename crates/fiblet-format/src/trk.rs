@@ -317,13 +317,22 @@ impl TrkReader {
         warnings: &mut Vec<Warning>,
     ) -> Result<(TrkReader, Meta), FormatError> {
         let mut file = open_input(path)?;
-        let (mut src, chunk_points) = if streaming {
+        let (src, chunk_points) = if streaming {
             let len = file.metadata().map_err(|e| FormatError::io(path, e))?.len();
             (Source::from_file(file, 0, len), CHUNK_POINTS)
         } else {
             let map = map_file(&mut file).map_err(|e| FormatError::io(path, e))?;
             (Source::from_map(map, 0), usize::MAX)
         };
+        Self::from_source(path, src, chunk_points, warnings)
+    }
+
+    pub fn from_source(
+        path: &Path,
+        mut src: Source,
+        chunk_points: usize,
+        warnings: &mut Vec<Warning>,
+    ) -> Result<(TrkReader, Meta), FormatError> {
         let hb = src.take(HDR).map_err(|e| FormatError::io(path, e))?;
         let h = parse_header(hb, path, warnings)?;
         let meta = Meta {

@@ -179,6 +179,14 @@ fn dir_members(root: &Path, path: &Path) -> Result<Members<'static>, FormatError
     Ok(out)
 }
 
+pub(crate) fn read_bytes(
+    bytes: &[u8],
+    path: &Path,
+) -> Result<(Tractogram, Vec<Warning>), FormatError> {
+    let m = members(bytes, path)?;
+    parse(&m, path)
+}
+
 pub(crate) fn read(path: &Path) -> Result<(Tractogram, Vec<Warning>), FormatError> {
     if path.is_dir() {
         let m = dir_members(path, path)?;

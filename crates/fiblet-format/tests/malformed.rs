@@ -366,7 +366,12 @@ fn mutated_fixtures_never_panic() {
                 }
             }
             let p = put(d.path(), &format!("m.{ext}"), &b);
-            outcomes[read(&p).is_ok() as usize] += 1;
+            let from_file = read(&p).is_ok();
+            let fmt = fiblet_format::Format::from_path(&p).unwrap();
+            // The in-memory parsers agree with the file parsers on what is acceptable.
+            let from_bytes = fiblet_format::read_bytes(b, fmt, &p).is_ok();
+            assert_eq!(from_file, from_bytes, "{}", f.display());
+            outcomes[from_file as usize] += 1;
         }
     }
     assert!(outcomes[0] > 0 && outcomes[1] > 0, "{outcomes:?}");
