@@ -1,6 +1,8 @@
 //! The `.fiblet` container: write → open → decode round trip, data arrays and header carried
 //! through, and damaged files refused with an error naming the byte.
 
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
+
 use fiblet_codec::{encode, EncodeParams};
 use fiblet_format::fiblet_file::{write_fiblet, FibletFile, FibletMeta};
 use fiblet_format::{DataArray, FormatError};
@@ -44,7 +46,7 @@ fn sample(dir: &std::path::Path) -> (std::path::PathBuf, fiblet_codec::Encoded, 
         ],
         ..Default::default()
     };
-    write_fiblet(&path, &enc, meta, &[fa.clone()], &[]).unwrap();
+    write_fiblet(&path, &enc, meta, std::slice::from_ref(&fa), &[]).unwrap();
     (path, enc, vec![fa])
 }
 
