@@ -596,7 +596,12 @@ fn encode_fiber(
             }
             // a clamped turn (closed-loop corrections can exceed the input's turns): widen
             let mut c = cap;
-            while ctx.p.per_fiblet_caps && last_clamped > 0 && c + 1 < ncaps {
+            let mut wider = 0;
+            while ctx.p.per_fiblet_caps
+                && (last_clamped > 0 || wider < ctx.p.cap_search)
+                && c + 1 < ncaps
+            {
+                wider += 1;
                 c += 1;
                 runs += 1;
                 last_clamped = try_cap(c, s, &mut best);

@@ -182,7 +182,8 @@ pub struct EncodeParams {
     pub compander_gamma: f32,
     /// Best mode: choose a cap per fiblet from [`BEST_CAPS_DEG`] (off: one cap from the data).
     pub per_fiblet_caps: bool,
-    /// Best mode: also try this many smaller caps per fiblet and keep the best (costs encode time).
+    /// Best mode: also try this many smaller and this many larger caps per fiblet and keep the
+    /// best (costs encode time).
     pub cap_search: u8,
     /// `None`: [`BoxTransform::around`] the points.
     pub box_transform: Option<BoxTransform>,

@@ -110,3 +110,47 @@ fn where_are_the_worst_errors() {
 fn measure_one(p: &[[f32; 3]]) -> f32 {
     measure(p, &[0, p.len() as u64]).unwrap().max_turn_deg
 }
+
+#[test]
+#[ignore]
+fn show_one_fiber() {
+    let f = std::env::var("FIBLET_REAL_DATA").unwrap_or_default();
+    let fiber: usize = std::env::var("FIBLET_FIBER")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    let (pts, offs) = common::read_tck(std::path::Path::new(f.trim())).unwrap();
+    let enc = encode(&pts, &offs, &EncodeParams::best()).unwrap();
+    let (dec, _) = decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap();
+    let r = offs[fiber] as usize..offs[fiber + 1] as usize;
+    let p = &pts[r.clone()];
+    for i in 0..p.len().min(12) {
+        let e = (0..3)
+            .map(|k| (p[i][k] as f64 - dec[r.start + i][k] as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            * 1000.0;
+        let turn = if i >= 2 {
+            measure(&p[i - 2..=i], &[0, 3]).unwrap().max_turn_deg
+        } else {
+            0.0
+        };
+        let step = if i >= 1 {
+            (0..3)
+                .map(|k| (p[i][k] - p[i - 1][k]).powi(2))
+                .sum::<f32>()
+                .sqrt()
+        } else {
+            0.0
+        };
+        eprintln!("{i}: err {e:.2} µm turn {turn:.2}° step {step:.4}");
+    }
+    eprintln!(
+        "box scale {} mm, cap of block 0: {}",
+        enc.header.box_transform.scale_mm,
+        enc.header.caps_deg[((enc.blocks
+            [enc.fibers[fiber].first_block as usize * enc.header.block_words as usize + 4]
+            >> 8)
+            & 31) as usize]
+    );
+}
