@@ -141,6 +141,25 @@ struct Made {
     points: u64,
 }
 
+/// Fibers written so far, on stderr (hidden with --quiet; indicatif draws nothing when stderr
+/// is not a terminal).
+fn progress(params: &SynthParams, quiet: bool, output: &Path) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(params.fibers),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {pos}/{len} fibers ({per_sec}, {eta})",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(format!("making {}", output.display()));
+    bar
+}
+
 /// The header keys MRtrix3 writes for its trackers, so `tckinfo` and `fiblet info` show how
 /// the file was made.
 fn header(params: &SynthParams) -> Vec<(String, String)> {
@@ -209,6 +228,7 @@ fn write_tractogram(
     let mut writer =
         TractogramWriter::create(path, &meta, &WriteOptions::default()).map_err(format_error)?;
     let mut points = 0u64;
+    let bar = progress(params, quiet, path);
     fiblet_synth::for_each_chunk_ordered(
         params,
         chunk_fibers(params),
@@ -220,10 +240,12 @@ fn write_tractogram(
         },
         |t| {
             points += t.points.len() as u64;
+            bar.inc(t.n_streamlines() as u64);
             writer.write_chunk(&t).map_err(format_error)
         },
     )?;
     let warnings = writer.finish().map_err(format_error)?;
+    bar.finish_and_clear();
     if !quiet {
         for w in warnings {
             eprintln!("warning: {w}");
@@ -317,12 +339,15 @@ fn write_fiblet(args: &Args, params: &SynthParams) -> Result<Made, CliError> {
         groups: Vec::new(),
     };
     let mut writer = FibletWriter::create(&args.output, meta, &[], &[]).map_err(format_error)?;
+    let bar = progress(params, args.quiet, &args.output);
     let (encoder, report) = encode_stream(params, stream, |chunk| {
+        bar.inc(chunk.fibers.len() as u64);
         writer.write_chunk(chunk, &[], &[]).map_err(format_error)
     })?;
     writer
         .finish(encoder.header(), &report)
         .map_err(format_error)?;
+    bar.finish_and_clear();
     if !args.quiet {
         eprintln!(
             "{}: {} mode, {:.3} bytes/point, error mean {:.2} µm, max {:.2} µm",
