@@ -12,13 +12,13 @@ use serde_json::json;
 
 use crate::cli_error::CliError;
 use crate::cmd_render::{
-    bounds, compress, gpu_error, ids_bytes, load, open_device, parse_culling, parse_on_off,
-    parse_pipeline, parse_size, write_file, Cull, Pipe,
+    bounds, compress, gpu_error, ids_bytes, load, load_source, on_off, open_device, parse_culling,
+    parse_pipeline, parse_size, write_file, Cull, Pipe, Source,
 };
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Tractogram (tck, trk, vtk, trx); none: the built-in demo, or `--synth-fibers`.
+    /// Tractogram (tck, trk, vtk, trx, fiblet); none: the built-in demo, or `--synth-fibers`.
     pub input: Option<PathBuf>,
     /// Generate this many synthetic fibers instead (streamed through the encoder, so that
     /// billions of segments need no float32 copy unless `lines` is benchmarked).
@@ -49,8 +49,8 @@ pub struct Args {
     #[arg(long, default_value = "frustum,none,two-pass")]
     pub culling: String,
     /// Far level of detail for the mesh pipelines: on or off.
-    #[arg(long, default_value = "off")]
-    pub lod: String,
+    #[arg(long, default_value = "off", value_parser = on_off)]
+    pub lod: bool,
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
     #[arg(long, default_value_t = 60.0)]
     pub max_seconds: f64,
@@ -203,7 +203,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         }
     }
     let ctx = open_device(args.device.as_deref())?;
-    let lod = parse_on_off("--lod", &args.lod)?;
+    let lod = args.lod;
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
     renderer.set_far_lod(lod);
     let budget = fiblet_gpu::scene::scene_budget(&ctx, renderer.bytes());
@@ -221,6 +221,44 @@ pub fn run(args: Args) -> Result<(), CliError> {
             &args.mode,
             if want_lines { budget } else { 0 },
         )?,
+        (None, Some(path))
+            if path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("fiblet")) =>
+        {
+            // fiblets as stored; float32 points only when lines are measured
+            let Source::Fiblets(encoded) = load_source(Some(path), false)? else {
+                unreachable!("load_source keeps a .fiblet compressed when not asked for points")
+            };
+            let points = if want_lines {
+                match load_source(Some(path), true)? {
+                    Source::Polylines(p, o) => Some((p, o)),
+                    Source::Fiblets(_) => None,
+                }
+            } else {
+                None
+            };
+            let segments = encoded
+                .fibers
+                .iter()
+                .map(|f| u64::from(f.point_count.saturating_sub(1)))
+                .sum();
+            let b = match &points {
+                Some((p, _)) => bounds(p),
+                None => {
+                    let o = encoded.header.box_transform.origin_mm;
+                    let s = encoded.header.box_transform.scale_mm;
+                    (o, o.map(|v| v + s))
+                }
+            };
+            Data {
+                encoded,
+                points,
+                lines_refused: None,
+                bounds: b,
+                segments,
+            }
+        }
         (None, input) => {
             let (points, offsets) = load(input.as_deref())?;
             let encoded = if args.mode == "paper" {

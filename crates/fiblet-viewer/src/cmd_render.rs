@@ -15,7 +15,7 @@ use crate::cli_error::CliError;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Tractogram (tck, trk, vtk, trx); none renders the built-in synthetic demo.
+    /// Tractogram (tck, trk, vtk, trx, fiblet); none renders the built-in synthetic demo.
     pub input: Option<PathBuf>,
     /// Output PNG.
     #[arg(short, long)]
@@ -44,8 +44,8 @@ pub struct Args {
     pub culling: String,
     /// Far level of detail for the mesh pipelines: on or off (a fiblet under 4 pixels is drawn
     /// as one segment; changes pixels by design).
-    #[arg(long, default_value = "off")]
-    pub lod: String,
+    #[arg(long, default_value = "off", value_parser = on_off)]
+    pub lod: bool,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
     /// 0 = background, else fiber index + 1.
     #[arg(long)]
@@ -193,6 +193,62 @@ pub fn load(input: Option<&Path>) -> Result<(Vec<[f32; 3]>, Vec<u64>), CliError>
     }
 }
 
+/// The input as a pipeline needs it: float32 polylines, or fiblets read from a `.fiblet` file
+/// (uploaded as stored).
+pub enum Source {
+    Polylines(Vec<[f32; 3]>, Vec<u64>),
+    Fiblets(fiblet_codec::Encoded),
+}
+
+/// Reads `input` (none: the built-in demo). A `.fiblet` file stays compressed unless
+/// `polylines` asks for float32 points (the lines pipeline).
+pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliError> {
+    let is_fiblet = input
+        .and_then(|p| p.extension())
+        .is_some_and(|e| e.eq_ignore_ascii_case("fiblet"));
+    match input {
+        Some(path) if is_fiblet => {
+            let file = fiblet_format::fiblet_file::FibletFile::open(path)
+                .with_context(|| format!("reading {}", path.display()))
+                .map_err(CliError::bad_input)?;
+            if polylines {
+                let t = file
+                    .to_tractogram()
+                    .with_context(|| format!("decoding {}", path.display()))
+                    .map_err(CliError::bad_input)?;
+                Ok(Source::Polylines(t.points, t.offsets))
+            } else {
+                Ok(Source::Fiblets(fiblet_codec::Encoded {
+                    header: file.header.clone(),
+                    blocks: file.blocks(),
+                    fibers: file.fibers(),
+                    report: Default::default(),
+                }))
+            }
+        }
+        _ => {
+            let (points, offsets) = load(input)?;
+            Ok(Source::Polylines(points, offsets))
+        }
+    }
+}
+
+impl Source {
+    /// Fiblets (compressing polylines on the fly) and, when known, the points' bounding box.
+    #[allow(clippy::type_complexity)]
+    pub fn into_fiblets(
+        self,
+    ) -> Result<(fiblet_codec::Encoded, Option<([f32; 3], [f32; 3])>), CliError> {
+        match self {
+            Source::Fiblets(enc) => Ok((enc, None)),
+            Source::Polylines(points, offsets) => {
+                let b = bounds(&points);
+                Ok((compress(&points, &offsets)?, Some(b)))
+            }
+        }
+    }
+}
+
 /// Compresses on the fly, accepting irregular steps (rendered with their larger error).
 pub fn compress(points: &[[f32; 3]], offsets: &[u64]) -> Result<fiblet_codec::Encoded, CliError> {
     let params = fiblet_codec::EncodeParams {
@@ -253,19 +309,18 @@ pub fn ids_bytes(ids: &[u32]) -> Vec<u8> {
     ids.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
-pub fn parse_on_off(flag: &str, s: &str) -> Result<bool, CliError> {
+/// `on` / `off` flags (clap value parser).
+pub fn on_off(s: &str) -> Result<bool, String> {
     match s {
         "on" => Ok(true),
         "off" => Ok(false),
-        other => Err(CliError::usage(format!(
-            "{flag} {other:?}: expected on or off"
-        ))),
+        other => Err(format!("{other:?}: expected on or off")),
     }
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {
     let (width, height) = parse_size(&args.size)?;
-    let lod = parse_on_off("--lod", &args.lod)?;
+    let lod = args.lod;
     let kind = parse_pipeline(&args.pipeline)?;
     let culling = parse_culling(&args.culling)?;
     let shading = parse_shading(&args.shading)?;
@@ -280,30 +335,37 @@ pub fn run(args: Args) -> Result<(), CliError> {
             )));
         }
     }
-    let (points, offsets) = load(args.input.as_deref())?;
+    let source = load_source(
+        args.input.as_deref(),
+        kind == Pipe::Raster(PipelineKind::Lines),
+    )?;
     let ctx = open_device(args.device.as_deref())?;
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
     renderer.set_far_lod(lod);
-    let (lo, hi) = bounds(&points);
-    let camera = Camera::orbit(
-        lo,
-        hi,
-        width,
-        height,
-        args.azimuth,
-        args.elevation,
-        args.zoom,
-    );
-    let stats: FrameStats = match kind {
-        Pipe::Raster(PipelineKind::Lines) => {
+    let orbit = |(lo, hi): ([f32; 3], [f32; 3])| {
+        Camera::orbit(
+            lo,
+            hi,
+            width,
+            height,
+            args.azimuth,
+            args.elevation,
+            args.zoom,
+        )
+    };
+    let (stats, camera): (FrameStats, Camera) = match (kind, source) {
+        (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets)) => {
+            let camera = orbit(bounds(&points));
             let scene =
                 LinesScene::new(&ctx, &points, &offsets, renderer.bytes()).map_err(gpu_error)?;
             drop(points);
-            renderer.draw_lines(&scene, &camera).map_err(gpu_error)?
+            (
+                renderer.draw_lines(&scene, &camera).map_err(gpu_error)?,
+                camera,
+            )
         }
-        Pipe::Raster(raster) => {
-            let enc = compress(&points, &offsets)?;
-            drop(points);
+        (_, source) => {
+            let (enc, box_) = source.into_fiblets()?;
             let scene = FibletScene::new(
                 &ctx,
                 &enc.header,
@@ -312,44 +374,44 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 renderer.bytes(),
             )
             .map_err(gpu_error)?;
-            let culling = culling.raster().ok_or_else(|| {
-                CliError::usage(format!(
-                    "--culling {} is not built for the {} pipeline; use --pipeline compute",
-                    culling.name(),
-                    raster.name()
-                ))
-            })?;
-            let options = MeshOptions {
-                culling,
-                prefix_width: 0,
-            };
-            renderer
-                .draw_fiblets(&scene, &camera, raster, options, None)
-                .map_err(gpu_error)?
-        }
-        Pipe::Compute => {
-            let enc = compress(&points, &offsets)?;
-            drop(points);
-            let scene = FibletScene::new(
-                &ctx,
-                &enc.header,
-                &enc.blocks,
-                &enc.fibers,
-                renderer.bytes(),
-            )
-            .map_err(gpu_error)?;
-            let compute =
-                fiblet_gpu::compute::ComputeRasterizer::new(&ctx, &scene, &renderer.gbuffer)
+            drop(enc);
+            let camera = orbit(box_.unwrap_or(scene.bounds));
+            let stats = match kind {
+                Pipe::Raster(raster) => {
+                    let culling = culling.raster().ok_or_else(|| {
+                        CliError::usage(format!(
+                            "--culling {} is not built for the {} pipeline",
+                            culling.name(),
+                            raster.name()
+                        ))
+                    })?;
+                    let options = MeshOptions {
+                        culling,
+                        prefix_width: 0,
+                    };
+                    renderer
+                        .draw_fiblets(&scene, &camera, raster, options, None)
+                        .map_err(gpu_error)?
+                }
+                Pipe::Compute => {
+                    let compute = fiblet_gpu::compute::ComputeRasterizer::new(
+                        &ctx,
+                        &scene,
+                        &renderer.gbuffer,
+                    )
                     .map_err(gpu_error)?;
-            compute
-                .render(
-                    &scene,
-                    &renderer.gbuffer,
-                    &camera.view_proj(),
-                    culling.compute(),
-                )
-                .map_err(gpu_error)?
-                .into()
+                    compute
+                        .render(
+                            &scene,
+                            &renderer.gbuffer,
+                            &camera.view_proj(),
+                            culling.compute(),
+                        )
+                        .map_err(gpu_error)?
+                        .into()
+                }
+            };
+            (stats, camera)
         }
     };
     let shader = Shader::new(&ctx).map_err(gpu_error)?;
@@ -376,4 +438,47 @@ pub fn run(args: Args) -> Result<(), CliError> {
         stats.segments
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
+    use super::*;
+
+    /// A `.fiblet` input reaches the mesh pipelines as stored, and the lines pipeline decoded.
+    #[test]
+    fn fiblet_input_is_used_as_stored() {
+        let points: Vec<[f32; 3]> = (0..130).map(|i| [i as f32 * 0.5, 0.0, 0.0]).collect();
+        let offsets = vec![0u64, 70, 130];
+        let enc = compress(&points, &offsets).unwrap();
+        let dir = std::env::temp_dir().join(format!("fiblet-render-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.fiblet");
+        fiblet_format::fiblet_file::write_fiblet(&path, &enc, Default::default(), &[], &[])
+            .unwrap();
+        match load_source(Some(&path), false).unwrap() {
+            Source::Fiblets(read) => {
+                assert_eq!(read.blocks, enc.blocks);
+                assert_eq!(read.fibers, enc.fibers);
+            }
+            Source::Polylines(..) => panic!("a .fiblet file should stay compressed"),
+        }
+        match load_source(Some(&path), true).unwrap() {
+            Source::Polylines(p, o) => {
+                assert_eq!(o, offsets);
+                assert!((p[129][0] - 64.5).abs() < 0.05);
+            }
+            Source::Fiblets(_) => panic!("the lines pipeline needs points"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn parses_sizes_and_names() {
+        assert_eq!(parse_size("640x480").unwrap(), (640, 480));
+        assert!(parse_size("0x4").is_err());
+        assert_eq!(parse_pipeline("compute").unwrap(), Pipe::Compute);
+        assert_eq!(parse_culling("two-pass").unwrap(), Cull::TwoPass);
+        assert!(on_off("maybe").is_err());
+    }
 }
