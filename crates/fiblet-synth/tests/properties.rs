@@ -297,3 +297,26 @@ fn demo_is_small_and_valid() {
     let env = envelope();
     assert!(demo.points.iter().all(|p| env.contains(*p)));
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+    /// Any accepted setting keeps the guarantees (step, bound, lengths, envelope).
+    #[test]
+    fn any_valid_setting_keeps_the_guarantees(
+        step in 0.02f64..2.0,
+        angle in 0.5f64..90.0,
+        sd in proptest::bool::ANY,
+        seed in 0u64..u64::MAX,
+    ) {
+        let params = SynthParams {
+            fibers: 40,
+            max_angle_deg: angle,
+            preset: if sd { Preset::SdStream } else { Preset::Ifod },
+            seed,
+            ..SynthParams::new(40, step)
+        };
+        if params.validate().is_ok() {
+            check_geometry(&params, step_tolerance_mm() / step);
+        }
+    }
+}
