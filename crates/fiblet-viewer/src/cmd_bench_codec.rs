@@ -140,7 +140,7 @@ fn via_f16(x: f32) -> f32 {
     // 11 significant bits; below 2⁻¹⁴ the spacing is fixed (subnormals)
     let e = a.log2().floor().max(-14.0);
     let ulp = (e - 10.0).exp2();
-    ((a / ulp).round() * ulp).copysign(x)
+    ((a / ulp).round_ties_even() * ulp).copysign(x)
 }
 
 /// Bytes of a 16-bit grid + second-order deltas coded by an ideal order-0 entropy coder
