@@ -274,6 +274,12 @@ impl Encoder {
                 "more than 2³² fibers: split the tractogram".into(),
             ));
         }
+        if let Some(i) = (0..nf).find(|&i| offsets[i + 1] - offsets[i] > u32::MAX as u64) {
+            return Err(CodecError::Limit(format!(
+                "streamline {} has more than 2³² points: split it",
+                first_fiber_id + i as u64
+            )));
+        }
         let owned;
         let meas: &[FiberMeasure] = match measured {
             Some(m) => m,
