@@ -49,7 +49,7 @@ pub struct Args {
     #[arg(long, default_value = "frustum,none,two-pass")]
     pub culling: String,
     /// Far level of detail for the mesh pipelines: on or off.
-    #[arg(long, default_value = "off", value_parser = on_off)]
+    #[arg(long, default_value = "off", value_parser = on_off, action = clap::ArgAction::Set)]
     pub lod: bool,
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
     #[arg(long, default_value_t = 60.0)]

@@ -44,7 +44,7 @@ pub struct Args {
     pub culling: String,
     /// Far level of detail for the mesh pipelines: on or off (a fiblet under 4 pixels is drawn
     /// as one segment; changes pixels by design).
-    #[arg(long, default_value = "off", value_parser = on_off)]
+    #[arg(long, default_value = "off", value_parser = on_off, action = clap::ArgAction::Set)]
     pub lod: bool,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
     /// 0 = background, else fiber index + 1.
