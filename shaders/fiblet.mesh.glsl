@@ -334,7 +334,10 @@ void main() {
     // wholly outside is culled. An outside vertex shared by two visible segments needs two
     // positions: the second goes to a spare vertex slot.
     for (uint j = t; j < prims; j += MESH_WORKGROUP) {
-        s_range[j] = clip_range(s_clip[j], s_clip[j + 1u]);
+        vec4 a = s_clip[j];
+        vec4 b = s_clip[j + 1u];
+        // the common case, both ends in view, needs no clipping
+        s_range[j] = inside(a) && inside(b) ? vec2(0.0, 1.0) : clip_range(a, b);
     }
     barrier();
     for (uint v = t; v < verts; v += MESH_WORKGROUP) {
