@@ -404,6 +404,15 @@ impl FibletFile {
     pub fn open(path: &Path) -> Result<FibletFile, FormatError> {
         let mut file = File::open(path).map_err(|e| FormatError::io(path, e))?;
         let bytes = map_file(&mut file).map_err(|e| FormatError::io(path, e))?;
+        FibletFile::from_mapped(path, bytes)
+    }
+
+    /// Parses a `.fiblet` held in memory; `name` is used in messages only.
+    pub fn from_bytes(bytes: Vec<u8>, name: &Path) -> Result<FibletFile, FormatError> {
+        FibletFile::from_mapped(name, Mapped::Owned(bytes))
+    }
+
+    fn from_mapped(path: &Path, bytes: Mapped) -> Result<FibletFile, FormatError> {
         let bad = |at: u64, what: String| FormatError::format(path, Location::Byte(at), what);
         let len = bytes.len() as u64;
         if len < FIXED_HEADER_BYTES {

@@ -166,7 +166,10 @@ pub fn read_with_warnings(path: &Path) -> Result<(Tractogram, Vec<Warning>), For
         Format::Tck | Format::Trk => collect(TractogramReader::open_with(path, format, false)?),
         Format::Vtk => vtk::read(path),
         Format::Trx => trx::read(path),
-        Format::Fiblet => Err(fiblet_unsupported(path)),
+        Format::Fiblet => Ok((
+            fiblet_file::FibletFile::open(path)?.to_tractogram()?,
+            Vec::new(),
+        )),
     }
 }
 
@@ -191,7 +194,10 @@ pub fn read_bytes(
         }
         Format::Vtk => return vtk::parse(&bytes, name),
         Format::Trx => return trx::read_bytes(&bytes, name),
-        Format::Fiblet => return Err(fiblet_unsupported(name)),
+        Format::Fiblet => {
+            let f = fiblet_file::FibletFile::from_bytes(bytes, name)?;
+            return Ok((f.to_tractogram()?, Vec::new()));
+        }
     };
     collect(TractogramReader {
         meta,
@@ -218,9 +224,10 @@ fn collect(mut r: TractogramReader) -> Result<(Tractogram, Vec<Warning>), Format
 }
 
 fn fiblet_unsupported(path: &Path) -> FormatError {
-    FormatError::unsupported(
+    FormatError::parameter(
         path,
-        ".fiblet files are read and written through fiblet-codec, not fiblet-format",
+        "writing .fiblet needs codec parameters: encode with fiblet_codec::encode (or its \
+         streaming Encoder) and write with fiblet_file::write_fiblet / FibletWriter",
     )
 }
 
@@ -345,14 +352,13 @@ impl TractogramReader {
                 let (r, m) = trk::TrkReader::open(path, streaming, &mut warnings)?;
                 (m, ReaderImpl::Trk(r))
             }
-            Format::Vtk | Format::Trx => {
+            Format::Vtk | Format::Trx | Format::Fiblet => {
                 let (t, w) = read_with_warnings(path)?;
                 warnings.extend(w);
                 let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
                 let meta = Meta::of(format, &t);
                 (meta, ReaderImpl::Whole { t, next: 0, len })
             }
-            Format::Fiblet => return Err(fiblet_unsupported(path)),
         };
         Ok(TractogramReader {
             meta,

@@ -1,5 +1,7 @@
 //! `fiblet convert IN OUT [-f] [--reference FILE] [--quiet]`: format by extension, streamed
 //! chunk by chunk for tck/trk inputs, written to a temporary file and renamed on success.
+//! A `.fiblet` output is compressed with fiblet-codec (`--mode`, `--points-per-fiblet`,
+//! `--resample`, `--report`); a `.fiblet` input is decoded like any other format.
 
 use crate::cli_error::CliError;
 use crate::cmd_info::input_error;
@@ -25,6 +27,23 @@ pub struct Args {
     /// No progress bar.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Codec mode for a .fiblet output: best (lower error, the default) or paper (the
+    /// paper's encoding, faster to encode).
+    #[arg(long, default_value = "best")]
+    pub mode: String,
+    /// Points per fiblet for a .fiblet output: a multiple of 4 from 12 to 124.
+    #[arg(long, default_value_t = 60)]
+    pub points_per_fiblet: u16,
+    /// Best mode: partial code sequences kept by the beam search (1 = greedy, faster).
+    #[arg(long)]
+    pub beam: Option<u16>,
+    /// Resample every streamline to this constant step (mm) before compressing; needed for
+    /// tractograms whose step is not constant (iFOD2, resampled or compressed files).
+    #[arg(long, value_name = "MM")]
+    pub resample: Option<f32>,
+    /// Write the encoder's error report (JSON) here.
+    #[arg(long, value_name = "F.json")]
+    pub report: Option<PathBuf>,
 }
 
 fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {
@@ -71,10 +90,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         vtk_ascii: args.vtk_ascii,
     };
     match (in_fmt, out_fmt) {
-        // The lead wires `.fiblet` through fiblet-codec; it slots in as its own branch here.
-        (Format::Fiblet, _) | (_, Format::Fiblet) => Err(CliError::usage(
-            ".fiblet conversion is not available yet (the fiblet-codec container is being integrated)",
-        )),
+        (_, Format::Fiblet) => crate::cmd_convert_fiblet::compress(&args),
         _ => convert_files(&args, &opts),
     }
 }

@@ -9,6 +9,7 @@ mod cmd_bench_codec;
 mod cmd_bench_render;
 mod cmd_compare;
 mod cmd_convert;
+mod cmd_convert_fiblet;
 mod cmd_info;
 mod cmd_render;
 mod cmd_synth;
@@ -17,7 +18,11 @@ use clap::{Parser, Subcommand};
 use cli_error::CliError;
 
 #[derive(Parser)]
-#[command(name = "fiblet", version, about = "Read, convert, compress and render massive tractograms")]
+#[command(
+    name = "fiblet",
+    version,
+    about = "Read, convert, compress and render massive tractograms"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

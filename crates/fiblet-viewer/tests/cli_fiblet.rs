@@ -1,0 +1,121 @@
+//! `fiblet convert` into and out of `.fiblet`, through the real binary: the error the encoder
+//! reports bounds what `fiblet compare` measures, non-constant steps are refused with a
+//! message naming the streamline unless `--resample` is given, and bad files exit 2.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fiblet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fiblet"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn data(rel: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data")
+        .join(rel)
+        .display()
+        .to_string()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fiblet-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn compress_decode_and_compare_agree_with_the_report() {
+    let d = scratch("roundtrip");
+    let src = data("dipy/tracks300.trk");
+    let fib = d.join("t.fiblet").display().to_string();
+    let rep = d.join("r.json").display().to_string();
+    let back = d.join("back.trk").display().to_string();
+    for mode in ["paper", "best"] {
+        let o = fiblet(&["convert", &src, &fib, "-f", "--mode", mode, "--report", &rep]);
+        assert!(o.status.success(), "{}", text(&o));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&rep).unwrap()).unwrap();
+        assert_eq!(report["fibers"], 300);
+        assert_eq!(report["points"], 14576);
+        let reported_max = report["max_error_um"].as_f64().unwrap();
+        assert!(reported_max > 0.0 && reported_max < 200.0, "{reported_max}");
+
+        let o = fiblet(&["convert", &fib, &back, "-f"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let o = fiblet(&["compare", &src, &back, "--json"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let cmp: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let measured_max = cmp["max_um"].as_f64().unwrap();
+        // the trk round trip adds ~1e-2 µm of voxmm rounding on top of the codec's error
+        assert!(
+            measured_max <= reported_max + 0.1,
+            "{mode}: compare says {measured_max} µm, encoder reported {reported_max} µm"
+        );
+        assert!(measured_max > 0.0);
+    }
+    // the spatial header and step survive the .fiblet
+    let o = fiblet(&["info", &fib, "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("RAS"), "{}", text(&o));
+}
+
+#[test]
+fn non_constant_step_is_refused_unless_resampled() {
+    let d = scratch("irregular");
+    // MRtrix3 iFOD2 output: chords of curved arcs, steps 0.487–0.5 mm
+    let src = data("peers/mrtrix_ifod2_40.tck");
+    let fib = d.join("i.fiblet").display().to_string();
+    let o = fiblet(&["convert", &src, &fib]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let msg = text(&o);
+    assert!(msg.contains("streamline"), "{msg}");
+    assert!(msg.contains("--resample"), "{msg}");
+    assert!(msg.contains("mrtrix_ifod2_40.tck"), "{msg}");
+    assert!(!Path::new(&fib).exists(), "a refused conversion left an output");
+
+    let o = fiblet(&["convert", &src, &fib, "--resample", "0.5"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("resampl"), "{}", text(&o));
+    // an existing output is refused without -f
+    let o = fiblet(&["convert", &src, &fib, "--resample", "0.5"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+}
+
+#[test]
+fn damaged_fiblet_input_exits_2_naming_the_file() {
+    let d = scratch("damaged");
+    let fib = d.join("t.fiblet");
+    let o = fiblet(&[
+        "convert",
+        &data("dipy/tracks300.trk"),
+        &fib.display().to_string(),
+        "--mode",
+        "paper",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let bytes = std::fs::read(&fib).unwrap();
+    let cut = d.join("cut.fiblet");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = d.join("x.tck");
+    let o = fiblet(&[
+        "convert",
+        &cut.display().to_string(),
+        &out.display().to_string(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("cut.fiblet"), "{}", text(&o));
+    assert!(!out.exists());
+}
