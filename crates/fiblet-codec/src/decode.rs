@@ -18,9 +18,34 @@ pub(crate) trait Real:
     fn from_f64(v: f64) -> Self;
     fn sqrt(self) -> Self;
     fn recip(self) -> Self;
+    /// Whether the sequential decoder runs the vectorised f32 path (with `splat` tables).
+    const FAST: bool;
+    /// Sequential decode of a batch of jobs.
+    #[allow(clippy::too_many_arguments)]
+    fn decode_jobs(
+        h: &StreamHeader,
+        luts: &[Vec<Mat<Self>>],
+        splat: &[SplatLut],
+        blocks: &[u32],
+        words: usize,
+        jobs: &[Job],
+        out: &mut [[Self; 3]],
+    );
 }
 
 impl Real for f32 {
+    const FAST: bool = true;
+    fn decode_jobs(
+        h: &StreamHeader,
+        _luts: &[Vec<Mat<f32>>],
+        splat: &[SplatLut],
+        blocks: &[u32],
+        words: usize,
+        jobs: &[Job],
+        out: &mut [[f32; 3]],
+    ) {
+        decode_seq_fast(h, splat, blocks, words, jobs, out)
+    }
     const ZERO: f32 = 0.0;
     const ONE: f32 = 1.0;
     fn from_f32(v: f32) -> f32 {
@@ -38,6 +63,18 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
+    const FAST: bool = false;
+    fn decode_jobs(
+        h: &StreamHeader,
+        luts: &[Vec<Mat<f64>>],
+        _splat: &[SplatLut],
+        blocks: &[u32],
+        words: usize,
+        jobs: &[Job],
+        out: &mut [[f64; 3]],
+    ) {
+        decode_seq_lanes(h, luts, blocks, words, jobs, out)
+    }
     const ZERO: f64 = 0.0;
     const ONE: f64 = 1.0;
     fn from_f32(v: f32) -> f64 {
@@ -305,6 +342,15 @@ pub(crate) fn decode_block_seq<F: Real>(
 
 const IDENTITY: Mat<f32> = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
 
+/// Buffers of the parallel-prefix emulation, reused from block to block.
+#[derive(Default)]
+pub(crate) struct PrefixScratch {
+    r: Vec<Mat<f32>>,
+    t: Vec<Mat<f32>>,
+    s: Vec<[f32; 3]>,
+    ts: Vec<[f32; 3]>,
+}
+
 /// Parallel-prefix decode of one block (f32), emulating a subgroup of `width` lanes; see
 /// docs/bitstream.md §Parallel-prefix order.
 #[allow(clippy::too_many_arguments)]
@@ -317,6 +363,7 @@ pub(crate) fn decode_block_prefix(
     info: &BlockInfo,
     width: usize,
     out: &mut [[f32; 3]],
+    sc: &mut PrefixScratch,
 ) {
     let p0 = dequant::<f32>(info.q0);
     out[0] = p0;
@@ -333,7 +380,9 @@ pub(crate) fn decode_block_prefix(
     let k = slots.div_ceil(width);
     let total = k * width;
     let g1 = anchor_frame(mode, p0, p1);
-    let mut r = vec![IDENTITY; total];
+    let r = &mut sc.r;
+    r.clear();
+    r.resize(total, IDENTITY);
     for l in 0..width {
         for i in 0..k {
             let e = l * k + i;
@@ -351,16 +400,20 @@ pub(crate) fn decode_block_prefix(
             };
         }
     }
-    let mut t: Vec<Mat<f32>> = (0..width).map(|l| r[l * k + k - 1]).collect();
+    let t = &mut sc.t;
+    t.clear();
+    t.extend((0..width).map(|l| r[l * k + k - 1]));
     let mut off = 1;
     while off < width {
-        let prev = t.clone();
-        for l in off..width {
-            t[l] = matmul(&prev[l - off], &prev[l]);
+        // lanes l ≥ off read lane l − off's old value: going down, it is not yet overwritten
+        for l in (off..width).rev() {
+            t[l] = matmul(&t[l - off], &t[l]);
         }
         off *= 2;
     }
-    let mut s = vec![[0.0f32; 3]; total];
+    let s = &mut sc.s;
+    s.clear();
+    s.resize(total, [0.0f32; 3]);
     for l in 0..width {
         for i in 0..k {
             let e = l * k + i;
@@ -377,15 +430,16 @@ pub(crate) fn decode_block_prefix(
             };
         }
     }
-    let mut ts: Vec<[f32; 3]> = (0..width).map(|l| s[l * k + k - 1]).collect();
+    let ts = &mut sc.ts;
+    ts.clear();
+    ts.extend((0..width).map(|l| s[l * k + k - 1]));
     let mut off = 1;
     while off < width {
-        let prev = ts.clone();
-        for l in off..width {
+        for l in (off..width).rev() {
             ts[l] = [
-                prev[l - off][0] + prev[l][0],
-                prev[l - off][1] + prev[l][1],
-                prev[l - off][2] + prev[l][2],
+                ts[l - off][0] + ts[l][0],
+                ts[l - off][1] + ts[l][1],
+                ts[l - off][2] + ts[l][2],
             ];
         }
         off *= 2;
@@ -483,7 +537,7 @@ const GROUP: usize = 2048;
 const LANES: usize = 4;
 
 #[derive(Clone, Copy)]
-struct Job {
+pub(crate) struct Job {
     block: usize,
     info: BlockInfo,
     cap: usize,
@@ -539,6 +593,200 @@ fn decode_seq_lanes<F: Real>(
     }
 }
 
+/// Four f32 lanes; plain element-wise operations (the compiler maps them to SSE), each element
+/// rounded exactly as the scalar operation would be.
+#[derive(Clone, Copy, Default)]
+#[repr(align(16))]
+pub(crate) struct V4([f32; 4]);
+
+impl V4 {
+    #[inline(always)]
+    fn splat(v: f32) -> V4 {
+        V4([v; 4])
+    }
+    #[inline(always)]
+    fn new(a: [f32; 3]) -> V4 {
+        V4([a[0], a[1], a[2], 0.0])
+    }
+}
+
+impl Add for V4 {
+    type Output = V4;
+    #[inline(always)]
+    fn add(self, b: V4) -> V4 {
+        let a = self.0;
+        V4([a[0] + b.0[0], a[1] + b.0[1], a[2] + b.0[2], a[3] + b.0[3]])
+    }
+}
+
+impl Mul for V4 {
+    type Output = V4;
+    #[inline(always)]
+    fn mul(self, b: V4) -> V4 {
+        let a = self.0;
+        V4([a[0] * b.0[0], a[1] * b.0[1], a[2] * b.0[2], a[3] * b.0[3]])
+    }
+}
+
+/// One LUT entry as nine broadcast vectors, `[3k + c] = L[k][c]` in every lane.
+pub(crate) type SplatMat = [V4; 9];
+
+/// A fixed-size table: a code byte indexes it without a bounds check.
+pub(crate) type SplatLut = Box<[SplatMat; 256]>;
+
+fn splat_lut(lut: &[Mat<f32>]) -> SplatLut {
+    let mut t = Box::new([[V4::default(); 9]; 256]);
+    for (d, m) in t.iter_mut().zip(lut) {
+        *d = m.map(V4::splat);
+    }
+    t
+}
+
+/// Sequential decode of up to `LANES` blocks in lockstep, f32 only. The frame is kept as three
+/// column vectors: new column c = (col0·L[0][c] + col1·L[1][c]) + col2·L[2][c], which is, element
+/// for element, the bitstream's product order; column 0 is the step direction.
+fn decode_seq_fast(
+    h: &StreamHeader,
+    luts: &[SplatLut],
+    blocks: &[u32],
+    words: usize,
+    jobs: &[Job],
+    out: &mut [[f32; 3]],
+) {
+    let origin = V4::new(h.box_transform.origin_mm);
+    let scale = V4::splat(h.box_transform.scale_mm);
+    let mm = |p: V4| -> [f32; 3] {
+        let q = origin + scale * p;
+        [q.0[0], q.0[1], q.0[2]]
+    };
+    let mut i = 0;
+    while i < jobs.len() {
+        // pairs of equal-count blocks run together (the common case: full blocks)
+        if i + 1 < jobs.len() && jobs[i].info.count == jobs[i + 1].info.count {
+            lockstep2(h, luts, blocks, words, &jobs[i], &jobs[i + 1], out, &mm);
+            i += 2;
+        } else {
+            lockstep1(h, luts, blocks, words, &jobs[i], out, &mm);
+            i += 1;
+        }
+    }
+}
+
+struct LaneStart {
+    cols: [V4; 3],
+    p1: V4,
+    step: V4,
+}
+
+/// Writes the anchors; returns the lane state when the block has codes to run.
+#[inline(always)]
+fn lane_start(
+    h: &StreamHeader,
+    jb: &Job,
+    out: &mut [[f32; 3]],
+    mm: &impl Fn(V4) -> [f32; 3],
+) -> Option<LaneStart> {
+    let p0 = dequant::<f32>(jb.info.q0);
+    out[jb.pos] = mm(V4::new(p0));
+    if jb.info.count < 2 {
+        return None;
+    }
+    let p1 = dequant::<f32>(jb.info.q1);
+    out[jb.pos + 1] = mm(V4::new(p1));
+    let g = anchor_frame(h.mode, p0, p1);
+    Some(LaneStart {
+        cols: [
+            V4::new([g[0], g[3], g[6]]),
+            V4::new([g[1], g[4], g[7]]),
+            V4::new([g[2], g[5], g[8]]),
+        ],
+        p1: V4::new(p1),
+        step: V4::splat(jb.step),
+    })
+}
+
+#[inline(always)]
+fn codes_of<'a>(blocks: &'a [u32], words: usize, jb: &Job, buf: &'a mut [u8; 128]) -> &'a [u8] {
+    let w = &blocks[jb.block * words + 4..(jb.block + 1) * words];
+    for (d, s) in buf.chunks_exact_mut(4).zip(w) {
+        d.copy_from_slice(&s.to_le_bytes());
+    }
+    // bytes 16, 17 are meta and spare; codes start at block byte 18
+    &buf[2..jb.info.count]
+}
+
+#[inline(always)]
+fn step_frame(c: &[V4; 3], l: &SplatMat) -> [V4; 3] {
+    [
+        (c[0] * l[0] + c[1] * l[3]) + c[2] * l[6],
+        (c[0] * l[1] + c[1] * l[4]) + c[2] * l[7],
+        (c[0] * l[2] + c[1] * l[5]) + c[2] * l[8],
+    ]
+}
+
+fn lockstep1(
+    h: &StreamHeader,
+    luts: &[SplatLut],
+    blocks: &[u32],
+    words: usize,
+    jb: &Job,
+    out: &mut [[f32; 3]],
+    mm: &impl Fn(V4) -> [f32; 3],
+) {
+    let Some(st) = lane_start(h, jb, out, mm) else {
+        return;
+    };
+    let mut buf = [0u8; 128];
+    let codes = codes_of(blocks, words, jb, &mut buf);
+    let lut = &luts[jb.cap];
+    let dst = &mut out[jb.pos + 2..jb.pos + jb.info.count];
+    let mut c = st.cols;
+    let mut o = V4::default();
+    for (slot, &code) in dst.iter_mut().zip(codes) {
+        c = step_frame(&c, &lut[code as usize]);
+        o = o + st.step * c[0];
+        *slot = mm(st.p1 + o);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn lockstep2(
+    h: &StreamHeader,
+    luts: &[SplatLut],
+    blocks: &[u32],
+    words: usize,
+    ja: &Job,
+    jb: &Job,
+    out: &mut [[f32; 3]],
+    mm: &impl Fn(V4) -> [f32; 3],
+) {
+    let sa = lane_start(h, ja, out, mm);
+    let sb = lane_start(h, jb, out, mm);
+    let (Some(sa), Some(sb)) = (sa, sb) else {
+        return;
+    };
+    let count = ja.info.count;
+    let mut bufa = [0u8; 128];
+    let mut bufb = [0u8; 128];
+    let ca = codes_of(blocks, words, ja, &mut bufa);
+    let cb = codes_of(blocks, words, jb, &mut bufb);
+    let (la, lb) = (&luts[ja.cap], &luts[jb.cap]);
+    // the two blocks' outputs are disjoint: ja comes first in the output
+    let (head, tail) = out.split_at_mut(jb.pos);
+    let da = &mut head[ja.pos + 2..ja.pos + count];
+    let db = &mut tail[2..count];
+    let (mut xa, mut xb) = (sa.cols, sb.cols);
+    let (mut oa, mut ob) = (V4::default(), V4::default());
+    for (((pa, pb), &a), &b) in da.iter_mut().zip(db.iter_mut()).zip(ca).zip(cb) {
+        xa = step_frame(&xa, &la[a as usize]);
+        xb = step_frame(&xb, &lb[b as usize]);
+        oa = oa + sa.step * xa[0];
+        ob = ob + sb.step * xb[0];
+        *pa = mm(sa.p1 + oa);
+        *pb = mm(sb.p1 + ob);
+    }
+}
+
 fn decode_all<F: Real>(
     h: &StreamHeader,
     blocks: &[u32],
@@ -552,6 +800,11 @@ fn decode_all<F: Real>(
         .iter()
         .map(|l| l.iter().map(|m| m.map(F::from_f32)).collect())
         .collect();
+    let splat: Vec<SplatLut> = if F::FAST && matches!(order, Order::Sequential) {
+        tables.luts.iter().map(|l| splat_lut(l)).collect()
+    } else {
+        Vec::new()
+    };
     let offsets = check_table(h, blocks, fibers)?;
     let total = offsets[offsets.len() - 1] as usize;
     let mut points = vec![[F::ZERO; 3]; total];
@@ -573,6 +826,7 @@ fn decode_all<F: Real>(
             let end = (g + GROUP).min(fibers.len());
             let mut pos = 0usize;
             let mut scratch = vec![[0.0f32; 3]; n];
+            let mut prefix = PrefixScratch::default();
             let mut pending: Vec<Job> = Vec::with_capacity(LANES);
             for (fi, f) in fibers.iter().enumerate().take(end).skip(g) {
                 let nb = f.block_count(h.points_per_fiblet);
@@ -593,7 +847,7 @@ fn decode_all<F: Real>(
                             pos,
                         });
                         if pending.len() == LANES {
-                            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
+                            F::decode_jobs(h, &luts, &splat, blocks, words, &pending, out);
                             pending.clear();
                         }
                         pos += expect;
@@ -612,6 +866,7 @@ fn decode_all<F: Real>(
                                 &info,
                                 width,
                                 &mut scratch,
+                                &mut prefix,
                             );
                             for (d, s) in dst.iter_mut().zip(&scratch) {
                                 *d = [F::from_f32(s[0]), F::from_f32(s[1]), F::from_f32(s[2])];
@@ -624,7 +879,7 @@ fn decode_all<F: Real>(
                     pos += expect;
                 }
             }
-            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
+            F::decode_jobs(h, &luts, &splat, blocks, words, &pending, out);
             Ok(())
         })?;
     Ok((points, offsets))

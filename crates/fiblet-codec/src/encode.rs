@@ -5,7 +5,7 @@ use crate::decode::{
     anchor_frame, decode_block_seq, matmul, matmul_col0, parse_block, to_mm, DecodeTables, Mat,
 };
 use crate::input::{measure_fiber, FiberMeasure};
-use crate::map::{cap_map, cap_ratio, octa_uv, sunflower_disk, SunflowerSearch};
+use crate::map::{cap_map_ratio, cap_ratio, octa_uv, sunflower_disk, SunflowerSearch};
 use crate::{
     block_words, check_offsets, check_points_per_fiblet, fiber_flags, BoxTransform, CodecError,
     EncodeParams, EncodeReport, Encoded, EncodedChunk, FiberEntry, Irregular, Mode, StepChoice,
@@ -172,7 +172,7 @@ pub struct Encoder {
     header: StreamHeader,
     next_fiber: u64,
     next_block: u64,
-    search: Option<SunflowerSearch>,
+    search: Option<&'static SunflowerSearch>,
 }
 
 struct Ctx<'a> {
@@ -235,7 +235,7 @@ impl Encoder {
             header,
             next_fiber: 0,
             next_block: 0,
-            search: (params_mode == Mode::Best).then(SunflowerSearch::new),
+            search: (params_mode == Mode::Best).then(SunflowerSearch::shared),
         })
     }
 
@@ -316,7 +316,7 @@ impl Encoder {
                 .iter()
                 .map(|&c| cap_ratio(c as f64))
                 .collect(),
-            search: self.search.as_ref(),
+            search: self.search,
             p: &self.params,
             t: &self.tables,
             h: &self.header,
@@ -393,6 +393,7 @@ struct Scratch {
     next: Vec<Beam>,
     cands: Vec<Cand>,
     hist: Vec<(u8, u8, bool)>,
+    hist_start: Vec<usize>,
 }
 
 #[derive(Clone, Copy)]
@@ -424,6 +425,7 @@ impl Scratch {
             next: Vec::with_capacity(k),
             cands: Vec::with_capacity(9 * k),
             hist: Vec::with_capacity(n * k),
+            hist_start: Vec::with_capacity(n),
         }
     }
 }
@@ -680,7 +682,7 @@ fn candidates(
     let l = local_target(g, cur, target);
     match &ctx.search {
         None => {
-            let (v, clamped) = cap_map(l, ctx.p.caps_deg[cap] as f64, ctx.p.compander_gamma as f64);
+            let (v, clamped) = cap_map_ratio(l, ctx.ratios[cap], ctx.p.compander_gamma as f64);
             let (u, w) = octa_uv(v);
             out[0] = u + 16 * w;
             let mut n = 1;
@@ -711,6 +713,31 @@ fn candidates(
     }
 }
 
+/// The first (best-guess) code of [`candidates`], without the neighbours greedy does not use.
+#[inline(always)]
+fn nearest_code(
+    ctx: &Ctx,
+    cap: usize,
+    g: &Mat<f32>,
+    cur: [f32; 3],
+    target: [f64; 3],
+) -> (u8, bool) {
+    let l = local_target(g, cur, target);
+    match &ctx.search {
+        None => {
+            let (v, clamped) = cap_map_ratio(l, ctx.ratios[cap], ctx.p.compander_gamma as f64);
+            let (u, w) = octa_uv(v);
+            (u + 16 * w, clamped)
+        }
+        Some(search) => {
+            let (x, y, clamped) = sunflower_disk(l, ctx.ratios[cap], ctx.p.compander_gamma as f64);
+            let mut out = [0u8; 1];
+            search.nearest(x, y, &mut out);
+            (out[0], clamped)
+        }
+    }
+}
+
 /// Codes a best-mode beam extends each partial sequence with (the nearest in the disk).
 const BEST_CANDIDATES: usize = 7;
 
@@ -731,10 +758,8 @@ fn greedy(
     let mut max = 0.0f64;
     for j in 2..count {
         let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
-        let mut cand = [0u8; 9];
-        let (_, c) = candidates(ctx, cap, &g, cur, s.target[j], &mut cand);
+        let (code, c) = nearest_code(ctx, cap, &g, cur, s.target[j]);
         clamped += c as u32;
-        let code = cand[0];
         s.codes[j] = code;
         g = matmul(&g, &lut[code as usize]);
         o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
@@ -775,7 +800,7 @@ fn beam(
         max: 0.0,
     });
     s.hist.clear();
-    let mut hist_start = Vec::with_capacity(count);
+    s.hist_start.clear();
     for j in 2..count {
         s.cands.clear();
         let target = s.target[j];
@@ -795,26 +820,33 @@ fn beam(
                     let e2 = (p[0] as f64 - target[0]).powi(2)
                         + (p[1] as f64 - target[1]).powi(2)
                         + (p[2] as f64 - target[2]).powi(2);
-                    s.cands.push(Cand {
+                    let c = Cand {
                         cost: b.cost + e2,
                         max: b.max.max(e2),
                         parent: bi as u8,
                         code,
                         clamped,
                         o,
-                    });
+                    };
+                    // keep the k best, sorted: the order is total (a parent's codes differ),
+                    // so this is exactly the first k of a full sort
+                    let len = s.cands.len();
+                    if len == k {
+                        if cand_order(&c, &s.cands[k - 1]).is_ge() {
+                            continue;
+                        }
+                        s.cands.pop();
+                    }
+                    let mut i = s.cands.len();
+                    while i > 0 && cand_order(&c, &s.cands[i - 1]).is_lt() {
+                        i -= 1;
+                    }
+                    s.cands.insert(i, c);
                 }
             }
         }
-        let keep = k.min(s.cands.len());
-        if s.cands.len() > keep {
-            s.cands.select_nth_unstable_by(keep - 1, cand_order);
-            s.cands.truncate(keep);
-        }
-        // a total order keeps the choice independent of the selection algorithm's internals
-        s.cands.sort_by(cand_order);
         s.next.clear();
-        hist_start.push(s.hist.len());
+        s.hist_start.push(s.hist.len());
         for c in &s.cands {
             let pb = &s.beams[c.parent as usize];
             let g = matmul(&pb.g, &lut[c.code as usize]);
@@ -832,7 +864,7 @@ fn beam(
     let mut idx = 0usize;
     let mut clamped = 0;
     for j in (2..count).rev() {
-        let (parent, code, c) = s.hist[hist_start[j - 2] + idx];
+        let (parent, code, c) = s.hist[s.hist_start[j - 2] + idx];
         s.codes[j] = code;
         clamped += c as u32;
         idx = parent as usize;

@@ -13,7 +13,12 @@ pub(crate) fn cap_ratio(cap_deg: f64) -> f64 {
 /// equal-area for γ = 1, with the radial compander (1 − x_cap) = Ratio·(1 − x_hemi)^γ.
 /// Directions beyond the cap are clamped to its rim; the flag says so.
 pub fn cap_map(d: [f64; 3], cap_deg: f64, gamma: f64) -> ([f64; 3], bool) {
-    let ratio = cap_ratio(cap_deg);
+    cap_map_ratio(d, cap_ratio(cap_deg), gamma)
+}
+
+/// [`cap_map`] with the cap's Ratio computed once (the encoder's inner loop).
+#[inline(always)]
+pub(crate) fn cap_map_ratio(d: [f64; 3], ratio: f64, gamma: f64) -> ([f64; 3], bool) {
     let perp2 = d[1] * d[1] + d[2] * d[2];
     let perp = perp2.sqrt();
     // 1 − d.x computed without cancellation for directions near X
@@ -76,6 +81,7 @@ pub fn octa_encode(v: [f64; 3]) -> u8 {
     u + 16 * w
 }
 
+#[inline(always)]
 pub(crate) fn octa_uv(v: [f64; 3]) -> (u8, u8) {
     let l1 = v[0].abs() + v[1].abs() + v[2].abs();
     let (qy, qz) = if l1 > 0.0 {
@@ -83,9 +89,17 @@ pub(crate) fn octa_uv(v: [f64; 3]) -> (u8, u8) {
     } else {
         (0.0, 0.0)
     };
-    let u = (0.5 + 7.5 * (1.0 + qy + qz)).floor().clamp(0.0, 15.0) as u8;
-    let w = (0.5 + 7.5 * (1.0 + qy - qz)).floor().clamp(0.0, 15.0) as u8;
-    (u, w)
+    (
+        cell(0.5 + 7.5 * (1.0 + qy + qz)),
+        cell(0.5 + 7.5 * (1.0 + qy - qz)),
+    )
+}
+
+/// ⌊x⌋ clamped to 0..=15. Truncation equals floor for x ≥ 0, and below 0 both clamp to 0
+/// (NaN gives 0 either way); without SSE4.1 `floor` is a library call, truncation one instruction.
+#[inline(always)]
+fn cell(x: f64) -> u8 {
+    (x as i64).clamp(0, 15) as u8
 }
 
 /// The local rotation whose first column is the unit direction `d` (row-major 3×3, f64).
@@ -211,7 +225,13 @@ pub(crate) const SEARCH_K: usize = 16;
 const SEARCH_GRID: usize = 32;
 
 impl SunflowerSearch {
-    pub(crate) fn new() -> SunflowerSearch {
+    /// The table, built once per process (it depends on nothing but the code layout).
+    pub(crate) fn shared() -> &'static SunflowerSearch {
+        static TABLE: std::sync::OnceLock<SunflowerSearch> = std::sync::OnceLock::new();
+        TABLE.get_or_init(SunflowerSearch::new)
+    }
+
+    fn new() -> SunflowerSearch {
         let pts: Vec<(f64, f64)> = (0..=255u8).map(sunflower_point).collect();
         let mut cells = Vec::with_capacity(SEARCH_GRID * SEARCH_GRID);
         for cy in 0..SEARCH_GRID {
@@ -238,16 +258,93 @@ impl SunflowerSearch {
         let cx = (((x + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
         let cy = (((y + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
         let cand = &self.cells[cy * SEARCH_GRID + cx];
-        let mut d = [(0.0f64, 0u8); SEARCH_K];
-        for (k, &c) in cand.iter().enumerate() {
-            let (px, py) = self.pts[c as usize];
-            d[k] = ((px - x).powi(2) + (py - y).powi(2), c);
-        }
-        d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // the `n` smallest by (distance, code), in order: the first n of a full sort, found by
+        // insertion into a short sorted list (the order is total: codes of a cell differ)
         let n = out.len().min(SEARCH_K);
+        if n == 0 {
+            return 0;
+        }
+        let mut d = [(f64::INFINITY, u8::MAX); SEARCH_K];
+        let mut len = 0usize;
+        let less = |a: (f64, u8), b: (f64, u8)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).is_lt();
+        for &c in cand {
+            let (px, py) = self.pts[c as usize];
+            let e = ((px - x).powi(2) + (py - y).powi(2), c);
+            if len == n && !less(e, d[n - 1]) {
+                continue;
+            }
+            let mut i = if len < n { len } else { n - 1 };
+            while i > 0 && less(e, d[i - 1]) {
+                d[i] = d[i - 1];
+                i -= 1;
+            }
+            d[i] = e;
+            if len < n {
+                len += 1;
+            }
+        }
         for k in 0..n {
             out[k] = d[k].1;
         }
         n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The selection in `nearest` must give exactly the first codes of a full sort of the cell's
+    /// candidates by (distance, code): the encoder's output depends on it bit for bit.
+    #[test]
+    fn nearest_equals_full_sort() {
+        let s = SunflowerSearch::shared();
+        let mut rng = 0x9E3779B97F4A7C15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.4 - 1.2
+        };
+        for _ in 0..20_000 {
+            let (x, y) = (next(), next());
+            let g = SEARCH_GRID as f64;
+            let cx = (((x + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
+            let cy = (((y + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
+            let mut d: Vec<(f64, u8)> = s.cells[cy * SEARCH_GRID + cx]
+                .iter()
+                .map(|&c| {
+                    let (px, py) = s.pts[c as usize];
+                    ((px - x).powi(2) + (py - y).powi(2), c)
+                })
+                .collect();
+            d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for n in [1usize, 4, 7, 16] {
+                let mut out = vec![0u8; n];
+                assert_eq!(s.nearest(x, y, &mut out), n);
+                let want: Vec<u8> = d[..n].iter().map(|e| e.1).collect();
+                assert_eq!(out, want, "at ({x}, {y}), {n} nearest");
+            }
+        }
+    }
+
+    #[test]
+    fn octa_cell_is_floor() {
+        for x in [
+            -3.0,
+            -0.5,
+            0.0,
+            0.49,
+            0.5,
+            7.999,
+            8.0,
+            15.5,
+            16.2,
+            1e9,
+            f64::NAN,
+        ] {
+            let want = x.floor().clamp(0.0, 15.0) as u8;
+            assert_eq!(cell(x), want, "{x}");
+        }
     }
 }

@@ -1,0 +1,189 @@
+//! Codec throughput on `.tck` files, one thread, plus a hash of every output so that a faster
+//! build can be checked bit for bit against an older one:
+//! `cargo run --release -p fiblet-codec --example throughput -- [--reps R] [--skip-best] FILE.tck...`
+//! (a benchmark, not a test: the numbers depend on the machine and its load).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use fiblet_codec::*;
+use std::time::Instant;
+
+/// Minimal MRtrix `.tck` reader (Float32LE only): points and offsets.
+fn read_tck(path: &str) -> (Vec<[f32; 3]>, Vec<u64>) {
+    let bytes = std::fs::read(path).expect("read");
+    let end = bytes
+        .windows(4)
+        .position(|w| w == b"END\n")
+        .expect("END line");
+    let head = String::from_utf8_lossy(&bytes[..end]);
+    let mut data = 0usize;
+    for line in head.lines() {
+        if let Some(v) = line.strip_prefix("file:") {
+            data = v
+                .trim()
+                .trim_start_matches('.')
+                .trim()
+                .parse()
+                .expect("offset");
+        }
+    }
+    let mut pts = Vec::new();
+    let mut offs = vec![0u64];
+    for c in bytes[data..].chunks_exact(12) {
+        let f = |i: usize| f32::from_le_bytes(c[i..i + 4].try_into().unwrap());
+        let p = [f(0), f(4), f(8)];
+        if p[0].is_infinite() {
+            break;
+        }
+        if p[0].is_nan() {
+            if *offs.last().unwrap() != pts.len() as u64 {
+                offs.push(pts.len() as u64);
+            }
+            continue;
+        }
+        pts.push(p);
+    }
+    if *offs.last().unwrap() != pts.len() as u64 {
+        offs.push(pts.len() as u64);
+    }
+    (pts, offs)
+}
+
+fn fnv(h: &mut u64, bytes: &[u8]) {
+    for &b in bytes {
+        *h ^= b as u64;
+        *h = h.wrapping_mul(0x100000001b3);
+    }
+}
+
+fn hash_encoded(e: &Encoded) -> u64 {
+    let mut h = 0xcbf29ce484222325u64;
+    fnv(&mut h, &e.header.to_bytes());
+    for f in &e.fibers {
+        fnv(&mut h, &f.to_bytes());
+    }
+    for w in &e.blocks {
+        fnv(&mut h, &w.to_le_bytes());
+    }
+    fnv(&mut h, &e.report.sum_error_um.to_le_bytes());
+    fnv(&mut h, &e.report.max_error_um.to_le_bytes());
+    fnv(&mut h, &e.report.clamped_codes.to_le_bytes());
+    for c in &e.report.error_histogram {
+        fnv(&mut h, &c.to_le_bytes());
+    }
+    h
+}
+
+fn hash_points32(p: &[[f32; 3]]) -> u64 {
+    let mut h = 0xcbf29ce484222325u64;
+    for q in p {
+        for v in q {
+            fnv(&mut h, &v.to_bits().to_le_bytes());
+        }
+    }
+    h
+}
+
+fn hash_points64(p: &[[f64; 3]]) -> u64 {
+    let mut h = 0xcbf29ce484222325u64;
+    for q in p {
+        for v in q {
+            fnv(&mut h, &v.to_bits().to_le_bytes());
+        }
+    }
+    h
+}
+
+/// Best of `reps` runs, seconds.
+fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut best = f64::INFINITY;
+    let mut out = None;
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        let r = f();
+        best = best.min(t.elapsed().as_secs_f64());
+        out = Some(r);
+    }
+    (best, out.unwrap())
+}
+
+fn main() {
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let mut reps = 3usize;
+    let mut skip_best = false;
+    let mut only: Option<String> = None;
+    let mut seq_only = false;
+    let mut files = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--reps" => reps = args.next().unwrap().parse().unwrap(),
+            "--skip-best" => skip_best = true,
+            "--only" => only = args.next(),
+            "--seq-only" => seq_only = true,
+            _ => files.push(a),
+        }
+    }
+    let mut settings: Vec<(&str, EncodeParams)> = vec![("paper", EncodeParams::paper())];
+    if !skip_best {
+        settings.push(("best", EncodeParams::best()));
+        settings.push((
+            "best-beam1",
+            EncodeParams {
+                beam_width: 1,
+                ..EncodeParams::best()
+            },
+        ));
+    }
+    if let Some(o) = &only {
+        settings.retain(|s| s.0 == o);
+    }
+    for file in &files {
+        let (pts, offs) = read_tck(file);
+        let n = pts.len() as f64;
+        let name = file.rsplit('/').next().unwrap_or(file);
+        for (sname, p) in &settings {
+            let p = EncodeParams {
+                irregular: Irregular::Encode,
+                ..p.clone()
+            };
+            let (te, enc) = time(if *sname == "paper" { reps } else { 1 }, || {
+                encode(&pts, &offs, &p).unwrap()
+            });
+            let (td, dec) = time(reps, || {
+                decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap()
+            });
+            if seq_only {
+                println!(
+                    "{name:<26} {sname:<10} pts {:>8} enc {:>8.2} Mp/s dec {:>8.2} Mp/s | enc {:016x} seq {:016x}",
+                    pts.len(),
+                    n / te / 1e6,
+                    n / td / 1e6,
+                    hash_encoded(&enc),
+                    hash_points32(&dec.0)
+                );
+                continue;
+            }
+            let (t32, d32) = time(1, || {
+                decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, 32).unwrap()
+            });
+            let (_, d8) = time(1, || {
+                decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, 8).unwrap()
+            });
+            let (_, d64) = time(1, || {
+                decode_f64(&enc.header, &enc.blocks, &enc.fibers).unwrap()
+            });
+            println!(
+                "{name:<26} {sname:<10} pts {:>8} enc {:>8.2} Mp/s dec {:>8.2} Mp/s pfx32 {:>7.2} Mp/s | enc {:016x} seq {:016x} p32 {:016x} p8 {:016x} f64 {:016x}",
+                pts.len(),
+                n / te / 1e6,
+                n / td / 1e6,
+                n / t32 / 1e6,
+                hash_encoded(&enc),
+                hash_points32(&dec.0),
+                hash_points32(&d32.0),
+                hash_points32(&d8.0),
+                hash_points64(&d64.0),
+            );
+        }
+    }
+}
