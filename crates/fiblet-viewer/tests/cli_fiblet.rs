@@ -44,7 +44,9 @@ fn compress_decode_and_compare_agree_with_the_report() {
     let rep = d.join("r.json").display().to_string();
     let back = d.join("back.trk").display().to_string();
     for mode in ["paper", "best"] {
-        let o = fiblet(&["convert", &src, &fib, "-f", "--mode", mode, "--report", &rep]);
+        let o = fiblet(&[
+            "convert", &src, &fib, "-f", "--mode", mode, "--report", &rep,
+        ]);
         assert!(o.status.success(), "{}", text(&o));
         let report: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&rep).unwrap()).unwrap();
@@ -84,7 +86,10 @@ fn non_constant_step_is_refused_unless_resampled() {
     assert!(msg.contains("streamline"), "{msg}");
     assert!(msg.contains("--resample"), "{msg}");
     assert!(msg.contains("mrtrix_ifod2_40.tck"), "{msg}");
-    assert!(!Path::new(&fib).exists(), "a refused conversion left an output");
+    assert!(
+        !Path::new(&fib).exists(),
+        "a refused conversion left an output"
+    );
 
     let o = fiblet(&["convert", &src, &fib, "--resample", "0.5"]);
     assert!(o.status.success(), "{}", text(&o));
