@@ -133,6 +133,14 @@ fn main() {
                 ..EncodeParams::best()
             },
         ));
+        settings.push((
+            "best-fast",
+            EncodeParams {
+                beam_width: 1,
+                cap_search: 0,
+                ..EncodeParams::best()
+            },
+        ));
     }
     if let Some(o) = &only {
         settings.retain(|s| s.0 == o);

@@ -747,6 +747,15 @@ fn lockstep1(
         o = o + st.step * c[0];
         *slot = mm(st.p1 + o);
     }
+    keep_lanes(&c);
+}
+
+/// Observes every lane of the frame once per block: with the fourth lane live, the compiler
+/// keeps the column products as whole 4-lane operations (aligned loads of the splat table)
+/// instead of splitting them into 2 + 1 lanes.
+#[inline(always)]
+fn keep_lanes(c: &[V4; 3]) {
+    std::hint::black_box(c);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -785,6 +794,8 @@ fn lockstep2(
         *pa = mm(sa.p1 + oa);
         *pb = mm(sb.p1 + ob);
     }
+    keep_lanes(&xa);
+    keep_lanes(&xb);
 }
 
 fn decode_all<F: Real>(

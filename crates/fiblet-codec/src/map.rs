@@ -218,7 +218,9 @@ pub(crate) fn sunflower_disk(d: [f64; 3], ratio: f64, gamma: f64) -> (f64, f64, 
 #[derive(Clone, Debug)]
 pub(crate) struct SunflowerSearch {
     cells: Vec<[u8; SEARCH_K]>,
-    pts: Vec<(f64, f64)>,
+    /// The disk points of each cell's candidates, in the cell's order (no indirection).
+    cell_x: Vec<[f64; SEARCH_K]>,
+    cell_y: Vec<[f64; SEARCH_K]>,
 }
 
 pub(crate) const SEARCH_K: usize = 16;
@@ -249,7 +251,13 @@ impl SunflowerSearch {
                 cells.push(c);
             }
         }
-        SunflowerSearch { cells, pts }
+        let cell_x = cells.iter().map(|c| c.map(|k| pts[k as usize].0)).collect();
+        let cell_y = cells.iter().map(|c| c.map(|k| pts[k as usize].1)).collect();
+        SunflowerSearch {
+            cells,
+            cell_x,
+            cell_y,
+        }
     }
 
     /// Writes the `out.len()` codes nearest to (x, y) among the cell's candidates, nearest first.
@@ -257,24 +265,29 @@ impl SunflowerSearch {
         let g = SEARCH_GRID as f64;
         let cx = (((x + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
         let cy = (((y + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
-        let cand = &self.cells[cy * SEARCH_GRID + cx];
+        let cell = cy * SEARCH_GRID + cx;
+        let (cand, px, py) = (&self.cells[cell], &self.cell_x[cell], &self.cell_y[cell]);
         // the `n` smallest by (distance, code), in order: the first n of a full sort, found by
-        // insertion into a short sorted list (the order is total: codes of a cell differ)
+        // insertion into a short sorted list. A distance is a sum of squares (never −0), so for
+        // all finite ones `total_cmp` is the order of the bit patterns; a NaN x or y makes all 16
+        // the same NaN, and the code breaks the tie in both orders: the key (bits, code) is exact.
         let n = out.len().min(SEARCH_K);
         if n == 0 {
             return 0;
         }
-        let mut d = [(f64::INFINITY, u8::MAX); SEARCH_K];
+        let mut dist = [0u128; SEARCH_K];
+        for k in 0..SEARCH_K {
+            let d = (px[k] - x).powi(2) + (py[k] - y).powi(2);
+            dist[k] = (d.to_bits() as u128) << 8 | cand[k] as u128;
+        }
+        let mut d = [u128::MAX; SEARCH_K];
         let mut len = 0usize;
-        let less = |a: (f64, u8), b: (f64, u8)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).is_lt();
-        for &c in cand {
-            let (px, py) = self.pts[c as usize];
-            let e = ((px - x).powi(2) + (py - y).powi(2), c);
-            if len == n && !less(e, d[n - 1]) {
+        for &e in &dist {
+            if len == n && e >= d[n - 1] {
                 continue;
             }
             let mut i = if len < n { len } else { n - 1 };
-            while i > 0 && less(e, d[i - 1]) {
+            while i > 0 && e < d[i - 1] {
                 d[i] = d[i - 1];
                 i -= 1;
             }
@@ -284,7 +297,7 @@ impl SunflowerSearch {
             }
         }
         for k in 0..n {
-            out[k] = d[k].1;
+            out[k] = d[k] as u8;
         }
         n
     }
@@ -306,15 +319,23 @@ mod tests {
             rng ^= rng << 17;
             (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.4 - 1.2
         };
-        for _ in 0..20_000 {
-            let (x, y) = (next(), next());
+        let special = [
+            (f64::NAN, 0.3),
+            (0.2, f64::NAN),
+            (f64::INFINITY, 0.0),
+            (0.0, f64::NEG_INFINITY),
+            (0.0, 0.0),
+            (-0.0, -0.0),
+        ];
+        for i in 0..20_000 + special.len() {
+            let (x, y) = special.get(i).copied().unwrap_or_else(|| (next(), next()));
             let g = SEARCH_GRID as f64;
             let cx = (((x + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
             let cy = (((y + 1.0) * 0.5 * g) as isize).clamp(0, SEARCH_GRID as isize - 1) as usize;
             let mut d: Vec<(f64, u8)> = s.cells[cy * SEARCH_GRID + cx]
                 .iter()
                 .map(|&c| {
-                    let (px, py) = s.pts[c as usize];
+                    let (px, py) = sunflower_point(c);
                     ((px - x).powi(2) + (py - y).powi(2), c)
                 })
                 .collect();
