@@ -134,6 +134,14 @@ fn main() {
             },
         ));
         settings.push((
+            "best-1cap-b1",
+            EncodeParams {
+                beam_width: 1,
+                per_fiblet_caps: false,
+                ..EncodeParams::best()
+            },
+        ));
+        settings.push((
             "best-fast",
             EncodeParams {
                 beam_width: 1,

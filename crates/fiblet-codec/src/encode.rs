@@ -334,7 +334,13 @@ impl Encoder {
                     Scratch::new(ctx.p.points_per_fiblet as usize, ctx.p.beam_width as usize);
                 for i in g..end {
                     let pts = &points[offsets[i] as usize..offsets[i + 1] as usize];
-                    let e = encode_fiber(
+                    let single = !ctx.p.per_fiblet_caps && ctx.p.beam_width <= 1;
+                    let run = if single {
+                        encode_fiber_greedy
+                    } else {
+                        encode_fiber
+                    };
+                    let e = run(
                         &ctx,
                         pts,
                         first_fiber_id + i as u64,
@@ -394,6 +400,20 @@ struct Scratch {
     cands: Vec<Cand>,
     hist: Vec<(u8, u8, bool)>,
     hist_start: Vec<usize>,
+    /// Whole-fiber buffers of the greedy path (blocks run in pairs).
+    ftarget: Vec<[f64; 3]>,
+    fdecoded: Vec<[f32; 3]>,
+    fcodes: Vec<u8>,
+    fblocks: Vec<GreedyBlock>,
+}
+
+#[derive(Clone, Copy)]
+struct GreedyBlock {
+    q0: [u16; 3],
+    q1: [u16; 3],
+    p0: [f32; 3],
+    p1: [f32; 3],
+    clamped: u32,
 }
 
 #[derive(Clone, Copy)]
@@ -426,6 +446,10 @@ impl Scratch {
             cands: Vec::with_capacity(9 * k),
             hist: Vec::with_capacity(n * k),
             hist_start: Vec::with_capacity(n),
+            ftarget: Vec::new(),
+            fdecoded: Vec::new(),
+            fcodes: Vec::new(),
+            fblocks: Vec::new(),
         }
     }
 }
@@ -656,6 +680,231 @@ fn encode_fiber(
             report.record_error(e * 1000.0, fiber);
         }
         blocks.extend_from_slice(&words_out);
+    }
+    report.points += pts.len() as u64;
+    report.blocks += nb as u64;
+    report.flag(fiber, flags);
+    FiberEntry {
+        first_block,
+        point_count: pts.len() as u32,
+        step,
+        flags,
+    }
+}
+
+/// One greedy chain (a block): frame, offset, and its slices of the fiber's buffers.
+struct GreedyLane<'a> {
+    g: Mat<f32>,
+    o: [f32; 3],
+    p1: [f32; 3],
+    target: &'a [[f64; 3]],
+    codes: &'a mut [u8],
+    decoded: &'a mut [[f32; 3]],
+    clamped: u32,
+}
+
+impl GreedyLane<'_> {
+    /// Point j of the block: exactly the operations of [`greedy`].
+    #[inline(always)]
+    fn step(&mut self, ctx: &Ctx, lut: &[Mat<f32>], step: f32, j: usize) {
+        let o = self.o;
+        let p1 = self.p1;
+        let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
+        let (code, c) = nearest_code(ctx, 0, &self.g, cur, self.target[j]);
+        self.clamped += c as u32;
+        self.codes[j] = code;
+        self.g = matmul(&self.g, &lut[code as usize]);
+        let g = &self.g;
+        self.o = [o[0] + step * g[0], o[1] + step * g[3], o[2] + step * g[6]];
+        self.decoded[j] = [p1[0] + self.o[0], p1[1] + self.o[1], p1[2] + self.o[2]];
+    }
+}
+
+/// A block's lane: anchors written, frame from them.
+#[allow(clippy::too_many_arguments)]
+fn greedy_lane<'a>(
+    mode: Mode,
+    n: usize,
+    total: usize,
+    bi: usize,
+    b: GreedyBlock,
+    target: &'a [[f64; 3]],
+    codes: &'a mut [u8],
+    decoded: &'a mut [[f32; 3]],
+) -> (usize, GreedyLane<'a>) {
+    let start = bi * n;
+    let count = (total - start).min(n);
+    let (codes, decoded) = (&mut codes[..count], &mut decoded[..count]);
+    decoded[0] = b.p0;
+    if count >= 2 {
+        decoded[1] = b.p1;
+    }
+    (
+        count,
+        GreedyLane {
+            g: anchor_frame(mode, b.p0, b.p1),
+            o: [0.0; 3],
+            p1: b.p1,
+            target: &target[start..start + count],
+            codes,
+            decoded,
+            clamped: 0,
+        },
+    )
+}
+
+/// [`encode_fiber`] for one cap and no beam (paper mode, or best mode with one cap and beam 1):
+/// the same codes, words and report, with two blocks' greedy chains interleaved. Blocks are
+/// independent (each re-anchors), and two chains of divisions and square roots keep the core
+/// busier than one.
+#[allow(clippy::too_many_arguments)]
+fn encode_fiber_greedy(
+    ctx: &Ctx,
+    pts: &[[f32; 3]],
+    fiber: u64,
+    meas: &FiberMeasure,
+    blocks: &mut Vec<u32>,
+    report: &mut EncodeReport,
+    s: &mut Scratch,
+) -> FiberEntry {
+    let n = ctx.p.points_per_fiblet as usize;
+    let words = ctx.h.block_words as usize;
+    let bx = ctx.p.box_transform;
+    let scale = bx.scale_mm as f64;
+    let step = match ctx.p.step {
+        StepChoice::Fixed(mm) => mm / bx.scale_mm,
+        _ => (meas.mean_step_mm as f64 / scale) as f32,
+    };
+    let mut flags = 0u32;
+    if meas.spread() > ctx.p.step_tolerance {
+        flags |= fiber_flags::IRREGULAR_STEP;
+    }
+    if pts.len() < 2 || meas.zero_segments > 0 {
+        flags |= fiber_flags::DEGENERATE;
+    }
+    let first_block = (blocks.len() / words) as u32;
+    let nb = pts.len().div_ceil(n);
+    s.ftarget.clear();
+    s.ftarget.extend(pts.iter().map(|p| {
+        [
+            (p[0] as f64 - bx.origin_mm[0] as f64) / scale,
+            (p[1] as f64 - bx.origin_mm[1] as f64) / scale,
+            (p[2] as f64 - bx.origin_mm[2] as f64) / scale,
+        ]
+    }));
+    s.fdecoded.clear();
+    s.fdecoded.resize(pts.len(), [0.0; 3]);
+    s.fcodes.clear();
+    s.fcodes.resize(pts.len(), 0);
+    s.fblocks.clear();
+    for bi in 0..nb {
+        let start = bi * n;
+        let count = (pts.len() - start).min(n);
+        let t = &s.ftarget[start..start + count];
+        let (q0, out0) = quantize(t[0]);
+        let (q1, out1) = if count >= 2 {
+            quantize(t[1])
+        } else {
+            (q0, false)
+        };
+        if out0 || out1 || t.iter().any(|t| t.iter().any(|v| !(0.0..=1.0).contains(v))) {
+            flags |= fiber_flags::OUTSIDE_BOX;
+        }
+        let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        let p1 = q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
+        s.fblocks.push(GreedyBlock {
+            q0,
+            q1,
+            p0,
+            p1,
+            clamped: 0,
+        });
+    }
+    let lut = &ctx.t.luts[0][..];
+    let mode = ctx.p.mode;
+    let total = pts.len();
+    let lane = |bi, b, t, c, d| greedy_lane(mode, n, total, bi, b, t, c, d);
+    let mut bi = 0;
+    let mut codes: &mut [u8] = &mut s.fcodes;
+    let mut decoded: &mut [[f32; 3]] = &mut s.fdecoded;
+    while bi < nb {
+        let len_a = (pts.len() - bi * n).min(n);
+        if bi + 1 < nb {
+            let len_b = (pts.len() - (bi + 1) * n).min(n);
+            let (ca, rest_c) = std::mem::take(&mut codes).split_at_mut(len_a);
+            let (cb, rest_c) = rest_c.split_at_mut(len_b);
+            let (da, rest_d) = std::mem::take(&mut decoded).split_at_mut(len_a);
+            let (db, rest_d) = rest_d.split_at_mut(len_b);
+            codes = rest_c;
+            decoded = rest_d;
+            let (na, mut a) = lane(bi, s.fblocks[bi], &s.ftarget, ca, da);
+            let (nb_, mut b) = lane(bi + 1, s.fblocks[bi + 1], &s.ftarget, cb, db);
+            // the first block is full (only the last may be short)
+            let both = na.min(nb_);
+            for j in 2..both {
+                a.step(ctx, lut, step, j);
+                b.step(ctx, lut, step, j);
+            }
+            for j in both.max(2)..na {
+                a.step(ctx, lut, step, j);
+            }
+            for j in both.max(2)..nb_ {
+                b.step(ctx, lut, step, j);
+            }
+            let (ka, kb) = (a.clamped, b.clamped);
+            s.fblocks[bi].clamped = ka;
+            s.fblocks[bi + 1].clamped = kb;
+            bi += 2;
+        } else {
+            let (ca, rest_c) = std::mem::take(&mut codes).split_at_mut(len_a);
+            let (da, rest_d) = std::mem::take(&mut decoded).split_at_mut(len_a);
+            codes = rest_c;
+            decoded = rest_d;
+            let (na, mut a) = lane(bi, s.fblocks[bi], &s.ftarget, ca, da);
+            for j in 2..na {
+                a.step(ctx, lut, step, j);
+            }
+            s.fblocks[bi].clamped = a.clamped;
+            bi += 1;
+        }
+    }
+    for (bi, b) in s.fblocks.iter().enumerate() {
+        let start = bi * n;
+        let count = (pts.len() - start).min(n);
+        let mut words_out = [0u32; 35];
+        let words_out = &mut words_out[..words];
+        words_out[0] = b.q0[0] as u32 | (b.q0[1] as u32) << 16;
+        words_out[1] = b.q0[2] as u32 | (b.q1[0] as u32) << 16;
+        words_out[2] = b.q1[1] as u32 | (b.q1[2] as u32) << 16;
+        words_out[3] = fiber as u32;
+        if count >= 3 && b.clamped > 0 {
+            flags |= fiber_flags::CLAMPED;
+            report.clamped_codes += b.clamped as u64;
+        }
+        for j in 2..count {
+            let k = 16 + j;
+            words_out[k / 4] |= (s.fcodes[start + j] as u32) << (8 * (k % 4));
+        }
+        let begin = bi == 0;
+        let end = bi + 1 == nb;
+        let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
+        let low7 = match ctx.p.mode {
+            Mode::Paper => (bi & 127) as u32,
+            Mode::Best => 0,
+        };
+        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
+        words_out[4] |= meta | spare << 8;
+        // the greedy chain's positions are the sequential decoder's (same operations)
+        for j in 0..count {
+            let d = to_mm(ctx.h, s.fdecoded[start + j]);
+            let p = pts[start + j];
+            let e = ((d[0] as f64 - p[0] as f64).powi(2)
+                + (d[1] as f64 - p[1] as f64).powi(2)
+                + (d[2] as f64 - p[2] as f64).powi(2))
+            .sqrt();
+            report.record_error(e * 1000.0, fiber);
+        }
+        blocks.extend_from_slice(words_out);
     }
     report.points += pts.len() as u64;
     report.blocks += nb as u64;
