@@ -598,12 +598,14 @@ fn encode_fiber(
         let mut greedy_decoded = false;
         if count >= 3 {
             let g1 = anchor_frame(ctx.p.mode, p0, p1);
-            let run = |c: usize, s: &mut Scratch| -> (u32, f64) {
+            // `bound`: the run may stop as soon as it cannot score below it (it then reports an
+            // infinite score, and its clamp count is not used)
+            let run = |c: usize, s: &mut Scratch, bound: f64| -> (u32, f64) {
                 let lut = &ctx.t.luts[c];
                 if ctx.p.beam_width <= 1 {
-                    greedy(ctx, lut, c, step, g1, p1, count, s)
+                    greedy(ctx, lut, c, step, g1, p1, count, s, bound)
                 } else {
-                    beam(ctx, lut, c, step, g1, p1, count, s)
+                    beam(ctx, lut, c, step, g1, p1, count, s, bound)
                 }
             };
             let lo = if ctx.p.per_fiblet_caps {
@@ -612,8 +614,21 @@ fn encode_fiber(
                 cap
             };
             let mut best: Option<(f64, u32, usize)> = None;
-            let try_cap = |c: usize, s: &mut Scratch, best: &mut Option<(f64, u32, usize)>| {
-                let (clamped, score) = run(c, s);
+            // a run's clamp count matters only where it decides whether to try a wider cap:
+            // after the last run of the first loop when the search does not widen anyway, and
+            // after every widened run
+            let clamp_unused = |c: usize| {
+                c < cap || ctx.p.cap_search >= 1 || !ctx.p.per_fiblet_caps || cap + 1 >= ncaps
+            };
+            let try_cap = |c: usize,
+                           s: &mut Scratch,
+                           best: &mut Option<(f64, u32, usize)>,
+                           may_stop: bool| {
+                let bound = match best {
+                    Some(b) if may_stop => b.0,
+                    _ => f64::INFINITY,
+                };
+                let (clamped, score) = run(c, s, bound);
                 if best.is_none_or(|b| score < b.0) {
                     *best = Some((score, clamped, c));
                     s.best_codes[..count].copy_from_slice(&s.codes[..count]);
@@ -624,7 +639,7 @@ fn encode_fiber(
             let mut runs = 0;
             for c in lo..=cap {
                 runs += 1;
-                last_clamped = try_cap(c, s, &mut best);
+                last_clamped = try_cap(c, s, &mut best, clamp_unused(c));
             }
             // a clamped turn (closed-loop corrections can exceed the input's turns): widen
             let mut c = cap;
@@ -636,7 +651,7 @@ fn encode_fiber(
                 wider += 1;
                 c += 1;
                 runs += 1;
-                last_clamped = try_cap(c, s, &mut best);
+                last_clamped = try_cap(c, s, &mut best, false);
             }
             // greedy's positions are the decoder's (same operations): no second decode
             greedy_decoded = ctx.p.beam_width <= 1 && runs == 1;
@@ -1000,6 +1015,7 @@ fn greedy(
     p1: [f32; 3],
     count: usize,
     s: &mut Scratch,
+    bound: f64,
 ) -> (u32, f64) {
     let mut o = [0.0f32; 3];
     let mut clamped = 0;
@@ -1020,6 +1036,11 @@ fn greedy(
             + ((p1[2] + o[2]) as f64 - t[2]).powi(2);
         sum += e2;
         max = max.max(e2);
+        // sum and max only grow (adding e2 ≥ 0 never rounds down), so the final score is at
+        // least this one
+        if bound < f64::INFINITY && score(sum, max, count) >= bound {
+            return (clamped, f64::INFINITY);
+        }
     }
     (clamped, score(sum, max, count))
 }
@@ -1039,6 +1060,7 @@ fn beam(
     p1: [f32; 3],
     count: usize,
     s: &mut Scratch,
+    bound: f64,
 ) -> (u32, f64) {
     let k = ctx.p.beam_width as usize;
     s.beams.clear();
@@ -1108,6 +1130,11 @@ fn beam(
             s.hist.push((c.parent, c.code, c.clamped));
         }
         std::mem::swap(&mut s.beams, &mut s.next);
+        // every final sequence extends one of these beams, and costs only grow: the best
+        // final score is at least the smallest score now
+        if bound < f64::INFINITY && s.beams.iter().all(|b| score(b.cost, b.max, count) >= bound) {
+            return (0, f64::INFINITY);
+        }
     }
     // backtrack from the best final beam (index 0 after sorting)
     let mut idx = 0usize;

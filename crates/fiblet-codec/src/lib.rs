@@ -117,10 +117,16 @@ impl BoxTransform {
         let mut hi = [f64::NEG_INFINITY; 3];
         for p in points {
             for k in 0..3 {
+                // plain comparisons (f64::min/max also handle NaN, excluded here); they may
+                // keep a zero of the other sign, which changes neither the extent nor the centre
                 let v = p[k] as f64;
                 if v.is_finite() {
-                    lo[k] = lo[k].min(v);
-                    hi[k] = hi[k].max(v);
+                    if v < lo[k] {
+                        lo[k] = v;
+                    }
+                    if v > hi[k] {
+                        hi[k] = v;
+                    }
                 }
             }
         }
