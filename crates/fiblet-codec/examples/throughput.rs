@@ -170,8 +170,11 @@ fn main() {
             });
             if seq_only {
                 println!(
-                    "{name:<26} {sname:<10} pts {:>8} enc {:>8.2} Mp/s dec {:>8.2} Mp/s | enc {:016x} seq {:016x}",
+                    "{name:<26} {sname:<12} pts {:>8} B/pt {:.3} mean {:>6.2} max {:>6.2} µm enc {:>8.2} Mp/s dec {:>8.2} Mp/s | enc {:016x} seq {:016x}",
                     pts.len(),
+                    enc.report.bytes_per_point(),
+                    enc.report.mean_error_um(),
+                    enc.report.max_error_um,
                     n / te / 1e6,
                     n / td / 1e6,
                     hash_encoded(&enc),
