@@ -14,6 +14,11 @@
 //! [`TractogramWriter::create`] takes them with `write_chunk`, ending with an explicit
 //! `finish()` (nothing is written or renamed in `Drop`).
 //!
+//! The `.fiblet` container ([`fiblet_file`]) holds a fiblet-codec stream with its block array
+//! laid out as the GPU reads it: [`fiblet_file::FibletWriter`] streams encoded chunks to disk,
+//! [`fiblet_file::FibletFile::open`] maps a file and checks every section's checksum, and
+//! [`read`] decodes one back to a [`Tractogram`] like any other format.
+//!
 //! Outputs are written to a temporary file in the target folder and renamed on success.
 //! Errors say whose fault they are ([`FormatError`]) and name the file and the byte offset or
 //! streamline. No input makes the readers panic.
