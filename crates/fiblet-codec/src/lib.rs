@@ -28,6 +28,7 @@ mod decode;
 mod encode;
 mod input;
 mod map;
+mod plan;
 
 pub use decode::{
     decode_block, decode_f64, decode_parallel_prefix, decode_sequential, propagate_frame,
@@ -38,6 +39,7 @@ pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};
 pub use map::{
     cap_map, cap_unmap, octa_decode, octa_encode, rotation_for_direction, rotation_table,
 };
+pub use plan::{merge_measures, plan_stream};
 
 /// Version of the bitstream written by this crate (see `docs/bitstream.md`).
 pub const FORMAT_VERSION: u16 = 1;
