@@ -1,9 +1,12 @@
 //! The pipelines draw what the CPU reference draws, on lavapipe in CI (validation on).
 #![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
 
+mod common;
+
 use std::sync::Arc;
 
 use ash::vk;
+use common::{check, tractogram, views, Tracts, H, W};
 use fiblet_gpu::buffer::{Buffer, BufferDesc, MemoryLocation};
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines};
@@ -12,72 +15,18 @@ use fiblet_gpu::raster::{Culling, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
 use fiblet_gpu::{testing, Context};
 
-const W: u32 = 256;
-const H: u32 = 256;
-
-struct Tracts {
-    points: Vec<[f32; 3]>,
-    offsets: Vec<u64>,
-    lo: [f32; 3],
-    hi: [f32; 3],
-}
-
-fn tractogram(fibers: u64) -> Tracts {
-    let params = fiblet_synth::SynthParams::new(fibers, 0.5);
-    let chunk = fiblet_synth::generate_range(&params, 0..fibers).expect("synth");
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in &chunk.points {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
+/// A test device with mesh shaders; `None` (test skipped) without one, except under `CI=true`,
+/// where a device without them fails the test.
+fn mesh_context() -> Option<Arc<Context>> {
+    let ctx = testing::context()?;
+    if !ctx.info.mesh_shader {
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "CI device lacks mesh shaders"
+        );
+        return None;
     }
-    Tracts {
-        points: chunk.points,
-        offsets: chunk.offsets,
-        lo,
-        hi,
-    }
-}
-
-/// An on-screen view and two that clip: close up (lines leave the sides) and inside the
-/// tractogram (lines cross the near plane).
-fn views(t: &Tracts) -> Vec<(&'static str, Camera)> {
-    vec![
-        (
-            "on-screen",
-            Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0),
-        ),
-        (
-            "clipped sides",
-            Camera::orbit(t.lo, t.hi, W, H, 200.0, -10.0, 2.5),
-        ),
-        (
-            "clipped near",
-            Camera::orbit(t.lo, t.hi, W, H, 110.0, 35.0, 6.0),
-        ),
-    ]
-}
-
-fn check(ctx: &Arc<Context>, what: &str, gpu: &[u32], cpu: &[u32]) {
-    let a = compare_ids(gpu, cpu);
-    eprintln!(
-        "{what}: {} covered, {:.3} % agree",
-        a.covered,
-        100.0 * a.ratio()
-    );
-    assert!(
-        a.covered > 2000,
-        "{what}: only {} pixels covered",
-        a.covered
-    );
-    assert!(
-        a.ratio() >= 0.98,
-        "{what}: {:.4} of covered pixels agree",
-        a.ratio()
-    );
-    testing::assert_no_validation_messages(ctx);
+    Some(ctx)
 }
 
 #[test]
@@ -85,7 +34,7 @@ fn lines_pipeline_matches_cpu_reference() {
     let Some(ctx) = testing::context() else {
         return;
     };
-    let t = tractogram(200);
+    let t = tractogram(200, 0.5);
     let mut r = Renderer::new(&ctx, W, H).unwrap();
     let scene = LinesScene::new(&ctx, &t.points, &t.offsets, r.bytes()).unwrap();
     for (name, cam) in views(&t) {
@@ -168,18 +117,11 @@ fn max_difference(captured: &[f32], blocks: &[Vec<[f32; 3]>]) -> f32 {
 
 #[test]
 fn mesh_decode_equals_cpu_decoders() {
-    let Some(ctx) = testing::context() else {
+    let Some(ctx) = mesh_context() else {
         return;
     };
-    let t = tractogram(120);
+    let t = tractogram(120, 0.5);
     let mut r = Renderer::new(&ctx, W, H).unwrap();
-    if !ctx.info.mesh_shader {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "CI device lacks mesh shaders"
-        );
-        return;
-    }
     let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
     for params in [
         fiblet_codec::EncodeParams::paper(),
@@ -228,17 +170,10 @@ fn mesh_decode_equals_cpu_decoders() {
 
 #[test]
 fn mesh_pipeline_matches_cpu_reference() {
-    let Some(ctx) = testing::context() else {
+    let Some(ctx) = mesh_context() else {
         return;
     };
-    if !ctx.info.mesh_shader {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "CI device lacks mesh shaders"
-        );
-        return;
-    }
-    let t = tractogram(200);
+    let t = tractogram(200, 0.5);
     let enc = encode(&t, &fiblet_codec::EncodeParams::default());
     let width = ctx.info.subgroup_size.min(MESH_WORKGROUP);
     let (pts, offs) =
@@ -291,18 +226,11 @@ fn mesh_pipeline_matches_cpu_reference() {
 /// without culling gives identical fiber ids, at 1.14° per frame and at 60° jumps.
 #[test]
 fn two_pass_culling_loses_no_pixel() {
-    let Some(ctx) = testing::context() else {
+    let Some(ctx) = mesh_context() else {
         return;
     };
-    if !ctx.info.mesh_shader {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "CI device lacks mesh shaders"
-        );
-        return;
-    }
     // dense enough (small fiblets, small image) that whole spheres hide behind nearer fibers
-    let t = tractogram(1500);
+    let t = tractogram(1500, 0.5);
     let mut params = fiblet_codec::EncodeParams::paper();
     params.points_per_fiblet = 12;
     let enc = encode(&t, &params);
@@ -349,17 +277,10 @@ fn two_pass_culling_loses_no_pixel() {
 /// Far level of detail draws far fiblets as one segment each: fewer segments, a similar image.
 #[test]
 fn far_lod_draws_one_segment_per_small_fiblet() {
-    let Some(ctx) = testing::context() else {
+    let Some(ctx) = mesh_context() else {
         return;
     };
-    if !ctx.info.mesh_shader {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "CI device lacks mesh shaders"
-        );
-        return;
-    }
-    let t = tractogram(200);
+    let t = tractogram(200, 0.5);
     let mut params = fiblet_codec::EncodeParams::paper();
     params.points_per_fiblet = 12;
     let enc = encode(&t, &params);
