@@ -51,8 +51,9 @@ pub fn rasterize_polylines(
     ids
 }
 
-/// Liang–Barsky clipping against −w ≤ x, y ≤ w and 0 ≤ z ≤ w.
-fn clip_segment(a: Vec4, b: Vec4) -> Option<(Vec4, Vec4)> {
+/// Liang–Barsky clipping of the segment a–b (clip coordinates) against the view volume
+/// (−w ≤ x, y ≤ w, 0 ≤ z ≤ w); `None` when nothing is left.
+pub fn clip_segment(a: Vec4, b: Vec4) -> Option<(Vec4, Vec4)> {
     let planes = |p: Vec4| [p.w + p.x, p.w - p.x, p.w + p.y, p.w - p.y, p.z, p.w - p.z];
     let da = planes(a);
     let db = planes(b);
@@ -73,8 +74,8 @@ fn clip_segment(a: Vec4, b: Vec4) -> Option<(Vec4, Vec4)> {
     Some((a + (b - a) * t0, a + (b - a) * t1))
 }
 
-/// Largest `s` with |p0 + s·d − c|₁ = ½ (where the line leaves the diamond around `c`).
-fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
+/// Largest `s` with |p0 + s·d − c|₁ = ½: where the line leaves the diamond around `c`.
+pub(crate) fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
     let (ax, ay) = (p0[0] - c[0], p0[1] - c[1]);
     let mut best: Option<f32> = None;
     for sx in [-1.0f32, 1.0] {

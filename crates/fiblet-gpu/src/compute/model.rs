@@ -6,6 +6,10 @@
 use glam::{Mat4, Vec3, Vec4, Vec4Swizzles};
 
 use super::pack::{self, Packing, EMPTY};
+use crate::cpu_raster::diamond_exit;
+
+// Clipping and the diamond-exit rule are the CPU reference's own, so both draw the same pixels.
+pub use crate::cpu_raster::clip_segment;
 
 /// A decoded fiblet, as the rasterizer sees it.
 #[derive(Clone, Debug)]
@@ -78,49 +82,6 @@ impl Visibility {
             })
             .collect()
     }
-}
-
-/// Liang–Barsky clipping of the segment a–b (clip coordinates) against the view volume
-/// (−w ≤ x, y ≤ w, 0 ≤ z ≤ w); `None` when nothing is left.
-pub fn clip_segment(a: Vec4, b: Vec4) -> Option<(Vec4, Vec4)> {
-    let planes = |p: Vec4| [p.w + p.x, p.w - p.x, p.w + p.y, p.w - p.y, p.z, p.w - p.z];
-    let da = planes(a);
-    let db = planes(b);
-    let (mut t0, mut t1) = (0.0f32, 1.0f32);
-    for k in 0..6 {
-        if da[k] < 0.0 && db[k] < 0.0 {
-            return None;
-        }
-        if da[k] < 0.0 {
-            t0 = t0.max(da[k] / (da[k] - db[k]));
-        } else if db[k] < 0.0 {
-            t1 = t1.min(da[k] / (da[k] - db[k]));
-        }
-    }
-    if t0 > t1 {
-        return None;
-    }
-    Some((a + (b - a) * t0, a + (b - a) * t1))
-}
-
-/// Largest `s` with |p0 + s·d − c|₁ = ½: where the line leaves the diamond around `c`.
-fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32> {
-    let (ax, ay) = (p0[0] - c[0], p0[1] - c[1]);
-    let mut best: Option<f32> = None;
-    for sx in [-1.0f32, 1.0] {
-        for sy in [-1.0f32, 1.0] {
-            let den = sx * d[0] + sy * d[1];
-            if den.abs() < 1e-12 {
-                continue;
-            }
-            let s = (0.5 - sx * ax - sy * ay) / den;
-            let (x, y) = (ax + s * d[0], ay + s * d[1]);
-            if x * sx >= -1e-5 && y * sy >= -1e-5 {
-                best = Some(best.map_or(s, |b: f32| b.max(s)));
-            }
-        }
-    }
-    best
 }
 
 /// The columns (major-axis pixel indices) whose diamond the segment may leave. With |slope| ≤ 1
