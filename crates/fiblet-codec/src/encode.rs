@@ -9,8 +9,7 @@ use crate::map::{cap_map_ratio, cap_ratio, octa_uv, sunflower_disk, SunflowerSea
 use crate::{
     block_words, check_offsets, check_points_per_fiblet, fiber_flags, BoxTransform, CodecError,
     EncodeParams, EncodeReport, Encoded, EncodedChunk, FiberEntry, Irregular, Mode, StepChoice,
-    StreamHeader, StreamParams, BEST_CAPS_DEG, FIBER_ENTRY_BYTES, FORMAT_VERSION, MAX_CAP_DEG,
-    PAPER_MAX_CAP_DEG,
+    StreamHeader, StreamParams, FIBER_ENTRY_BYTES, FORMAT_VERSION, MAX_CAP_DEG,
 };
 use rayon::prelude::*;
 
@@ -49,111 +48,7 @@ pub fn encode(
         .box_transform
         .unwrap_or_else(|| BoxTransform::around(points));
     let m = crate::input::measure(points, offsets)?;
-    let step_choice = params.step.unwrap_or(match params.mode {
-        Mode::Paper => StepChoice::Global,
-        Mode::Best => StepChoice::PerFiber,
-    });
-    if params.irregular == Irregular::Refuse {
-        if let Some((fiber, spread)) = m.worst_spread {
-            if spread > params.step_tolerance {
-                let f = &m.fibers[fiber as usize];
-                return Err(CodecError::StepNotConstant {
-                    fiber,
-                    min_mm: f.min_step_mm,
-                    max_mm: f.max_step_mm,
-                    spread,
-                    tolerance: params.step_tolerance,
-                });
-            }
-        }
-    }
-    let global_mm = match step_choice {
-        StepChoice::Fixed(s) => s,
-        // no segment at all (only 0- or 1-point fibers): any step decodes them
-        _ if m.mean_step_mm.is_nan() || m.mean_step_mm <= 0.0 => 1.0,
-        // the median fiber's step: one odd fiber must not move the step of all the others
-        _ => {
-            let mut steps: Vec<f32> = m
-                .fibers
-                .iter()
-                .filter(|f| f.segments > f.zero_segments)
-                .map(|f| f.mean_step_mm)
-                .collect();
-            steps.sort_by(f32::total_cmp);
-            steps[steps.len() / 2]
-        }
-    };
-    if matches!(step_choice, StepChoice::Global | StepChoice::Fixed(_))
-        && params.irregular == Irregular::Refuse
-    {
-        // name the fiber farthest from the step used, not the first one off
-        let mut worst: Option<(usize, f32)> = None;
-        for (i, f) in m.fibers.iter().enumerate() {
-            let dev = (f.mean_step_mm - global_mm).abs() / global_mm.max(1e-12);
-            if f.segments > f.zero_segments
-                && dev > params.step_tolerance
-                && worst.is_none_or(|w| dev > w.1)
-            {
-                worst = Some((i, dev));
-            }
-        }
-        if let Some((i, _)) = worst {
-            return Err(CodecError::MixedSteps {
-                fiber: i as u64,
-                fiber_step_mm: m.fibers[i].mean_step_mm,
-                global_step_mm: global_mm,
-            });
-        }
-    }
-    let step = match step_choice {
-        StepChoice::PerFiber => StepChoice::PerFiber,
-        _ => StepChoice::Fixed(global_mm),
-    };
-    let max_cap = if params.mode == Mode::Paper {
-        PAPER_MAX_CAP_DEG
-    } else {
-        MAX_CAP_DEG
-    };
-    let per_fiblet = params.mode == Mode::Best && params.per_fiblet_caps;
-    let caps_deg = if per_fiblet {
-        BEST_CAPS_DEG.to_vec()
-    } else {
-        let turn = m.max_turn_deg;
-        // per-fiber steps: the shortest mean step needs the largest margin
-        let d = match step {
-            StepChoice::Fixed(s) => s,
-            _ => m
-                .fibers
-                .iter()
-                .filter(|f| f.segments > 0)
-                .map(|f| f.mean_step_mm)
-                .fold(f32::INFINITY, f32::min),
-        };
-        let d = if d.is_finite() && d > 0.0 { d } else { 1.0 };
-        vec![paper_cap_deg(turn, d, bx.scale_mm).min(max_cap)]
-    };
-    let sp = StreamParams {
-        mode: params.mode,
-        points_per_fiblet: params.points_per_fiblet,
-        box_transform: bx,
-        step,
-        caps_deg,
-        compander_gamma: if params.mode == Mode::Paper {
-            1.0
-        } else {
-            params.compander_gamma
-        },
-        per_fiblet_caps: per_fiblet,
-        beam_width: if params.mode == Mode::Paper {
-            1
-        } else {
-            params.beam_width
-        },
-        cap_search: params.cap_search,
-        step_tolerance: params.step_tolerance,
-        // already checked above, with the global-step rule
-        irregular: Irregular::Encode,
-    };
+    let sp = crate::plan::plan_stream(params, &m, bx)?;
     let mut enc = Encoder::new(sp)?;
     let chunk = enc.encode_fibers_measured(points, offsets, 0, Some(&m.fibers))?;
     Ok(Encoded {
