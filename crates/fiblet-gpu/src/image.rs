@@ -11,6 +11,32 @@ use crate::context::Context;
 use crate::error::{GpuError, Result};
 use crate::map;
 
+/// The copy of all of one mip-0, one-layer 2D image to or from a buffer, rows tightly packed
+/// top to bottom.
+pub fn whole_image_copy(
+    aspect_mask: vk::ImageAspectFlags,
+    width: u32,
+    height: u32,
+) -> vk::BufferImageCopy {
+    vk::BufferImageCopy {
+        buffer_offset: 0,
+        buffer_row_length: 0,
+        buffer_image_height: 0,
+        image_subresource: vk::ImageSubresourceLayers {
+            aspect_mask,
+            mip_level: 0,
+            base_array_layer: 0,
+            layer_count: 1,
+        },
+        image_offset: vk::Offset3D::default(),
+        image_extent: vk::Extent3D {
+            width,
+            height,
+            depth: 1,
+        },
+    }
+}
+
 /// What image to make.
 #[derive(Clone, Debug)]
 pub struct ImageDesc<'a> {
@@ -133,23 +159,7 @@ impl Image {
     /// Records a copy of the whole image (in `TRANSFER_SRC_OPTIMAL`) into `buffer`, rows tightly
     /// packed top to bottom.
     pub fn record_copy_to_buffer(&self, cmd: vk::CommandBuffer, buffer: &Buffer) {
-        let region = [vk::BufferImageCopy {
-            buffer_offset: 0,
-            buffer_row_length: 0,
-            buffer_image_height: 0,
-            image_subresource: vk::ImageSubresourceLayers {
-                aspect_mask: self.aspect(),
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            },
-            image_offset: vk::Offset3D::default(),
-            image_extent: vk::Extent3D {
-                width: self.width,
-                height: self.height,
-                depth: 1,
-            },
-        }];
+        let region = [whole_image_copy(self.aspect(), self.width, self.height)];
         // SAFETY: `cmd` is recording; the caller put the image in TRANSFER_SRC_OPTIMAL and made
         // `buffer` at least width × height × texel bytes long (see `download`).
         unsafe {

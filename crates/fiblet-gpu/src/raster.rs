@@ -199,23 +199,11 @@ impl Occlusion {
 
     /// Records depth image → buffer → max pyramid.
     fn record_pyramid(&self, ctx: &Context, cmd: vk::CommandBuffer, gbuffer: &GBuffer) {
-        let region = [vk::BufferImageCopy {
-            buffer_offset: 0,
-            buffer_row_length: 0,
-            buffer_image_height: 0,
-            image_subresource: vk::ImageSubresourceLayers {
-                aspect_mask: vk::ImageAspectFlags::DEPTH,
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            },
-            image_offset: vk::Offset3D::default(),
-            image_extent: vk::Extent3D {
-                width: gbuffer.width,
-                height: gbuffer.height,
-                depth: 1,
-            },
-        }];
+        let region = [crate::image::whole_image_copy(
+            vk::ImageAspectFlags::DEPTH,
+            gbuffer.width,
+            gbuffer.height,
+        )];
         let depth = &gbuffer.depth;
         let src = vk::ImageLayout::TRANSFER_SRC_OPTIMAL;
         command::image_barrier(

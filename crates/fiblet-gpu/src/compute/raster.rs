@@ -399,23 +399,11 @@ impl ComputeRasterizer {
                 Descriptor::Image(7, &g.tangent),
             ],
         );
-        let region = [vk::BufferImageCopy {
-            buffer_offset: 0,
-            buffer_row_length: 0,
-            buffer_image_height: 0,
-            image_subresource: vk::ImageSubresourceLayers {
-                aspect_mask: vk::ImageAspectFlags::DEPTH,
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            },
-            image_offset: vk::Offset3D::default(),
-            image_extent: vk::Extent3D {
-                width: g.width,
-                height: g.height,
-                depth: 1,
-            },
-        }];
+        let region = [crate::image::whole_image_copy(
+            vk::ImageAspectFlags::DEPTH,
+            g.width,
+            g.height,
+        )];
         // SAFETY: `cmd` is recording; the resolve pipeline is bound with its descriptors, the
         // storage images are in GENERAL layout (gbuffer.rs).
         unsafe {
