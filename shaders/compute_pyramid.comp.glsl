@@ -4,22 +4,14 @@
 // the farthest of the up to 2x2 texels of level l it covers, so a fiblet nearer than a texel may
 // be visible and one behind it is not.
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_GOOGLE_include_directive : require
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
 layout(std430, binding = 0) readonly buffer Vis { uint64_t vis[]; };
 layout(std430, binding = 1) buffer Pyramid { float pyramid[]; };
 
-layout(push_constant) uniform Push {
-    uint src_offset;
-    uint src_width;
-    uint src_height;
-    uint dst_offset;
-    uint dst_width;
-    uint dst_height;
-    uint from_vis;     // 1: build level 0 from the visibility buffer
-    uint pad;
-} pc;
+#include "pyramid.glsl"
 
 const uint64_t VIS_EMPTY = 0xFFFFFFFFFFFFFFFFul;
 
@@ -27,19 +19,11 @@ void main() {
     uvec2 p = gl_GlobalInvocationID.xy;
     if (p.x >= pc.dst_width || p.y >= pc.dst_height) return;
     float m;
-    if (pc.from_vis != 0u) {
+    if (pc.from_base != 0u) {
         uint64_t w = vis[p.y * pc.dst_width + p.x];
         m = w == VIS_EMPTY ? 1.0 : uintBitsToFloat(uint(w >> 34));
     } else {
-        m = 0.0;
-        for (uint dy = 0u; dy < 2u; dy++) {
-            for (uint dx = 0u; dx < 2u; dx++) {
-                uvec2 s = 2u * p + uvec2(dx, dy);
-                if (s.x < pc.src_width && s.y < pc.src_height) {
-                    m = max(m, pyramid[pc.src_offset + s.y * pc.src_width + s.x]);
-                }
-            }
-        }
+        m = max_of_children(p);
     }
     pyramid[pc.dst_offset + p.y * pc.dst_width + p.x] = m;
 }

@@ -11,34 +11,18 @@ layout(local_size_x = SCREEN_WORKGROUP, local_size_y = SCREEN_WORKGROUP) in;
 layout(std430, binding = 0) readonly buffer Depth { float depth[]; };
 layout(std430, binding = 1) buffer Pyramid { float pyramid[]; };
 
-layout(push_constant) uniform Push {
-    uint src_offset;
-    uint src_width;
-    uint src_height;
-    uint dst_offset;
-    uint dst_width;
-    uint dst_height;
-    uint from_depth; // 1: level 0, copied from the depth buffer
-    uint pad;
-} pc;
+#include "pyramid.glsl"
 
 void main() {
     uvec2 p = gl_GlobalInvocationID.xy;
     if (p.x >= pc.dst_width || p.y >= pc.dst_height) {
         return;
     }
-    float m = 0.0;
-    if (pc.from_depth != 0u) {
+    float m;
+    if (pc.from_base != 0u) {
         m = depth[p.y * pc.dst_width + p.x];
     } else {
-        for (uint dy = 0u; dy < 2u; dy++) {
-            for (uint dx = 0u; dx < 2u; dx++) {
-                uvec2 s = 2u * p + uvec2(dx, dy);
-                if (s.x < pc.src_width && s.y < pc.src_height) {
-                    m = max(m, pyramid[pc.src_offset + s.y * pc.src_width + s.x]);
-                }
-            }
-        }
+        m = max_of_children(p);
     }
     pyramid[pc.dst_offset + p.y * pc.dst_width + p.x] = m;
 }

@@ -43,7 +43,8 @@ pub struct RasterPush {
     pub pad: u32,
 }
 
-/// Push constants of compute_pyramid.comp.glsl.
+/// Push constants of compute_pyramid.comp.glsl (the `Push` block of shaders/pyramid.glsl, whose
+/// `from_base` is `from_vis` here).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 pub struct PyramidPush {
