@@ -2,14 +2,16 @@
 //! container, carrying its header, per-point and per-streamline data through, and report the
 //! encoder's error (mean / p99 / max µm, worst streamline).
 //!
-//! The input is read whole (its float32 points in memory, 12 bytes a point); `fiblet synth`
-//! shows the streaming path (chunks through `fiblet_codec::Encoder`) for data larger than RAM.
+//! `.tck` and `.trk` inputs stream in two passes (measure, then encode chunk by chunk through
+//! `fiblet_codec::Encoder` into `FibletWriter`), so memory stays bounded by a chunk plus the
+//! per-fiber table, and the result equals `fiblet_codec::encode` on the whole file. Other
+//! formats (whose readers hold the whole file anyway) and `--resample` go through `encode`.
 
 use std::path::Path;
 
-use fiblet_codec::{encode, CodecError, EncodeParams};
-use fiblet_format::fiblet_file::{write_fiblet, FibletMeta, SpatialHeaderJson};
-use fiblet_format::{Format, FormatError};
+use fiblet_codec::{encode, BoxTransform, CodecError, EncodeParams, EncodeReport};
+use fiblet_format::fiblet_file::{write_fiblet, FibletMeta, FibletWriter, SpatialHeaderJson};
+use fiblet_format::{Format, FormatError, SpatialHeader, TractogramReader};
 use serde_json::json;
 
 use crate::cli_error::CliError;
@@ -43,6 +45,13 @@ fn codec_error(input: &Path, e: CodecError) -> CliError {
 
 pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
     let params = codec_params(args)?;
+    let streamable = matches!(
+        Format::from_path(&args.input),
+        Some(Format::Tck) | Some(Format::Trk)
+    );
+    if streamable && args.resample.is_none() {
+        return compress_streaming(args, &params);
+    }
     let (mut t, warnings) = fiblet_format::read_with_warnings(&args.input).map_err(input_error)?;
     for w in &warnings {
         eprintln!("warning: {w}");
@@ -65,15 +74,7 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         t.points = points;
         t.offsets = offsets;
     }
-    let enc = encode(&t.points, &t.offsets, &params).map_err(|e| match e {
-        CodecError::StepNotConstant { .. } | CodecError::MixedSteps { .. } => {
-            CliError::bad_input(anyhow::anyhow!(
-                "{}: {e}; pass --resample STEP to compress it anyway",
-                args.input.display()
-            ))
-        }
-        other => codec_error(&args.input, other),
-    })?;
+    let enc = encode(&t.points, &t.offsets, &params).map_err(|e| plan_error(args, e))?;
     let r = &enc.report;
     if enc.header.point_count != t.points.len() as u64 && !t.point_data.is_empty() {
         eprintln!(
@@ -84,6 +85,26 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         );
         t.point_data.clear();
     }
+    warn_flagged(r);
+    let meta = meta_of(args, t.spatial.as_ref(), &t.header, &t.groups);
+    write_fiblet(&args.output, &enc, meta, &t.point_data, &t.streamline_data)
+        .map_err(output_error)?;
+    finish_report(args, r)
+}
+
+fn plan_error(args: &Args, e: CodecError) -> CliError {
+    match e {
+        CodecError::StepNotConstant { .. } | CodecError::MixedSteps { .. } => {
+            CliError::bad_input(anyhow::anyhow!(
+                "{}: {e}; pass --resample STEP to compress it anyway",
+                args.input.display()
+            ))
+        }
+        other => codec_error(&args.input, other),
+    }
+}
+
+fn warn_flagged(r: &EncodeReport) {
     if r.flagged_count > 0 {
         eprintln!(
             "warning: {} streamlines flagged (degenerate, clamped turns or irregular step), e.g. \
@@ -92,20 +113,124 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
             r.flagged.first().map(|f| f.fiber).unwrap_or(0)
         );
     }
-    let meta = FibletMeta {
+}
+
+fn output_error(e: FormatError) -> CliError {
+    match e {
+        FormatError::Io { .. } => CliError::environment(e),
+        _ => CliError::usage(e.to_string()),
+    }
+}
+
+fn meta_of(
+    args: &Args,
+    t_spatial: Option<&SpatialHeader>,
+    header: &[(String, String)],
+    groups: &[(String, Vec<u32>)],
+) -> FibletMeta {
+    FibletMeta {
         source_format: Format::from_path(&args.input)
             .map(|f| f.name().to_string())
             .unwrap_or_default(),
-        spatial: t.spatial.as_ref().map(SpatialHeaderJson::from),
-        header: t.header.clone(),
-        groups: t.groups.clone(),
+        spatial: t_spatial.map(SpatialHeaderJson::from),
+        header: header.to_vec(),
+        groups: groups.to_vec(),
+    }
+}
+
+/// Two streamed passes over a `.tck`/`.trk`: measure every fiber (bounding box, steps, turns),
+/// plan the stream as `encode` would, then encode chunk by chunk straight into the file.
+fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError> {
+    let bar = progress(args);
+    let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
+    let total = reader.progress().1;
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    let mut parts = Vec::new();
+    bar.set_message("measuring");
+    while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
+        for p in &chunk.points {
+            for k in 0..3 {
+                if p[k].is_finite() {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            }
+        }
+        parts.push(
+            fiblet_codec::measure(&chunk.points, &chunk.offsets)
+                .map_err(|e| codec_error(&args.input, e))?,
+        );
+        bar.set_position(reader.progress().0 / 2);
+    }
+    for w in reader.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let meta = reader.meta().clone();
+    let groups = reader.groups().to_vec();
+    let measured = fiblet_codec::merge_measures(parts);
+    let bounds = if lo[0] <= hi[0] {
+        vec![lo, hi]
+    } else {
+        Vec::new()
     };
-    write_fiblet(&args.output, &enc, meta, &t.point_data, &t.streamline_data).map_err(
-        |e| match e {
-            FormatError::Io { .. } => CliError::environment(e),
-            _ => CliError::usage(e.to_string()),
-        },
-    )?;
+    let plan = fiblet_codec::plan_stream(params, &measured, BoxTransform::around(&bounds))
+        .map_err(|e| plan_error(args, e))?;
+    drop(measured);
+    let mut encoder = fiblet_codec::Encoder::new(plan).map_err(|e| codec_error(&args.input, e))?;
+    let mut writer = FibletWriter::create(
+        &args.output,
+        meta_of(args, meta.spatial.as_ref(), &meta.header, &groups),
+        &meta.point_data,
+        &meta.streamline_data,
+    )
+    .map_err(output_error)?;
+    let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
+    let mut report = EncodeReport::default();
+    let mut first = 0u64;
+    bar.set_message("encoding");
+    while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
+        let enc = encoder
+            .encode_fibers(&chunk.points, &chunk.offsets, first)
+            .map_err(|e| plan_error(args, e))?;
+        let kept: u64 = enc.fibers.iter().map(|f| f.point_count as u64).sum();
+        if kept != chunk.points.len() as u64 && !chunk.point_data.is_empty() {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "{}: the encoder kept {kept} of {} points of streamlines {first}..; their \
+                 per-point data cannot be carried (convert to .tck first to drop it)",
+                args.input.display(),
+                chunk.points.len()
+            )));
+        }
+        writer
+            .write_chunk(&enc, &chunk.point_data, &chunk.streamline_data)
+            .map_err(output_error)?;
+        report.merge(&enc.report);
+        first += chunk.n_streamlines() as u64;
+        bar.set_position(total / 2 + reader.progress().0 / 2);
+    }
+    writer
+        .finish(encoder.header(), &report)
+        .map_err(output_error)?;
+    bar.finish_and_clear();
+    warn_flagged(&report);
+    finish_report(args, &report)
+}
+
+fn progress(args: &Args) -> indicatif::ProgressBar {
+    if args.quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {bytes}/{total_bytes} ({eta})")
+    {
+        b.set_style(style.progress_chars("=> "));
+    }
+    b
+}
+
+fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
     let summary = json!({
         "input": args.input.display().to_string(),
         "output": args.output.display().to_string(),

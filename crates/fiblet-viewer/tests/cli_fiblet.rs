@@ -124,3 +124,50 @@ fn damaged_fiblet_input_exits_2_naming_the_file() {
     assert!(text(&o).contains("cut.fiblet"), "{}", text(&o));
     assert!(!out.exists());
 }
+
+/// `.tck`/`.trk` inputs are encoded in two streamed passes; the file must hold exactly what
+/// `fiblet_codec::encode` makes of the whole tractogram, also across reader chunks.
+#[test]
+fn streamed_compression_equals_whole_file_encoding() {
+    let d = scratch("streamed");
+    let tck = d.join("s.tck").display().to_string();
+    // ~1.3 M points: more than one reader chunk (2^20 points)
+    let o = fiblet(&[
+        "synth", "-o", &tck, "--fibers", "1500", "--step", "0.1", "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let cases = [
+        (tck.clone(), fiblet_codec::EncodeParams::paper(), "paper"),
+        (
+            data("dipy/tracks300.trk"),
+            fiblet_codec::EncodeParams::best(),
+            "best",
+        ),
+    ];
+    for (src, params, mode) in cases {
+        let fib = d.join(format!("{mode}.fiblet"));
+        let o = fiblet(&[
+            "convert",
+            &src,
+            &fib.display().to_string(),
+            "--mode",
+            mode,
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let t = fiblet_format::read(Path::new(&src)).unwrap();
+        if mode == "paper" {
+            assert!(
+                t.n_points() > 1 << 20,
+                "{} points: one chunk only",
+                t.n_points()
+            );
+        }
+        let whole = fiblet_codec::encode(&t.points, &t.offsets, &params).unwrap();
+        let f = fiblet_format::fiblet_file::FibletFile::open(&fib).unwrap();
+        assert_eq!(f.header, whole.header, "{mode}");
+        assert!(f.blocks() == whole.blocks, "{mode}: blocks differ");
+        assert_eq!(f.fibers(), whole.fibers, "{mode}");
+        assert!((f.report.max_error_um - whole.report.max_error_um).abs() < 1e-9);
+    }
+}
