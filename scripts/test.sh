@@ -22,5 +22,5 @@ if [ -f tests/crosscheck/requirements.txt ]; then
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   "$venv/bin/pip" install -q -r tests/crosscheck/requirements.txt
   cargo build --release -p fiblet-viewer
-  "$venv/bin/python" tests/crosscheck/check_written.py --fiblet target/release/fiblet --workdir target/crosscheck
+  "$venv/bin/python" tests/crosscheck/check_written.py target/crosscheck --fiblet target/release/fiblet
 fi
