@@ -92,6 +92,11 @@ pub fn measure(points: &[[f32; 3]], offsets: &[u64]) -> Result<InputMeasure, Cod
         .into_par_iter()
         .map(|i| measure_fiber(&points[offsets[i] as usize..offsets[i + 1] as usize]))
         .collect();
+    Ok(summarise(fibers))
+}
+
+/// The whole-input fields of an [`InputMeasure`] from its per-fiber measures (fibers in id order).
+pub(crate) fn summarise(fibers: Vec<FiberMeasure>) -> InputMeasure {
     let mut out = InputMeasure::default();
     let mut len = 0.0f64;
     let mut segs = 0u64;
@@ -114,7 +119,7 @@ pub fn measure(points: &[[f32; 3]], offsets: &[u64]) -> Result<InputMeasure, Cod
         0.0
     };
     out.fibers = fibers;
-    Ok(out)
+    out
 }
 
 /// Resampled points, offsets and what resampling changed.

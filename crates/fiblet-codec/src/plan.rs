@@ -127,30 +127,7 @@ pub fn plan_stream(
 /// Combines the measures of consecutive chunks (fibers in id order) into the one
 /// [`crate::measure`] gives for the whole input (same fields, same tie-breaks).
 pub fn merge_measures(parts: impl IntoIterator<Item = InputMeasure>) -> InputMeasure {
-    let fibers: Vec<_> = parts.into_iter().flat_map(|m| m.fibers).collect();
-    let mut out = InputMeasure::default();
-    let mut len = 0.0f64;
-    let mut segs = 0u64;
-    for (i, f) in fibers.iter().enumerate() {
-        let nz = (f.segments - f.zero_segments) as u64;
-        len += f.mean_step_mm as f64 * nz as f64;
-        segs += nz;
-        if f.max_turn_deg > out.max_turn_deg {
-            out.max_turn_deg = f.max_turn_deg;
-            out.worst_turn_fiber = i as u64;
-        }
-        let s = f.spread();
-        if s > 0.0 && out.worst_spread.is_none_or(|w| s > w.1) {
-            out.worst_spread = Some((i as u64, s));
-        }
-    }
-    out.mean_step_mm = if segs > 0 {
-        (len / segs as f64) as f32
-    } else {
-        0.0
-    };
-    out.fibers = fibers;
-    out
+    crate::input::summarise(parts.into_iter().flat_map(|m| m.fibers).collect())
 }
 
 #[cfg(test)]
