@@ -408,6 +408,62 @@ fn turn_deg(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
         .to_degrees()
 }
 
+/// What every fiber encoder decides before its first block: its step in box units (the fixed
+/// one, or its own mean), the flags its measure raises, where its blocks start and how many.
+struct FiberStart {
+    step: f32,
+    flags: u32,
+    first_block: u32,
+    blocks: usize,
+}
+
+fn fiber_start(
+    ctx: &Ctx,
+    pts: &[[f32; 3]],
+    meas: &FiberMeasure,
+    blocks_so_far: usize,
+) -> FiberStart {
+    let bx = ctx.p.box_transform;
+    let step = match ctx.p.step {
+        StepChoice::Fixed(mm) => mm / bx.scale_mm,
+        _ => (meas.mean_step_mm as f64 / bx.scale_mm as f64) as f32,
+    };
+    let mut flags = 0u32;
+    if meas.spread() > ctx.p.step_tolerance {
+        flags |= fiber_flags::IRREGULAR_STEP;
+    }
+    if pts.len() < 2 || meas.zero_segments > 0 {
+        flags |= fiber_flags::DEGENERATE;
+    }
+    FiberStart {
+        step,
+        flags,
+        first_block: blocks_so_far as u32,
+        blocks: pts.len().div_ceil(ctx.p.points_per_fiblet as usize),
+    }
+}
+
+/// Records a finished fiber in the report and makes its table entry.
+fn fiber_end(
+    report: &mut EncodeReport,
+    fiber: u64,
+    points: usize,
+    blocks: usize,
+    first_block: u32,
+    step: f32,
+    flags: u32,
+) -> FiberEntry {
+    report.points += points as u64;
+    report.blocks += blocks as u64;
+    report.flag(fiber, flags);
+    FiberEntry {
+        first_block,
+        point_count: points as u32,
+        step,
+        flags,
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn encode_fiber(
     ctx: &Ctx,
@@ -422,19 +478,12 @@ fn encode_fiber(
     let words = ctx.h.block_words as usize;
     let bx = ctx.p.box_transform;
     let scale = bx.scale_mm as f64;
-    let step = match ctx.p.step {
-        StepChoice::Fixed(mm) => mm / bx.scale_mm,
-        _ => (meas.mean_step_mm as f64 / scale) as f32,
-    };
-    let mut flags = 0u32;
-    if meas.spread() > ctx.p.step_tolerance {
-        flags |= fiber_flags::IRREGULAR_STEP;
-    }
-    if pts.len() < 2 || meas.zero_segments > 0 {
-        flags |= fiber_flags::DEGENERATE;
-    }
-    let first_block = (blocks.len() / words) as u32;
-    let nb = pts.len().div_ceil(n);
+    let FiberStart {
+        step,
+        mut flags,
+        first_block,
+        blocks: nb,
+    } = fiber_start(ctx, pts, meas, blocks.len() / words);
     let grid_mm = scale / 65535.0;
     let margin_deg = {
         let d = (step as f64 * scale).max(1e-9);
@@ -591,15 +640,7 @@ fn encode_fiber(
         }
         blocks.extend_from_slice(&words_out);
     }
-    report.points += pts.len() as u64;
-    report.blocks += nb as u64;
-    report.flag(fiber, flags);
-    FiberEntry {
-        first_block,
-        point_count: pts.len() as u32,
-        step,
-        flags,
-    }
+    fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
 }
 
 /// One greedy chain (a block): frame, offset, and its slices of the fiber's buffers.
@@ -681,19 +722,12 @@ fn encode_fiber_greedy(
     let words = ctx.h.block_words as usize;
     let bx = ctx.p.box_transform;
     let scale = bx.scale_mm as f64;
-    let step = match ctx.p.step {
-        StepChoice::Fixed(mm) => mm / bx.scale_mm,
-        _ => (meas.mean_step_mm as f64 / scale) as f32,
-    };
-    let mut flags = 0u32;
-    if meas.spread() > ctx.p.step_tolerance {
-        flags |= fiber_flags::IRREGULAR_STEP;
-    }
-    if pts.len() < 2 || meas.zero_segments > 0 {
-        flags |= fiber_flags::DEGENERATE;
-    }
-    let first_block = (blocks.len() / words) as u32;
-    let nb = pts.len().div_ceil(n);
+    let FiberStart {
+        step,
+        mut flags,
+        first_block,
+        blocks: nb,
+    } = fiber_start(ctx, pts, meas, blocks.len() / words);
     s.ftarget.clear();
     s.ftarget.extend(pts.iter().map(|p| {
         [
@@ -816,15 +850,7 @@ fn encode_fiber_greedy(
         }
         blocks.extend_from_slice(words_out);
     }
-    report.points += pts.len() as u64;
-    report.blocks += nb as u64;
-    report.flag(fiber, flags);
-    FiberEntry {
-        first_block,
-        point_count: pts.len() as u32,
-        step,
-        flags,
-    }
+    fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
 }
 
 /// Candidate codes for the step from `cur` towards `target`, best guess first; returns how many
