@@ -135,52 +135,68 @@ impl<'a> Cur<'a> {
         }
     }
 
+    /// The next `n` binary values of `size` bytes, checked against the end of the file; the
+    /// caller advances `pos` once it has decoded them.
+    fn binary_block(&self, n: usize, size: usize, what: &str) -> Result<&'a [u8], FormatError> {
+        let need = n * size;
+        if self.pos + need > self.d.len() {
+            return Err(self.err(format!(
+                "{what}: truncated binary block ({need} bytes needed)"
+            )));
+        }
+        Ok(&self.d[self.pos..self.pos + need])
+    }
+
+    /// The next `n` ASCII tokens parsed as `T`; `kind` names what a token must be in errors.
+    fn ascii_values<T: std::str::FromStr>(
+        &mut self,
+        n: usize,
+        what: &str,
+        kind: &str,
+    ) -> Result<Vec<T>, FormatError> {
+        let mut out = Vec::with_capacity(n.min((self.d.len() - self.pos) / 2 + 1));
+        for i in 0..n {
+            let at = self.pos;
+            let t = self.token().ok_or_else(|| {
+                self.err(format!(
+                    "{what}: file ends after {i} of {n} values: truncated"
+                ))
+            })?;
+            out.push(t.parse::<T>().map_err(|_| {
+                FormatError::format(
+                    self.path,
+                    Location::Byte(at as u64),
+                    format!("{what}: `{t}` is not {kind}"),
+                )
+            })?);
+        }
+        Ok(out)
+    }
+
     /// `count` values as f64 (exact for every type but 64-bit ints beyond 2^53).
     fn values_f64(&mut self, count: u64, ty: Ty, what: &str) -> Result<Vec<f64>, FormatError> {
         let n = self.check_count(count, ty, what)?;
-        let mut out = Vec::with_capacity(n.min((self.d.len() - self.pos) / 2 + 1));
-        if self.binary {
-            let sz = ty.size();
-            let need = n * sz;
-            if self.pos + need > self.d.len() {
-                return Err(self.err(format!(
-                    "{what}: truncated binary block ({need} bytes needed)"
-                )));
-            }
-            let b = &self.d[self.pos..self.pos + need];
-            for c in b.chunks_exact(sz) {
-                out.push(match ty {
-                    Ty::U8 => c[0] as f64,
-                    Ty::I8 => c[0] as i8 as f64,
-                    Ty::U16 => u16::from_be_bytes(be(c)) as f64,
-                    Ty::I16 => i16::from_be_bytes(be(c)) as f64,
-                    Ty::U32 => u32::from_be_bytes(be(c)) as f64,
-                    Ty::I32 => i32::from_be_bytes(be(c)) as f64,
-                    Ty::U64 => u64::from_be_bytes(be(c)) as f64,
-                    Ty::I64 => i64::from_be_bytes(be(c)) as f64,
-                    Ty::F32 => f32::from_be_bytes(be(c)) as f64,
-                    Ty::F64 => f64::from_be_bytes(be(c)),
-                });
-            }
-            self.pos += need;
-        } else {
-            for i in 0..n {
-                let at = self.pos;
-                let t = self.token().ok_or_else(|| {
-                    self.err(format!(
-                        "{what}: file ends after {i} of {n} values: truncated"
-                    ))
-                })?;
-                let v: f64 = t.parse().map_err(|_| {
-                    FormatError::format(
-                        self.path,
-                        Location::Byte(at as u64),
-                        format!("{what}: `{t}` is not a number"),
-                    )
-                })?;
-                out.push(v);
-            }
+        if !self.binary {
+            return self.ascii_values(n, what, "a number");
         }
+        let sz = ty.size();
+        let b = self.binary_block(n, sz, what)?;
+        let out = b
+            .chunks_exact(sz)
+            .map(|c| match ty {
+                Ty::U8 => c[0] as f64,
+                Ty::I8 => c[0] as i8 as f64,
+                Ty::U16 => u16::from_be_bytes(be(c)) as f64,
+                Ty::I16 => i16::from_be_bytes(be(c)) as f64,
+                Ty::U32 => u32::from_be_bytes(be(c)) as f64,
+                Ty::I32 => i32::from_be_bytes(be(c)) as f64,
+                Ty::U64 => u64::from_be_bytes(be(c)) as f64,
+                Ty::I64 => i64::from_be_bytes(be(c)) as f64,
+                Ty::F32 => f32::from_be_bytes(be(c)) as f64,
+                Ty::F64 => f64::from_be_bytes(be(c)),
+            })
+            .collect();
+        self.pos += b.len();
         Ok(out)
     }
 
@@ -188,37 +204,16 @@ impl<'a> Cur<'a> {
     fn values_f32(&mut self, count: u64, ty: Ty, what: &str) -> Result<Vec<f32>, FormatError> {
         if ty == Ty::F32 {
             let n = self.check_count(count, ty, what)?;
-            if self.binary {
-                let need = n * 4;
-                if self.pos + need > self.d.len() {
-                    return Err(self.err(format!(
-                        "{what}: truncated binary block ({need} bytes needed)"
-                    )));
-                }
-                let v = self.d[self.pos..self.pos + need]
-                    .chunks_exact(4)
-                    .map(|c| f32::from_be_bytes(be(c)))
-                    .collect();
-                self.pos += need;
-                return Ok(v);
+            if !self.binary {
+                return self.ascii_values(n, what, "a number");
             }
-            let mut out = Vec::with_capacity(n.min((self.d.len() - self.pos) / 2 + 1));
-            for i in 0..n {
-                let at = self.pos;
-                let t = self.token().ok_or_else(|| {
-                    self.err(format!(
-                        "{what}: file ends after {i} of {n} values: truncated"
-                    ))
-                })?;
-                out.push(t.parse::<f32>().map_err(|_| {
-                    FormatError::format(
-                        self.path,
-                        Location::Byte(at as u64),
-                        format!("{what}: `{t}` is not a number"),
-                    )
-                })?);
-            }
-            return Ok(out);
+            let b = self.binary_block(n, 4, what)?;
+            let v = b
+                .chunks_exact(4)
+                .map(|c| f32::from_be_bytes(be(c)))
+                .collect();
+            self.pos += b.len();
+            return Ok(v);
         }
         Ok(self
             .values_f64(count, ty, what)?
@@ -228,51 +223,28 @@ impl<'a> Cur<'a> {
     }
 
     fn ints(&mut self, count: u64, ty: Ty, what: &str) -> Result<Vec<i64>, FormatError> {
-        if self.binary {
-            let n = self.check_count(count, ty, what)?;
-            let sz = ty.size();
-            let need = n * sz;
-            if self.pos + need > self.d.len() {
-                return Err(self.err(format!(
-                    "{what}: truncated binary block ({need} bytes needed)"
-                )));
-            }
-            let b = &self.d[self.pos..self.pos + need];
-            let v = b
-                .chunks_exact(sz)
-                .map(|c| match ty {
-                    Ty::I32 => i32::from_be_bytes(be(c)) as i64,
-                    Ty::U32 => u32::from_be_bytes(be(c)) as i64,
-                    Ty::I64 | Ty::U64 => i64::from_be_bytes(be(c)),
-                    Ty::I16 => i16::from_be_bytes(be(c)) as i64,
-                    Ty::U16 => u16::from_be_bytes(be(c)) as i64,
-                    Ty::U8 => c[0] as i64,
-                    Ty::I8 => c[0] as i8 as i64,
-                    Ty::F32 => f32::from_be_bytes(be(c)) as i64,
-                    Ty::F64 => f64::from_be_bytes(be(c)) as i64,
-                })
-                .collect();
-            self.pos += need;
-            return Ok(v);
-        }
         let n = self.check_count(count, ty, what)?;
-        let mut out = Vec::with_capacity(n.min((self.d.len() - self.pos) / 2 + 1));
-        for i in 0..n {
-            let at = self.pos;
-            let t = self.token().ok_or_else(|| {
-                self.err(format!(
-                    "{what}: file ends after {i} of {n} values: truncated"
-                ))
-            })?;
-            out.push(t.parse::<i64>().map_err(|_| {
-                FormatError::format(
-                    self.path,
-                    Location::Byte(at as u64),
-                    format!("{what}: `{t}` is not an integer"),
-                )
-            })?);
+        if !self.binary {
+            return self.ascii_values(n, what, "an integer");
         }
-        Ok(out)
+        let sz = ty.size();
+        let b = self.binary_block(n, sz, what)?;
+        let v = b
+            .chunks_exact(sz)
+            .map(|c| match ty {
+                Ty::I32 => i32::from_be_bytes(be(c)) as i64,
+                Ty::U32 => u32::from_be_bytes(be(c)) as i64,
+                Ty::I64 | Ty::U64 => i64::from_be_bytes(be(c)),
+                Ty::I16 => i16::from_be_bytes(be(c)) as i64,
+                Ty::U16 => u16::from_be_bytes(be(c)) as i64,
+                Ty::U8 => c[0] as i64,
+                Ty::I8 => c[0] as i8 as i64,
+                Ty::F32 => f32::from_be_bytes(be(c)) as i64,
+                Ty::F64 => f64::from_be_bytes(be(c)) as i64,
+            })
+            .collect();
+        self.pos += b.len();
+        Ok(v)
     }
 
     /// Skips a 5.1 `METADATA` block (ends at a blank line).
