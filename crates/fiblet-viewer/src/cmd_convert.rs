@@ -95,6 +95,24 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
 }
 
+/// A progress bar on stderr over the bytes of an input (hidden with `--quiet`).
+pub(crate) fn byte_progress(quiet: bool, total: u64, msg: String) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::with_draw_target(
+        Some(total),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {bytes}/{total_bytes} ({bytes_per_sec}, {eta})",
+    ) {
+        b.set_style(style.progress_chars("=> "));
+    }
+    b.set_message(msg);
+    b
+}
+
 fn output_error(e: FormatError) -> CliError {
     match e {
         FormatError::Parameter { .. } => CliError::usage(e.to_string()),
@@ -115,21 +133,11 @@ fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
     }
     let mut writer =
         TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::with_draw_target(
-            Some(reader.progress().1),
-            indicatif::ProgressDrawTarget::stderr(),
-        );
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:30}] {bytes}/{total_bytes} ({bytes_per_sec}, {eta})",
-        ) {
-            b.set_style(style.progress_chars("=> "));
-        }
-        b.set_message(format!("converting {}", args.input.display()));
-        b
-    };
+    let bar = byte_progress(
+        args.quiet,
+        reader.progress().1,
+        format!("converting {}", args.input.display()),
+    );
     let mut streamlines = 0u64;
     while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
         streamlines += chunk.n_streamlines() as u64;

@@ -15,7 +15,7 @@ use fiblet_format::{Format, FormatError, SpatialHeader, TractogramReader};
 use serde_json::json;
 
 use crate::cli_error::CliError;
-use crate::cmd_convert::Args;
+use crate::cmd_convert::{byte_progress, Args};
 use crate::cmd_info::input_error;
 
 pub(crate) fn codec_params(args: &Args) -> Result<EncodeParams, CliError> {
@@ -141,9 +141,10 @@ fn meta_of(
 /// Two streamed passes over a `.tck`/`.trk`: measure every fiber (bounding box, steps, turns),
 /// plan the stream as `encode` would, then encode chunk by chunk straight into the file.
 fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError> {
-    let bar = progress(args);
     let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
     let total = reader.progress().1;
+    // two passes over the same bytes: the bar counts both
+    let bar = byte_progress(args.quiet, 2 * total, String::new());
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     let mut parts = Vec::new();
@@ -161,7 +162,7 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
             fiblet_codec::measure(&chunk.points, &chunk.offsets)
                 .map_err(|e| codec_error(&args.input, e))?,
         );
-        bar.set_position(reader.progress().0 / 2);
+        bar.set_position(reader.progress().0);
     }
     for w in reader.warnings() {
         eprintln!("warning: {w}");
@@ -207,7 +208,7 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
             .map_err(output_error)?;
         report.merge(&enc.report);
         first += chunk.n_streamlines() as u64;
-        bar.set_position(total / 2 + reader.progress().0 / 2);
+        bar.set_position(total + reader.progress().0);
     }
     writer
         .finish(encoder.header(), &report)
@@ -215,19 +216,6 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
     bar.finish_and_clear();
     warn_flagged(&report);
     finish_report(args, &report)
-}
-
-fn progress(args: &Args) -> indicatif::ProgressBar {
-    if args.quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
-    if let Ok(style) =
-        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {bytes}/{total_bytes} ({eta})")
-    {
-        b.set_style(style.progress_chars("=> "));
-    }
-    b
 }
 
 fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
