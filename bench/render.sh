@@ -12,7 +12,8 @@
 # Knobs: FIBERS="500000 3000000 10000000", FRAMES=315, MAX_SECONDS=5 (per pipeline and
 # culling: slow pipelines draw fewer frames), PIPELINES=compute,mesh,mesh-serial,lines,
 # CULLING=none,frustum,paper,two-pass, WRONG_PIXELS=1 (also count, every frame, the pixels that
-# differ from the same pipeline unculled: each frame is drawn twice), TMP=/tmp (where the tractograms are made; 10 M fibers
+# differ from the same pipeline unculled: each frame is drawn twice), COMPUTE_LANES=1,8,32 (the
+# compute pipeline once per lanes-per-fiblet value; default: the backend's), TMP=/tmp (where the tractograms are made; 10 M fibers
 # take 11.4 GB). A pipeline that does not fit the card (lines at 8.6 G segments need 103 GB of
 # float32) is reported as such by `bench render` and the run goes on.
 set -euo pipefail
@@ -33,6 +34,7 @@ for fibers in ${FIBERS:-500000 3000000 10000000}; do
     --pipeline "${PIPELINES:-compute,mesh,mesh-serial,lines}" \
     --culling "${CULLING:-none,frustum,paper,two-pass}" \
     --max-seconds "${MAX_SECONDS:-5}" ${WRONG_PIXELS:+--wrong-pixels} \
+    ${COMPUTE_LANES:+--compute-lanes "$COMPUTE_LANES"} \
     --json "$out/render-$fibers.json" -f 2>&1 | tee "$out/render-$fibers.txt" || true
   rm -f "$file"
 done

@@ -118,11 +118,12 @@ Rot rot_mul(Rot a, Rot b) {
     return Rot(row_times(a.r0, b), row_times(a.r1, b), row_times(a.r2, b));
 }
 
-// First column of A*B, bit-identical to rot_mul(a, b) column 0 (decode.rs `matmul_col0`).
-vec3 rot_mul_col0(Rot a, Rot b) {
-    precise vec3 c = vec3((a.r0.x * b.r0.x + a.r0.y * b.r1.x) + a.r0.z * b.r2.x,
-                          (a.r1.x * b.r0.x + a.r1.y * b.r1.x) + a.r1.z * b.r2.x,
-                          (a.r2.x * b.r0.x + a.r2.y * b.r1.x) + a.r2.z * b.r2.x);
+// A * v: the first column of A * B for v = B's first column, in the order of decode.rs
+// `matmul_col0`.
+vec3 rot_times_vec(Rot a, vec3 v) {
+    precise vec3 c = vec3((a.r0.x * v.x + a.r0.y * v.y) + a.r0.z * v.z,
+                          (a.r1.x * v.x + a.r1.y * v.y) + a.r1.z * v.z,
+                          (a.r2.x * v.x + a.r2.y * v.y) + a.r2.z * v.z);
     return c;
 }
 

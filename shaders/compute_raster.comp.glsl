@@ -2,9 +2,10 @@
 // Compute rasterizer, one frame pass (crates/fiblet-gpu/src/compute/; docs/compute-raster.md).
 //
 // Each subgroup takes a batch of LANES fiblets: every lane tests one (frustum; occlusion in
-// pass 2), a ballot collects the survivors, then the whole subgroup decodes each survivor in the
-// parallel-prefix order of fiblet-codec `decode_parallel_prefix(.., LANES)` (K codes per lane,
-// Hillis-Steele scan over lanes with shuffles) and every lane draws its K segments with a DDA,
+// pass 2), a ballot collects the survivors, then each group of GROUP lanes decodes one survivor
+// at a time in the parallel-prefix order of fiblet-codec `decode_parallel_prefix(.., GROUP)` (K
+// codes per lane, Hillis-Steele scan over the group with shuffles; GROUP = 1 is the sequential
+// decode, one fiblet a lane) and every lane draws its K segments with a DDA,
 // writing 64-bit (depth, fiblet, segment) words: plain read, then atomicMin when nearer.
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_EXT_buffer_reference : require
@@ -23,8 +24,21 @@ layout(constant_id = 1) const uint POINTS = 60;
 // Profiling only (FIBLET_COMPUTE_PROFILE, docs/compute-raster.md): 0 draws; 1 decodes every
 // surviving fiblet but rasterizes only one pixel per fiblet (decode cost); 2 only culls.
 layout(constant_id = 2) const uint PROFILE = 0;
-// Codes per lane: ceil((N - 2) / LANES), as decode.rs.
-const uint K = (POINTS - 2u + LANES - 1u) / LANES;
+// Lanes that decode one fiblet together, a power of two up to LANES: the decode order is
+// fiblet-codec `decode_parallel_prefix(.., GROUP)`; 1 is the sequential order.
+layout(constant_id = 3) const uint GROUP = 32;
+// Codes per lane: ceil((N - 2) / GROUP), as decode.rs.
+const uint K = (POINTS - 2u + GROUP - 1u) / GROUP;
+// Fiblets a subgroup decodes at once.
+const uint ROUND = LANES / GROUP;
+const uint NO_LANE = 0xFFFFFFFFu;
+
+// The lowest lane set in a ballot of up to 64 lanes (the workgroup size), NO_LANE if none.
+uint lowest_lane(uvec4 ballot) {
+    if (ballot.x != 0u) return uint(findLSB(ballot.x));
+    if (ballot.y != 0u) return 32u + uint(findLSB(ballot.y));
+    return NO_LANE;
+}
 
 layout(local_size_x = 64) in;
 
@@ -229,101 +243,132 @@ vec4 clip_of(vec3 p) {
     return P.box_to_clip * vec4(p, 1.0);
 }
 
-// ---- one fiblet, decoded and drawn by the whole subgroup (uniform control flow) ----
+// ---- one fiblet, decoded and drawn by a group of GROUP lanes (uniform control flow) ----
 
-// `next_p0`: the next fiblet's first point (b.p0 at a fiber's end); `inside`: the fiblet's box
-// lies wholly in view (no segment needs clipping). Both come from the culling test.
-void draw_fiblet(uint f, Block b, float step, vec3 next_p0, bool inside) {
+// Draws segment `e + 1` (from point e + 1 to e + 2) of fiblet f, ending at clip point c.
+void draw_code_segment(bool inside, vec4 prev, vec3 prev_w, vec4 c, vec3 cw, uint f, uint e) {
+    if (PROFILE != 0u) return;
+    if (inside) {
+        raster_window(prev_w, cw, f, e + 1u);
+    } else {
+        raster_segment(prev, c, f, e + 1u);
+    }
+}
+
+// Every lane of the subgroup calls this; each group of GROUP lanes decodes its own fiblet
+// (`has_fiblet`: the group has one this round), so the shuffles stay inside a group and the
+// control flow around them stays uniform. `next_p0`: the next fiblet's first point (b.p0 at a fiber's
+// end); `inside`: the fiblet's box lies wholly in view (no segment needs clipping). Both come
+// from the culling test.
+void draw_fiblet(bool has_fiblet, uint f, Block b, float step, vec3 next_p0, bool inside) {
     uint lane = gl_SubgroupInvocationID;
-    uint count = b.count;
+    uint gl = lane & (GROUP - 1u);
+    uint group_base = lane - gl;
+    uint count = has_fiblet ? b.count : 0u;
+    // Codes this fiblet holds (count - 2); 0 makes every lane an identity, drawing nothing.
+    uint m = count >= 3u ? count - 2u : 0u;
     // Last point of the fiblet (for the join), known to the lane that decodes it.
     vec3 last_point = count >= 2u ? b.p1 : b.p0;
-    uint last_lane = 0u;
     // Lanes that draw the first segment (P0-P1) and the join: idle slots past the last code
     // when there are (N = 60: 64 slots for 58 codes), so that no lane draws more than K.
     uint m_slots = count >= 2u ? count - 2u : 0u;
-    uint seg0_lane = m_slots + 1u < LANES * K ? (m_slots + 1u) / K : 0u;
-    uint join_lane = m_slots < LANES * K ? m_slots / K : LANES - 1u;
-    if (count >= 3u) {
-        uint m = count - 2u;
-        // Most fiblets lie wholly in view: their segments skip clipping, and each point is
-        // projected to the window once instead of once per segment end.
-        Rot g1 = anchor_frame(P.mode, b.p0, b.p1);
-        Rot r[K];
-        BlockWords base = block_words_of(f);
+    uint seg0_lane = m_slots + 1u < GROUP * K ? (m_slots + 1u) / K : 0u;
+    uint join_lane = m_slots < GROUP * K ? m_slots / K : GROUP - 1u;
+    Rot g1 = anchor_frame(P.mode, b.p0, b.p1);
+    BlockWords base = block_words_of(f);
+    // Most fiblets lie wholly in view: their segments skip clipping, and each point is
+    // projected to the window once instead of once per segment end.
+    vec4 prev;
+    vec3 prev_w;
+    if (GROUP == 1u) {
+        prev = clip_of(b.p1);
+        prev_w = inside ? to_window(prev) : vec3(0.0);
+        // One lane, the sequential order (= decode_parallel_prefix(.., 1)): the frame, the
+        // offset from P1 and the previous point stream through registers, no arrays.
+        Rot r = g1;
+        precise vec3 acc = vec3(0.0);
+        for (uint e = 0u; e < m; e++) {
+            r = rot_mul(r, lut_rot(b.cap, c_block_byte(base, 18u + e)));
+            precise vec3 u = step * col0(r);
+            acc = e == 0u ? u : acc + u;
+            precise vec3 p = b.p1 + acc;
+            vec4 c = clip_of(p);
+            vec3 cw = inside ? to_window(c) : vec3(0.0);
+            draw_code_segment(inside, prev, prev_w, c, cw, f, e);
+            prev = c;
+            prev_w = cw;
+            last_point = p;
+        }
+    } else {
+        // K codes per lane of the group: the first columns of the lane-local products (the
+        // only part of them the points need), a scan of the lane products over the group, the
+        // lane-local offset sums and a second scan (docs/compute-raster.md).
+        vec3 s[K];
+        Rot t = gl == 0u ? g1 : ROT_IDENTITY;
         for (uint i = 0u; i < K; i++) {
-            uint e = lane * K + i;
-            Rot le = e < m ? lut_rot(b.cap, c_block_byte(base, 18u + e)) : ROT_IDENTITY;
-            if (i > 0u) {
-                r[i] = rot_mul(r[i - 1u], le);
-            } else if (lane == 0u) {
-                r[i] = rot_mul(g1, le);
-            } else {
-                r[i] = le;
+            uint e = gl * K + i;
+            if (e < m) {
+                Rot le = lut_rot(b.cap, c_block_byte(base, 18u + e));
+                t = i == 0u && gl != 0u ? le : rot_mul(t, le);
             }
+            s[i] = col0(t);
         }
         // Inclusive scan of the lane products: t[l] = t[l - off] * t[l].
-        Rot t = r[K - 1u];
-        for (uint off = 1u; off < LANES; off *= 2u) {
+        for (uint off = 1u; off < GROUP; off *= 2u) {
             Rot o = Rot(subgroupShuffleUp(t.r0, off), subgroupShuffleUp(t.r1, off),
                         subgroupShuffleUp(t.r2, off));
-            if (lane >= off) t = rot_mul(o, t);
+            if (gl >= off) t = rot_mul(o, t);
         }
         Rot tx = Rot(subgroupShuffleUp(t.r0, 1u), subgroupShuffleUp(t.r1, 1u),
                      subgroupShuffleUp(t.r2, 1u));
-        vec3 s[K];
         for (uint i = 0u; i < K; i++) {
-            vec3 g = lane == 0u ? col0(r[i]) : rot_mul_col0(tx, r[i]);
+            // s[i] holds col0 of the lane-local product; T[l-1] * R col0 = T[l-1] * (R col0).
+            vec3 g = gl == 0u ? s[i] : rot_times_vec(tx, s[i]);
             precise vec3 u = step * g;
             precise vec3 acc = i == 0u ? u : s[i - 1u] + u;
             s[i] = acc;
         }
         precise vec3 ts = s[K - 1u];
-        for (uint off = 1u; off < LANES; off *= 2u) {
+        for (uint off = 1u; off < GROUP; off *= 2u) {
             vec3 o = subgroupShuffleUp(ts, off);
             precise vec3 sum = o + ts;
-            if (lane >= off) ts = sum;
+            if (gl >= off) ts = sum;
         }
         vec3 tsx = subgroupShuffleUp(ts, 1u);
-        // Points 2 + lane*K + i; the segment ending at point j is segment j - 1.
-        vec3 prev_last = subgroupShuffleUp(b.p1 + (lane == 0u ? s[K - 1u] : tsx + s[K - 1u]), 1u);
-        vec4 prev = clip_of(lane == 0u ? b.p1 : prev_last);
-        vec3 prev_w = inside ? to_window(prev) : vec3(0.0);
+        // Points 2 + gl*K + i; the segment ending at point j is segment j - 1.
+        vec3 prev_last = subgroupShuffleUp(b.p1 + (gl == 0u ? s[K - 1u] : tsx + s[K - 1u]), 1u);
+        prev = clip_of(gl == 0u ? b.p1 : prev_last);
+        prev_w = inside ? to_window(prev) : vec3(0.0);
         for (uint i = 0u; i < K; i++) {
-            uint e = lane * K + i;
-            precise vec3 o = lane == 0u ? s[i] : tsx + s[i];
+            uint e = gl * K + i;
+            precise vec3 o = gl == 0u ? s[i] : tsx + s[i];
             precise vec3 p = b.p1 + o;
             vec4 c = clip_of(p);
             vec3 cw = inside ? to_window(c) : vec3(0.0);
             if (e < m) {
-                if (PROFILE == 0u) {
-                    if (inside) {
-                        raster_window(prev_w, cw, f, e + 1u);
-                    } else {
-                        raster_segment(prev, c, f, e + 1u);
-                    }
-                }
+                draw_code_segment(inside, prev, prev_w, c, cw, f, e);
                 if (e == m - 1u) last_point = p;
             }
             prev = c;
             prev_w = cw;
         }
-        last_lane = (m - 1u) / K;
-        last_point = subgroupShuffle(last_point, last_lane);
+        uint last_lane = m > 0u ? (m - 1u) / K : 0u;
+        last_point = subgroupShuffle(last_point, group_base + last_lane);
     }
+    if (!has_fiblet) return;
     if (PROFILE != 0u) {
         // One pixel per fiblet keeps the decode observable (not optimised away).
         vec4 c = clip_of(last_point);
-        if (lane == join_lane && c.w > 0.0 && abs(c.x) < c.w && abs(c.y) < c.w) {
+        if (gl == join_lane && c.w > 0.0 && abs(c.x) < c.w && abs(c.y) < c.w) {
             vec2 px = (c.xy / c.w * 0.5 + 0.5) * P.viewport.xy;
             vis_write(uint(px.x), uint(px.y), vis_pack(c.z / c.w, f, 0u, P.segment_bits));
         }
         return;
     }
-    if (lane == seg0_lane && count >= 2u) {
+    if (gl == seg0_lane && count >= 2u) {
         raster_segment(clip_of(b.p0), clip_of(b.p1), f, 0u);
     }
-    if (lane == join_lane && !b.end_) {
+    if (gl == join_lane && !b.end_) {
         raster_segment(clip_of(last_point), clip_of(next_p0), f, count - 1u);
     }
 }
@@ -434,20 +479,29 @@ void main() {
                 }
             }
         }
-        // Each lane loads its own fiblet's step; the subgroup draws the survivors one by one.
+        // Each lane loads its own fiblet's step; each group of GROUP lanes takes the next
+        // survivor, ROUND of them at a time.
         float step = draw ? uintBitsToFloat(fibers[w3 * 4u + 2u]) : 0.0;
         uvec4 todo = subgroupBallot(draw);
+        uint my_group = lane / GROUP;
         while (subgroupBallotBitCount(todo) > 0u) {
-            uint owner = subgroupBallotFindLSB(todo);
-            todo[owner >> 5] &= ~(1u << (owner & 31u));
-            uint g = f0 + owner;
-            Block b = block_from_words(g, subgroupShuffle(w0, owner), subgroupShuffle(w1, owner),
-                                       subgroupShuffle(w2, owner), subgroupShuffle(w3, owner),
-                                       subgroupShuffle(w4, owner), P.mode);
-            float step_g = subgroupShuffle(step, owner);
-            vec3 next_p0 = anchor_of_words(subgroupShuffle(nw0, owner), subgroupShuffle(nw1, owner));
-            bool inside_g = subgroupShuffle(inside, owner);
-            if (PROFILE != 2u) draw_fiblet(g, b, step_g, next_p0, inside_g);
+            uint owner = NO_LANE;
+            for (uint k = 0u; k < ROUND; k++) {
+                uint next = lowest_lane(todo);
+                if (next == NO_LANE) break;
+                todo[next >> 5] &= ~(1u << (next & 31u));
+                if (k == my_group) owner = next;
+            }
+            bool has_fiblet = owner != NO_LANE;
+            uint src = has_fiblet ? owner : lane;
+            uint g = f0 + src;
+            Block b = block_from_words(g, subgroupShuffle(w0, src), subgroupShuffle(w1, src),
+                                       subgroupShuffle(w2, src), subgroupShuffle(w3, src),
+                                       subgroupShuffle(w4, src), P.mode);
+            float step_g = subgroupShuffle(step, src);
+            vec3 next_p0 = anchor_of_words(subgroupShuffle(nw0, src), subgroupShuffle(nw1, src));
+            bool inside_g = subgroupShuffle(inside, src);
+            if (PROFILE != 2u) draw_fiblet(has_fiblet, g, b, step_g, next_p0, inside_g);
         }
     }
     uint t_tested = subgroupAdd(n_tested);

@@ -20,14 +20,27 @@ fn compute_pipeline_matches_cpu_reference() {
     };
     let t = tractogram(200, 0.5);
     let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
-    for params in [
+    let subgroup = ctx.info.subgroup_size;
+    // Every group width draws the same: one fiblet per lane (the sequential order), two or more
+    // fiblets per subgroup, and the whole subgroup on one fiblet.
+    let groups: Vec<u32> = [1, 2, subgroup / 2, subgroup]
+        .into_iter()
+        .filter(|&g| g >= 1)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    for (params, group) in [
         fiblet_codec::EncodeParams::paper(),
         fiblet_codec::EncodeParams::best(),
-    ] {
+    ]
+    .into_iter()
+    .flat_map(|p| groups.iter().map(move |&g| (p.clone(), g)))
+    {
         let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
         let scene =
             FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
-        let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+        let r = ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, group).unwrap();
+        assert_eq!(r.lanes(), group);
         // The shader decodes in the parallel-prefix order of the device's subgroup width.
         let (pts, offs) =
             fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, r.lanes())
@@ -45,12 +58,12 @@ fn compute_pipeline_matches_cpu_reference() {
                     assert_eq!(n.segments, scene.segment_count);
                 }
                 let gpu = gbuffer.read_fiber_ids().unwrap();
-                check(
-                    &ctx,
-                    &format!("{:?} {name} {culling:?}", params.mode),
-                    &gpu,
-                    &cpu,
-                );
+                let what = format!("{:?} {group} lanes {name} {culling:?}", params.mode);
+                check(&ctx, &what, &gpu, &cpu);
+                // Same decode order and raster rule as the reference: only exact ties (a line
+                // through a diamond's corner) and one-ulp frames may differ.
+                let a = fiblet_gpu::cpu_raster::compare_ids(&gpu, &cpu);
+                assert!(a.ratio() >= 0.999, "{what}: {:.5} agree", a.ratio());
                 // Depth and tangent are written exactly where a fiber is.
                 let depth = gbuffer.read_depth().unwrap();
                 let tangent = gbuffer

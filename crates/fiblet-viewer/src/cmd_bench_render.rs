@@ -65,6 +65,10 @@ pub struct Args {
     /// without culling, into a second G-buffer; frame times stay those of the culled draw).
     #[arg(long)]
     pub wrong_pixels: bool,
+    /// Comma-separated lanes per fiblet for the compute pipeline, each run in turn (powers of
+    /// two up to the subgroup width; 1 decodes one fiblet per lane); default: the backend's.
+    #[arg(long)]
+    pub compute_lanes: Option<String>,
     #[arg(long)]
     pub device: Option<String>,
     /// Overwrite existing outputs.
@@ -356,7 +360,29 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "decoded",
         "B/seg"
     );
-    for &kind in &kinds {
+    let compute_lanes: Vec<Option<u32>> = match &args.compute_lanes {
+        None => vec![None],
+        Some(list) => list
+            .split(',')
+            .map(|v| {
+                v.trim().parse::<u32>().map(Some).map_err(|_| {
+                    CliError::usage(format!("--compute-lanes: {v:?} is not a number"))
+                })
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    let plan: Vec<(Pipe, Option<u32>)> = kinds
+        .iter()
+        .flat_map(|&k| match k {
+            Pipe::Compute => compute_lanes.iter().map(|&l| (k, l)).collect::<Vec<_>>(),
+            _ => vec![(k, None)],
+        })
+        .collect();
+    for &(kind, lanes) in &plan {
+        let name = match lanes {
+            Some(l) => format!("{}:{l}", kind.name()),
+            None => kind.name().to_string(),
+        };
         let runs: Vec<Cull> = match kind {
             Pipe::Raster(PipelineKind::Lines) => vec![Cull::None],
             Pipe::Raster(_) => cullings
@@ -368,11 +394,22 @@ pub fn run(args: Args) -> Result<(), CliError> {
         };
         let mut compute = match (kind, &fiblets) {
             (Pipe::Compute, Some(scene)) => {
-                match fiblet_gpu::compute::ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer) {
+                let made = match lanes {
+                    Some(l) => fiblet_gpu::compute::ComputeRasterizer::with_lanes_per_fiblet(
+                        &ctx,
+                        scene,
+                        &renderer.gbuffer,
+                        l,
+                    ),
+                    None => {
+                        fiblet_gpu::compute::ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer)
+                    }
+                };
+                match made {
                     Ok(c) => Some(c),
                     Err(e) => {
-                        println!("{:<12} not run: {e}", kind.name());
-                        results.push(json!({"pipeline": kind.name(), "error": e.to_string()}));
+                        println!("{:<12} not run: {e}", name);
+                        results.push(json!({"pipeline": name, "error": e.to_string()}));
                         continue;
                     }
                 }
@@ -385,15 +422,15 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 (Some((p, o)), _) => match LinesScene::new(&ctx, p, o, renderer.bytes()) {
                     Ok(s) => Some(s),
                     Err(e) => {
-                        println!("{:<12} does not fit: {e}", kind.name());
-                        results.push(json!({"pipeline": kind.name(), "error": e.to_string()}));
+                        println!("{:<12} does not fit: {e}", name);
+                        results.push(json!({"pipeline": name, "error": e.to_string()}));
                         continue;
                     }
                 },
                 (None, reason) => {
                     let why = reason.clone().unwrap_or_else(|| "no float32 points".into());
-                    println!("{:<12} not run: {why}", kind.name());
-                    results.push(json!({"pipeline": kind.name(), "error": why}));
+                    println!("{:<12} not run: {why}", name);
+                    results.push(json!({"pipeline": name, "error": why}));
                     continue;
                 }
             }
@@ -472,7 +509,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 }
                 if let Some(dir) = &args.dump_ids {
                     let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
-                    let name = format!("{}-{}-{i:04}.u32", kind.name(), culling.name());
+                    let name = format!("{}-{}-{i:04}.u32", name, culling.name());
                     write_file(&dir.join(name), &ids_bytes(&ids), true)?;
                 }
                 if started.elapsed().as_secs_f64() > args.max_seconds {
@@ -499,7 +536,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             let culling_name = culling.name();
             println!(
                 "{:<12} {:<8} {:>7} {:>10.2} {:>10.2} {:>12.3} {:>14.0} {:>8.1}% {:>9.3}",
-                kind.name(),
+                name,
                 culling_name,
                 frames.len(),
                 median,
@@ -526,7 +563,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 );
             }
             results.push(json!({
-                "pipeline": kind.name(),
+                "pipeline": name,
+                "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes()),
                 "culling": culling_name,
                 "frames": frames.len(),
                 "median_ms": median,

@@ -82,7 +82,7 @@ pub struct ComputeRasterizer {
     width: u32,
     height: u32,
     packing: Packing,
-    lanes: u32,
+    group: u32,
     vis: Buffer,
     visbits: Buffer,
     pyramid: Buffer,
@@ -101,11 +101,28 @@ pub struct ComputeRasterizer {
 }
 
 impl ComputeRasterizer {
-    /// Checks the device and the stream, makes the buffers and pipelines.
+    /// Checks the device and the stream, makes the buffers and pipelines; each fiblet is
+    /// decoded by [`default_lanes_per_fiblet`] lanes (or `FIBLET_COMPUTE_LANES`, for benchmarks).
     pub fn new(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
+    ) -> Result<ComputeRasterizer> {
+        let subgroup = ctx.info.subgroup_size;
+        let group = match lanes_from_env()? {
+            Some(g) => g,
+            None => default_lanes_per_fiblet(subgroup),
+        };
+        Self::with_lanes_per_fiblet(ctx, scene, gbuffer, group)
+    }
+
+    /// As [`Self::new`], with `group` lanes decoding each fiblet together (a power of two up
+    /// to the subgroup width; 1 decodes one fiblet per lane in the sequential order).
+    pub fn with_lanes_per_fiblet(
+        ctx: &Arc<Context>,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        group: u32,
     ) -> Result<ComputeRasterizer> {
         let missing = |feature: &str| GpuError::MissingFeature {
             device: ctx.info.name.clone(),
@@ -120,6 +137,11 @@ impl ComputeRasterizer {
         if !lanes.is_power_of_two() || lanes > RASTER_WORKGROUP {
             return Err(missing(&format!(
                 "a power-of-two subgroup width up to {RASTER_WORKGROUP} (it has {lanes})"
+            )));
+        }
+        if !group.is_power_of_two() || group > lanes {
+            return Err(GpuError::Parameter(format!(
+                "{group} lanes per fiblet: use a power of two up to the subgroup width {lanes}"
             )));
         }
         let n = scene.points_per_fiblet;
@@ -167,7 +189,7 @@ impl ComputeRasterizer {
         )?;
         let raster_spv = spirv::specialize(
             shaders::COMPUTE_RASTER,
-            &[(0, lanes), (1, n), (2, profile_mode()?)],
+            &[(0, lanes), (1, n), (2, profile_mode()?), (3, group)],
         )?;
         let raster = Pipeline::compute(
             ctx,
@@ -209,7 +231,7 @@ impl ComputeRasterizer {
             width: w,
             height: hgt,
             packing,
-            lanes,
+            group,
             vis,
             visbits,
             pyramid,
@@ -251,10 +273,10 @@ impl ComputeRasterizer {
         }
     }
 
-    /// The subgroup width the decode runs with (its operation order is fiblet-codec's
-    /// `decode_parallel_prefix(.., lanes)`).
+    /// How many lanes decode one fiblet together: the decode's operation order is
+    /// fiblet-codec's `decode_parallel_prefix(.., lanes)`.
     pub fn lanes(&self) -> u32 {
-        self.lanes
+        self.group
     }
 
     /// How depth and id share the visibility word for this stream.
@@ -563,7 +585,7 @@ impl ComputeRasterizer {
                 device: self.ctx.info.name.clone(),
                 feature: format!(
                     "a fixed compute subgroup width of {} (the raster shader saw another)",
-                    self.lanes
+                    self.ctx.info.subgroup_size
                 ),
             });
         }
@@ -584,6 +606,26 @@ impl ComputeRasterizer {
             .chunks_exact(8)
             .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
             .collect())
+    }
+}
+
+/// Lanes per fiblet when none is asked for: the whole subgroup (the first design). Fewer lanes
+/// per fiblet do less arithmetic (a scan over G lanes costs log2(G) extra 3×3 products per
+/// lane) but hold more codes in registers; `fiblet bench render --compute-lanes` measures it.
+pub fn default_lanes_per_fiblet(subgroup: u32) -> u32 {
+    subgroup
+}
+
+/// `FIBLET_COMPUTE_LANES` (benchmarks): lanes per fiblet, overriding the default.
+fn lanes_from_env() -> Result<Option<u32>> {
+    match std::env::var("FIBLET_COMPUTE_LANES") {
+        Err(_) => Ok(None),
+        Ok(v) if v.is_empty() => Ok(None),
+        Ok(v) => v.parse::<u32>().map(Some).map_err(|_| {
+            GpuError::Parameter(format!(
+                "FIBLET_COMPUTE_LANES={v:?}: expected a power of two up to the subgroup width"
+            ))
+        }),
     }
 }
 
