@@ -65,7 +65,7 @@ layout(push_constant) uniform Push {
                        // 3: one pass, frustum then the paper's coverage test
     uint frustum_on;   // 0: no frustum test (culling none)
     uint group_count;  // workgroups dispatched (the loop strides by it)
-    uint pad;
+    uint lod;          // 1: far level of detail (a fiblet under LOD_PIXELS becomes one segment)
 } pc;
 
 // ---- culling ----
@@ -140,6 +140,24 @@ bool box_occluded(vec3 c, vec3 r) {
     float y1 = min(floor(hi.y) + 1.0, size.y - 1.0);
     if (x0 > x1 || y0 > y1) return true;
     return lo.z > pyramid_max(uvec2(x0, y0), uvec2(x1, y1));
+}
+
+// METHOD §4 far level of detail: the box's screen rectangle (its corners bound it) spans under
+// LOD_PIXELS in both directions. The mesh pipeline tests the bounding sphere of radius
+// (N + 1) · max step; the box is tighter, so fewer fiblets lose their detail.
+bool box_small_on_screen(vec3 c, vec3 r) {
+    vec2 lo = vec2(1e30);
+    vec2 hi = vec2(-1e30);
+    for (uint k = 0u; k < 8u; k++) {
+        vec3 s = vec3((k & 1u) != 0u ? 1.0 : -1.0, (k & 2u) != 0u ? 1.0 : -1.0,
+                      (k & 4u) != 0u ? 1.0 : -1.0);
+        vec4 h = P.box_to_clip * vec4(c + s * r, 1.0);
+        if (h.w <= 0.0) return false;
+        vec2 p = h.xy / h.w * 0.5 * P.viewport.xy;
+        lo = min(lo, p);
+        hi = max(hi, p);
+    }
+    return all(lessThan(hi - lo, vec2(LOD_PIXELS)));
 }
 
 // ---- rasterization ----
@@ -388,6 +406,7 @@ void main() {
     uint n_frustum = 0u;
     uint n_occluded = 0u;
     uint n_draw = 0u;
+    uint n_lod = 0u;
     uint n_segments = 0u;
     for (uint batch = gl_WorkGroupID.x; batch < batches; batch += pc.group_count) {
         uint f0 = batch * batch_size + gl_SubgroupID * LANES;
@@ -416,6 +435,10 @@ void main() {
         bool draw = false;
         bool occluded = false;
         bool inside = false;
+        // Far level of detail: the lane draws its fiblet as one segment lod_a-lod_b itself.
+        bool lod = false;
+        vec3 lod_a = vec3(0.0);
+        vec3 lod_b = vec3(0.0);
         if (look) {
             Block b = block_from_words(f, w0, w1, w2, w3, w4, P.mode);
             if (!b.end_ && (lane == LANES - 1u || !next_looked)) {
@@ -452,10 +475,18 @@ void main() {
                 // Drawn in pass 1: visible last frame and in the frustum.
                 draw = !occluded && !(was_visible && in_frustum);
             }
-            inside = draw && box_inside_frustum(centre, extent);
+            lod = draw && pc.lod != 0u && box_small_on_screen(centre, extent);
+            inside = draw && !lod && box_inside_frustum(centre, extent);
             if (draw) {
                 n_draw++;
-                n_segments += (max(b.count, 1u) - 1u) + (b.end_ ? 0u : 1u);
+                n_lod += lod ? 1u : 0u;
+                n_segments += lod ? 1u : (max(b.count, 1u) - 1u) + (b.end_ ? 0u : 1u);
+            }
+            if (lod) {
+                // As the mesh pipeline: to the next fiblet's first point, or at the fiber's
+                // end to the second point.
+                lod_a = b.p0;
+                lod_b = !b.end_ ? pn : (b.count >= 2u ? b.p1 : b.p0);
             }
             if (b.end_) {
                 nw0 = w0;
@@ -481,8 +512,10 @@ void main() {
         }
         // Each lane loads its own fiblet's step; each group of GROUP lanes takes the next
         // survivor, ROUND of them at a time.
-        float step = draw ? uintBitsToFloat(fibers[w3 * 4u + 2u]) : 0.0;
-        uvec4 todo = subgroupBallot(draw);
+        if (lod && PROFILE == 0u) raster_segment(clip_of(lod_a), clip_of(lod_b), f, 0u);
+        bool decode = draw && !lod;
+        float step = decode ? uintBitsToFloat(fibers[w3 * 4u + 2u]) : 0.0;
+        uvec4 todo = subgroupBallot(decode);
         uint my_group = lane / GROUP;
         while (subgroupBallotBitCount(todo) > 0u) {
             uint owner = NO_LANE;
@@ -508,6 +541,7 @@ void main() {
     uint t_frustum = subgroupAdd(n_frustum);
     uint t_occluded = subgroupAdd(n_occluded);
     uint t_draw = subgroupAdd(n_draw);
+    uint t_lod = subgroupAdd(n_lod);
     // A subgroup's share stays far below 2^32 (it handles a few hundred fiblets at most), so
     // the 32-bit sum is exact and one 64-bit atomic per subgroup carries it.
     uint t_segments = subgroupAdd(n_segments);
@@ -516,6 +550,7 @@ void main() {
         if (t_frustum > 0u) atomicAdd(counters[COUNTER_CULLED_FRUSTUM], t_frustum);
         if (t_occluded > 0u) atomicAdd(counters[COUNTER_CULLED_OCCLUSION], t_occluded);
         if (t_draw > 0u) atomicAdd(counters[COUNTER_DECODED], t_draw);
+        if (t_lod > 0u) atomicAdd(counters[COUNTER_CULLED_LOD], t_lod);
         if (t_segments > 0u) atomicAdd(segments64, uint64_t(t_segments));
     }
 }

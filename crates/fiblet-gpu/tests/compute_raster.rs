@@ -193,3 +193,57 @@ fn two_pass_culling_loses_no_pixel() {
     assert!(decoded < (azimuths.len() as u64 - 1) * scene.fiblet_count);
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// Far level of detail: far fiblets become one segment each (fewer segments, counted), near
+/// ones keep every segment, and it is off unless asked for.
+#[test]
+fn compute_far_lod_draws_one_segment_per_small_fiblet() {
+    let Some(ctx) = testing::context() else {
+        return;
+    };
+    let t = tractogram(200, 0.5);
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 12;
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let mut r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+    let draw = |r: &ComputeRasterizer, zoom: f32| {
+        let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, zoom);
+        let n = r
+            .render(&scene, &gbuffer, &cam.view_proj(), Culling::None)
+            .unwrap()
+            .counters;
+        (n, gbuffer.read_fiber_ids().unwrap())
+    };
+    // far away: the tractogram spans about a fifth of the image
+    let (full, full_ids) = draw(&r, 0.2);
+    r.set_far_lod(true);
+    let (lod, lod_ids) = draw(&r, 0.2);
+    let (near, _) = draw(&r, 1.0);
+    r.set_far_lod(false);
+    let (off_again, _) = draw(&r, 0.2);
+    let agree = fiblet_gpu::cpu_raster::compare_ids(&full_ids, &lod_ids).ratio();
+    eprintln!(
+        "compute LOD: {} of {} fiblets as one segment, {} segments instead of {}, near {} \
+         of {}, {:.1} % pixels agree",
+        lod.lod,
+        lod.tested,
+        lod.segments,
+        full.segments,
+        near.lod,
+        near.tested,
+        100.0 * agree
+    );
+    assert_eq!((full.lod, off_again.lod), (0, 0));
+    assert_eq!(off_again.segments, full.segments);
+    assert!(lod.lod > 0);
+    assert_eq!(lod.decoded, full.decoded, "LOD fiblets are still drawn");
+    // Each LOD fiblet draws one segment instead of its own count - 1 plus the join.
+    assert!(lod.segments + u64::from(lod.lod) <= full.segments);
+    assert!(near.lod < lod.lod, "near fiblets keep their detail");
+    assert!(lod_ids.iter().any(|&v| v != 0));
+    assert!(agree > 0.3, "{agree}");
+    testing::assert_no_validation_messages(&ctx);
+}

@@ -362,14 +362,15 @@ pub fn run(args: Args) -> Result<(), CliError> {
     );
     let compute_lanes: Vec<Option<u32>> = match &args.compute_lanes {
         None => vec![None],
-        Some(list) => list
-            .split(',')
-            .map(|v| {
-                v.trim().parse::<u32>().map(Some).map_err(|_| {
-                    CliError::usage(format!("--compute-lanes: {v:?} is not a number"))
+        Some(list) => {
+            list.split(',')
+                .map(|v| {
+                    v.trim().parse::<u32>().map(Some).map_err(|_| {
+                        CliError::usage(format!("--compute-lanes: {v:?} is not a number"))
+                    })
                 })
-            })
-            .collect::<Result<_, _>>()?,
+                .collect::<Result<_, _>>()?
+        }
     };
     let plan: Vec<(Pipe, Option<u32>)> = kinds
         .iter()
@@ -406,7 +407,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     }
                 };
                 match made {
-                    Ok(c) => Some(c),
+                    Ok(mut c) => {
+                        c.set_far_lod(lod);
+                        Some(c)
+                    }
                     Err(e) => {
                         println!("{:<12} not run: {e}", name);
                         results.push(json!({"pipeline": name, "error": e.to_string()}));

@@ -409,6 +409,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                         &renderer.gbuffer,
                     )
                     .map_err(gpu_error)?;
+                    compute.set_far_lod(lod);
                     // One frame has no previous one: paper culling culls by the frustum only,
                     // as in the mesh pipelines.
                     compute

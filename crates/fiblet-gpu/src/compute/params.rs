@@ -45,7 +45,8 @@ pub struct RasterPush {
     pub pass: u32,
     pub frustum_on: u32,
     pub group_count: u32,
-    pub pad: u32,
+    /// 1: far level of detail.
+    pub lod: u32,
 }
 
 /// Push constants of compute_pyramid.comp.glsl (the `Push` block of shaders/pyramid.glsl, whose

@@ -20,7 +20,8 @@ use crate::coverage::Coverage;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, LAYOUT};
 use crate::layout::{
-    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED, COUNTER_TESTED,
+    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_LOD, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED,
+    COUNTER_TESTED,
 };
 use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
@@ -44,8 +45,10 @@ pub struct ComputeCounters {
     pub tested: u32,
     pub frustum_culled: u32,
     pub occlusion_culled: u32,
-    /// Fiblets decoded and drawn (pass 1 + pass 2).
+    /// Fiblets drawn (pass 1 + pass 2), including those drawn as one far-LOD segment.
     pub decoded: u32,
+    /// Fiblets drawn as one segment by the far level of detail.
+    pub lod: u32,
     /// Segments rasterized.
     pub segments: u64,
 }
@@ -65,7 +68,7 @@ impl From<ComputeFrame> for crate::raster::FrameStats {
             fiblets_tested: u64::from(f.counters.tested),
             culled_frustum: u64::from(f.counters.frustum_culled),
             culled_occlusion: u64::from(f.counters.occlusion_culled),
-            culled_lod: 0,
+            culled_lod: u64::from(f.counters.lod),
             fiblets_decoded: u64::from(f.counters.decoded),
             segments: f.counters.segments,
         }
@@ -98,6 +101,7 @@ pub struct ComputeRasterizer {
     /// through [`Self::render_camera`], from whose depth it is built.
     coverage: Coverage,
     previous: Option<Camera>,
+    far_lod: bool,
 }
 
 impl ComputeRasterizer {
@@ -245,6 +249,7 @@ impl ComputeRasterizer {
             timestamps,
             coverage,
             previous: None,
+            far_lod: false,
         })
     }
 
@@ -271,6 +276,12 @@ impl ComputeRasterizer {
                 gbuffer.height
             )))
         }
+    }
+
+    /// Far level of detail (METHOD §4): a fiblet whose box spans under 4 pixels on screen is
+    /// drawn as one segment, from its first point to the next fiblet's, as the mesh pipeline.
+    pub fn set_far_lod(&mut self, on: bool) {
+        self.far_lod = on;
     }
 
     /// How many lanes decode one fiblet together: the decode's operation order is
@@ -343,7 +354,7 @@ impl ComputeRasterizer {
             pass,
             frustum_on: u32::from(frustum_on),
             group_count: groups,
-            pad: 0,
+            lod: u32::from(self.far_lod),
         };
         self.raster.bind(cmd);
         self.raster.push_descriptors(
@@ -594,6 +605,7 @@ impl ComputeRasterizer {
             frustum_culled: words[COUNTER_CULLED_FRUSTUM],
             occlusion_culled: words[COUNTER_CULLED_OCCLUSION],
             decoded: words[COUNTER_DECODED],
+            lod: words[COUNTER_CULLED_LOD],
             segments: u64::from(words[COUNTER_WORDS as usize])
                 | (u64::from(words[COUNTER_WORDS as usize + 1]) << 32),
         })
