@@ -44,11 +44,10 @@ pub struct Args {
     /// Comma-separated pipelines: mesh, mesh-serial, lines, compute.
     #[arg(long, default_value = "mesh,mesh-serial,lines,compute")]
     pub pipeline: String,
-    /// Comma-separated culling schemes: frustum, none, two-pass, paper (each pipeline runs those
-    /// it has: paper is the mesh pipelines' only; lines never culls).
+    /// Comma-separated culling schemes: frustum, none, two-pass, paper (lines never culls).
     #[arg(long, default_value = "frustum,none,two-pass")]
     pub culling: String,
-    /// Far level of detail for the mesh pipelines: on or off.
+    /// Far level of detail for the fiblet pipelines (mesh, mesh-serial, compute): on or off.
     #[arg(long, default_value = "off", value_parser = on_off, action = clap::ArgAction::Set)]
     pub lod: bool,
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.

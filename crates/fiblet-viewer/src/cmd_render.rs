@@ -40,12 +40,12 @@ pub struct Args {
     #[arg(long, default_value = "mesh")]
     pub pipeline: String,
     /// none, frustum, two-pass (frustum, then occlusion against this frame's depth pyramid) or
-    /// paper (frustum, then the paper's coverage buffer from the previous frame; mesh pipelines
-    /// only; a single render has no previous frame, so it culls by frustum only).
+    /// paper (frustum, then the paper's coverage buffer from the previous frame; not for lines;
+    /// a single render has no previous frame, so it culls by frustum only).
     #[arg(long, default_value = "frustum")]
     pub culling: String,
-    /// Far level of detail for the mesh pipelines: on or off (a fiblet under 4 pixels is drawn
-    /// as one segment; changes pixels by design).
+    /// Far level of detail for the fiblet pipelines (mesh, mesh-serial, compute): on or off (a
+    /// fiblet under 4 pixels is drawn as one segment; changes pixels by design).
     #[arg(long, default_value = "off", value_parser = on_off, action = clap::ArgAction::Set)]
     pub lod: bool,
     /// Also write the fiber-id buffer: little-endian u32 per pixel, rows top to bottom,
