@@ -581,6 +581,14 @@ impl Renderer {
                 ))
             }
         };
+        if scene.points_per_fiblet > MAX_POINTS_PER_FIBLET {
+            return Err(GpuError::Scene(format!(
+                "{} points per fiblet; a mesh-shader workgroup decodes at most \
+                 {MAX_POINTS_PER_FIBLET} (the compute pipeline decodes up to 124, or re-encode \
+                 with the paper's 60)",
+                scene.points_per_fiblet
+            )));
+        }
         if let Some(c) = capture {
             let need = scene.fiblet_count * u64::from(MAX_POINTS_PER_FIBLET) * 12;
             if c.size < need {

@@ -10,7 +10,6 @@ use fiblet_codec::{FiberEntry, StreamHeader};
 use crate::buffer::Buffer;
 use crate::context::Context;
 use crate::error::{GpuError, Result};
-use crate::limits::MAX_POINTS_PER_FIBLET;
 
 /// Device memory one may fill with scene data once render targets of `reserved` bytes exist.
 /// Leaves a tenth of the heap (at least 256 MiB) for the driver and staging.
@@ -155,13 +154,9 @@ impl FibletScene {
         header
             .validate()
             .map_err(|e| GpuError::Scene(e.to_string()))?;
+        // Any N the codec allows: the mesh pipelines refuse N > 60 when they draw, the compute
+        // backend decodes up to 124.
         let n = u32::from(header.points_per_fiblet);
-        if n > MAX_POINTS_PER_FIBLET {
-            return Err(GpuError::Scene(format!(
-                "{n} points per fiblet; the mesh pipeline decodes at most {MAX_POINTS_PER_FIBLET} \
-                 (re-encode with the paper's 60)"
-            )));
-        }
         let words = header.block_words as usize;
         if !blocks.len().is_multiple_of(words) {
             return Err(GpuError::Scene(format!(

@@ -247,3 +247,60 @@ fn compute_far_lod_draws_one_segment_per_small_fiblet() {
     assert!(agree > 0.3, "{agree}");
     testing::assert_no_validation_messages(&ctx);
 }
+
+/// Streams of more than the mesh shader's 60 points per fiblet (up to the codec's 124) upload
+/// and draw in the compute backend like the CPU reference; the mesh pipeline refuses them with
+/// a clear error instead of drawing a clamped decode.
+#[test]
+fn compute_draws_124_points_per_fiblet_and_mesh_refuses() {
+    let Some(ctx) = testing::context() else {
+        return;
+    };
+    let t = tractogram(200, 0.5);
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 124;
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    assert_eq!(scene.points_per_fiblet, 124);
+    for group in [1, ctx.info.subgroup_size] {
+        let r = ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, group).unwrap();
+        let (pts, offs) =
+            fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, group)
+                .unwrap();
+        for (name, cam) in views(&t) {
+            let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
+            let n = r
+                .render(&scene, &gbuffer, &cam.view_proj(), Culling::None)
+                .unwrap()
+                .counters;
+            assert_eq!(n.segments, scene.segment_count);
+            let gpu = gbuffer.read_fiber_ids().unwrap();
+            let what = format!("N = 124, {group} lanes, {name}");
+            check(&ctx, &what, &gpu, &cpu);
+            let a = fiblet_gpu::cpu_raster::compare_ids(&gpu, &cpu);
+            assert!(a.ratio() >= 0.999, "{what}: {:.5} agree", a.ratio());
+        }
+    }
+    if ctx.info.mesh_shader {
+        let mut renderer = fiblet_gpu::raster::Renderer::new(&ctx, W, H).unwrap();
+        let cam = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
+        let options = fiblet_gpu::raster::MeshOptions {
+            culling: fiblet_gpu::raster::Culling::None,
+            prefix_width: 0,
+        };
+        let err = renderer
+            .draw_fiblets(
+                &scene,
+                &cam,
+                fiblet_gpu::raster::PipelineKind::Mesh,
+                options,
+                None,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("124 points per fiblet"), "{err}");
+    }
+    testing::assert_no_validation_messages(&ctx);
+}

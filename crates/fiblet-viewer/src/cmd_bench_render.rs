@@ -419,6 +419,18 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
             _ => None,
         };
+        if let (Pipe::Raster(raster), Some(s)) = (kind, &fiblets) {
+            let most = fiblet_gpu::limits::MAX_POINTS_PER_FIBLET;
+            if raster != PipelineKind::Lines && s.points_per_fiblet > most {
+                let why = format!(
+                    "{} points per fiblet; the mesh shader decodes at most {most}",
+                    s.points_per_fiblet
+                );
+                println!("{name:<12} not run: {why}");
+                results.push(json!({"pipeline": name, "error": why}));
+                continue;
+            }
+        }
         // the scene lives only while its pipeline is measured
         let lines_scene = if kind == Pipe::Raster(PipelineKind::Lines) {
             match (&points, &lines_refused) {
