@@ -975,6 +975,28 @@ pub fn decode_f64(
     decode_all::<f64>(header, blocks, fibers, Order::Sequential)
 }
 
+/// The bounding box, in mm, of every block's first anchor (`header.block_words` words a
+/// block; a partial block at the end is ignored): what a viewer frames a stream on without
+/// decoding it. `None` for an empty stream.
+pub fn anchor_bounds_mm(header: &StreamHeader, blocks: &[u32]) -> Option<([f32; 3], [f32; 3])> {
+    let words = header.block_words as usize;
+    if words < 5 {
+        return None;
+    }
+    let t = &header.box_transform;
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for b in blocks.chunks_exact(words) {
+        let q0 = parse_block(b, header.points_per_fiblet).q0;
+        for k in 0..3 {
+            let mm = t.origin_mm[k] + t.scale_mm * (f32::from(q0[k]) * crate::ANCHOR_SCALE);
+            lo[k] = lo[k].min(mm);
+            hi[k] = hi[k].max(mm);
+        }
+    }
+    (lo[0] <= hi[0]).then_some((lo, hi))
+}
+
 /// Decodes one block (`block_words` = exactly `header.block_words` words) of the fiber
 /// described by `fiber_entry`: the block's points in mm, sequential order.
 pub fn decode_block(

@@ -31,8 +31,8 @@ mod map;
 mod plan;
 
 pub use decode::{
-    decode_block, decode_f64, decode_parallel_prefix, decode_sequential, propagate_frame,
-    DecodeTables,
+    anchor_bounds_mm, decode_block, decode_f64, decode_parallel_prefix, decode_sequential,
+    propagate_frame, DecodeTables,
 };
 pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Encoder};
 pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};

@@ -192,13 +192,10 @@ impl FibletScene {
         }
         let scale = header.box_transform.scale_mm;
         let origin = header.box_transform.origin_mm;
-        // The bounding box of the anchors, and the radius (box units) of a sphere around each
-        // fiblet's first point holding all its points and the next fiblet's first point:
+        // The radius (box units) of a sphere around each fiblet's first point holding all its points and the next fiblet's first point:
         // decoded steps are exactly δ long, so point j lies within |P1 − P0| + (j − 1)·δ of P0,
         // and the join ends at the next anchor. The largest over all fiblets is exact, unlike
         // the paper's N·δ, which irregular or re-anchored fibers can exceed.
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
         let anchor = |b: &[u32], second: bool| -> [f32; 3] {
             let q = if second {
                 [b[1] >> 16, b[2] & 0xFFFF, b[2] >> 16]
@@ -214,11 +211,6 @@ impl FibletScene {
         let all: Vec<&[u32]> = blocks.chunks_exact(words).collect();
         for (i, b) in all.iter().enumerate() {
             let p0 = anchor(b, false);
-            for k in 0..3 {
-                let mm = origin[k] + scale * p0[k];
-                lo[k] = lo[k].min(mm);
-                hi[k] = hi[k].max(mm);
-            }
             let meta = b[4] & 0xFF;
             let count = (meta & 63) | (((b[4] >> 8) & 0xFF) >> 7) << 6;
             let step = fibers.get(b[3] as usize).map_or(0.0, |f| {
@@ -240,10 +232,8 @@ impl FibletScene {
             }
             radius_box = radius_box.max(r);
         }
-        if fiblet_count == 0 {
-            lo = origin;
-            hi = origin.map(|o| o + scale);
-        }
+        let (lo, hi) = fiblet_codec::anchor_bounds_mm(header, blocks)
+            .unwrap_or((origin, origin.map(|o| o + scale)));
         let blocks_buf = Buffer::device_local_with_data(
             ctx,
             "fiblet blocks",

@@ -262,20 +262,19 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 None
             } else if want_lines {
                 match load_source(Some(path), true)? {
-                    Source::Polylines(p, o) => Some((p, o)),
+                    Source::Polylines(p, o, _) => Some((p, o)),
                     Source::Fiblets(_) => None,
                 }
             } else {
                 None
             };
-            let b = match &points {
-                Some((p, _)) => bounds(p),
-                None => {
+            // Framed on the anchors, as `render` frames a .fiblet, whichever pipelines run.
+            let b = fiblet_codec::anchor_bounds_mm(&encoded.header, &encoded.blocks)
+                .unwrap_or_else(|| {
                     let o = encoded.header.box_transform.origin_mm;
                     let s = encoded.header.box_transform.scale_mm;
                     (o, o.map(|v| v + s))
-                }
-            };
+                });
             Data {
                 encoded,
                 points,

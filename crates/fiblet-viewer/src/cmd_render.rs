@@ -205,7 +205,10 @@ pub fn load(input: Option<&Path>) -> Result<(Vec<[f32; 3]>, Vec<u64>), CliError>
 /// The input as a pipeline needs it: float32 polylines, or fiblets read from a `.fiblet` file
 /// (uploaded as stored).
 pub enum Source {
-    Polylines(Vec<[f32; 3]>, Vec<u64>),
+    /// Points, offsets and, for a decoded `.fiblet`, the anchors' box that the fiblet pipelines
+    /// frame the same file on (so that every pipeline shows one view of it).
+    #[allow(clippy::type_complexity)]
+    Polylines(Vec<[f32; 3]>, Vec<u64>, Option<([f32; 3], [f32; 3])>),
     Fiblets(fiblet_codec::Encoded),
 }
 
@@ -225,7 +228,8 @@ pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliE
                     .to_tractogram()
                     .with_context(|| format!("decoding {}", path.display()))
                     .map_err(CliError::bad_input)?;
-                Ok(Source::Polylines(t.points, t.offsets))
+                let frame = fiblet_codec::anchor_bounds_mm(&file.header, &file.blocks());
+                Ok(Source::Polylines(t.points, t.offsets, frame))
             } else {
                 Ok(Source::Fiblets(fiblet_codec::Encoded {
                     header: file.header.clone(),
@@ -237,7 +241,7 @@ pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliE
         }
         _ => {
             let (points, offsets) = load(input)?;
-            Ok(Source::Polylines(points, offsets))
+            Ok(Source::Polylines(points, offsets, None))
         }
     }
 }
@@ -250,8 +254,8 @@ impl Source {
     ) -> Result<(fiblet_codec::Encoded, Option<([f32; 3], [f32; 3])>), CliError> {
         match self {
             Source::Fiblets(enc) => Ok((enc, None)),
-            Source::Polylines(points, offsets) => {
-                let b = bounds(&points);
+            Source::Polylines(points, offsets, frame) => {
+                let b = frame.unwrap_or_else(|| bounds(&points));
                 Ok((compress(&points, &offsets)?, Some(b)))
             }
         }
@@ -363,8 +367,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
         )
     };
     let (stats, camera): (FrameStats, Camera) = match (kind, source) {
-        (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets)) => {
-            let camera = orbit(bounds(&points));
+        (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
+            let camera = orbit(frame.unwrap_or_else(|| bounds(&points)));
             let scene =
                 LinesScene::new(&ctx, &points, &offsets, renderer.bytes()).map_err(gpu_error)?;
             drop(points);

@@ -47,8 +47,7 @@ fn synth(dir: &Path, fibers: u32, ext: &str) -> String {
 #[test]
 fn render_writes_png_ids_and_camera_and_the_pipelines_agree() {
     let dir = scratch("cli-render");
-    // a .tck, so that every pipeline frames the camera on the same bounding box of the points
-    // (a .fiblet frames the fiblet pipelines on its anchors' box, known without decoding)
+    // a .tck: every pipeline frames the camera on the bounding box of its points
     let input = synth(&dir, 200, "tck");
     let (w, h) = (96usize, 64usize);
     let mut images = Vec::new();
@@ -107,6 +106,44 @@ fn render_writes_png_ids_and_camera_and_the_pipelines_agree() {
         assert!(
             same * 100 >= n * 95,
             "{pipeline} agrees with compute on {same} of {n} pixels"
+        );
+    }
+}
+
+/// A `.fiblet` is framed on its anchors' box (known without decoding) by every pipeline,
+/// `lines` included, which decodes the file: one file, one view.
+#[test]
+fn render_frames_a_fiblet_file_alike_in_every_pipeline() {
+    let dir = scratch("cli-render-frame");
+    let input = synth(&dir, 60, "fiblet");
+    let mut cameras = Vec::new();
+    for pipeline in ["lines", "compute", "mesh"] {
+        let png = dir.join(format!("{pipeline}.png")).display().to_string();
+        let cam = dir.join(format!("{pipeline}.json")).display().to_string();
+        let o = fiblet(&[
+            "render",
+            &input,
+            "-o",
+            &png,
+            "--size",
+            "64x48",
+            "--pipeline",
+            pipeline,
+            "--camera",
+            &cam,
+        ]);
+        if !gpu_ran(&o) {
+            return;
+        }
+        let camera: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&cam).unwrap()).unwrap();
+        cameras.push((pipeline, camera));
+    }
+    for (pipeline, camera) in &cameras[1..] {
+        assert_eq!(
+            (&camera["view"], &camera["projection"]),
+            (&cameras[0].1["view"], &cameras[0].1["projection"]),
+            "{pipeline} and lines frame the file differently"
         );
     }
 }
