@@ -478,7 +478,10 @@ mod tests {
             Source::Polylines(p, o, frame) => {
                 assert_eq!(o, offsets);
                 assert!((p[129][0] - 64.5).abs() < 0.05);
-                assert_eq!(frame, fiblet_codec::anchor_bounds_mm(&enc.header, &enc.blocks));
+                assert_eq!(
+                    frame,
+                    fiblet_codec::anchor_bounds_mm(&enc.header, &enc.blocks)
+                );
             }
             Source::Fiblets(_) => panic!("the lines pipeline needs points"),
         }

@@ -50,7 +50,7 @@ enum BenchCommand {
     /// Bytes per point, error and throughput of every codec mode and setting.
     Codec(cmd_bench_codec::Args),
     /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
-    Render(cmd_bench_render::Args),
+    Render(Box<cmd_bench_render::Args>),
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
@@ -61,7 +61,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => cmd_synth::run(args),
         Command::Render(args) => cmd_render::run(args),
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
-        Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(args),
+        Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),
     }
 }
 
