@@ -7,17 +7,21 @@
 # PROFILE_LANES, which splits a frame into culling, decoding and rasterizing.
 # Writes $OUT/lanes-<fibers>.{txt,json} and $OUT/profile<1|2>-<fibers>.{txt,json}.
 #   device run, carry [".gpu"]:  FIBLET=.gpu/fiblet bench/compute_lanes.sh
-# Knobs: FIBERS, LANES=1,2,4,8,16,32, PROFILE_LANES=8,32, MAX_SECONDS=3 (per run), FRAMES=315.
+# Knobs: FIBERS, LANES=1,2,4,8,16,32, PROFILE_LANES=8,32, MAX_SECONDS=3 (per run), FRAMES=315,
+# TMP=/tmp (where the tractogram is made).
 set -euo pipefail
 bin=$(realpath "${FIBLET:-target/release/fiblet}")
 out=${OUT:-bench/out}
 fibers=${FIBERS:-3000000}
+file="${TMP:-/tmp}/fiblet-lanes-$fibers.fiblet"
 mkdir -p "$out"
+"$bin" synth --fibers "$fibers" --step 0.1 -o "$file" -f --quiet
 run() { # name, lanes, culling
-  "$bin" bench render --synth-fibers "$fibers" --synth-step 0.1 --frames "${FRAMES:-315}" \
+  "$bin" bench render "$file" --frames "${FRAMES:-315}" \
     --step-deg 1.14 --size 1920x1080 --pipeline compute --compute-lanes "$2" --culling "$3" \
     --max-seconds "${MAX_SECONDS:-3}" --json "$out/$1-$fibers.json" -f 2>&1 | tee "$out/$1-$fibers.txt"
 }
 run lanes "${LANES:-1,2,4,8,16,32}" none,two-pass
 FIBLET_COMPUTE_PROFILE=1 run profile1 "${PROFILE_LANES:-8,32}" none
 FIBLET_COMPUTE_PROFILE=2 run profile2 "${PROFILE_LANES:-8,32}" none
+rm -f "$file"
