@@ -118,12 +118,13 @@ float pyramid_max(uvec2 lo, uvec2 hi) {
     return m;
 }
 
-// compute/model.rs sphere_occluded, for a box: its corners bound its screen rectangle and
-// nearest depth (x/w, y/w, z/w are linear-fractional: extremes at corners).
-bool box_occluded(vec3 c, vec3 r) {
+// The window-space bounds (pixels, depth) of the box c +- r from its corners (x/w, y/w, z/w
+// are linear-fractional: extremes at corners); false when a corner is behind the eye or in
+// front of the near plane.
+bool box_window_bounds(vec3 c, vec3 r, out vec3 lo, out vec3 hi) {
     vec2 size = P.viewport.xy;
-    vec3 lo = vec3(1e30);
-    vec3 hi = vec3(-1e30);
+    lo = vec3(1e30);
+    hi = vec3(-1e30);
     for (uint k = 0u; k < 8u; k++) {
         vec3 s = vec3((k & 1u) != 0u ? 1.0 : -1.0, (k & 2u) != 0u ? 1.0 : -1.0,
                       (k & 4u) != 0u ? 1.0 : -1.0);
@@ -134,6 +135,15 @@ bool box_occluded(vec3 c, vec3 r) {
         lo = min(lo, p);
         hi = max(hi, p);
     }
+    return true;
+}
+
+// compute/model.rs sphere_occluded, for a box: its screen rectangle and nearest depth.
+bool box_occluded(vec3 c, vec3 r) {
+    vec2 size = P.viewport.xy;
+    vec3 lo;
+    vec3 hi;
+    if (!box_window_bounds(c, r, lo, hi)) return false;
     float x0 = max(floor(lo.x) - 1.0, 0.0);
     float y0 = max(floor(lo.y) - 1.0, 0.0);
     float x1 = min(floor(hi.x) + 1.0, size.x - 1.0);
@@ -142,22 +152,13 @@ bool box_occluded(vec3 c, vec3 r) {
     return lo.z > pyramid_max(uvec2(x0, y0), uvec2(x1, y1));
 }
 
-// METHOD §4 far level of detail: the box's screen rectangle (its corners bound it) spans under
-// LOD_PIXELS in both directions. The mesh pipeline tests the bounding sphere of radius
-// (N + 1) · max step; the box is tighter, so fewer fiblets lose their detail.
+// METHOD §4 far level of detail: the box's screen rectangle spans under LOD_PIXELS in both
+// directions. The mesh pipeline tests the bounding sphere of radius (N + 1) · max step; the box
+// is tighter, so fewer fiblets lose their detail.
 bool box_small_on_screen(vec3 c, vec3 r) {
-    vec2 lo = vec2(1e30);
-    vec2 hi = vec2(-1e30);
-    for (uint k = 0u; k < 8u; k++) {
-        vec3 s = vec3((k & 1u) != 0u ? 1.0 : -1.0, (k & 2u) != 0u ? 1.0 : -1.0,
-                      (k & 4u) != 0u ? 1.0 : -1.0);
-        vec4 h = P.box_to_clip * vec4(c + s * r, 1.0);
-        if (h.w <= 0.0) return false;
-        vec2 p = h.xy / h.w * 0.5 * P.viewport.xy;
-        lo = min(lo, p);
-        hi = max(hi, p);
-    }
-    return all(lessThan(hi - lo, vec2(LOD_PIXELS)));
+    vec3 lo;
+    vec3 hi;
+    return box_window_bounds(c, r, lo, hi) && all(lessThan(hi.xy - lo.xy, vec2(LOD_PIXELS)));
 }
 
 // ---- rasterization ----

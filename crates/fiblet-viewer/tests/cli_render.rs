@@ -44,6 +44,30 @@ fn synth(dir: &Path, fibers: u32, ext: &str) -> String {
     out
 }
 
+/// `fiblet render INPUT` with one pipeline into `dir`: the PNG, camera and (with `ids`) id
+/// paths it wrote, and the process output.
+fn render(dir: &Path, input: &str, pipeline: &str, size: &str, ids: bool) -> (Output, [String; 3]) {
+    let path = |ext: &str| dir.join(format!("{pipeline}.{ext}")).display().to_string();
+    let (png, cam, id) = (path("png"), path("json"), path("u32"));
+    let mut args = vec![
+        "render",
+        input,
+        "-o",
+        &png,
+        "--size",
+        size,
+        "--pipeline",
+        pipeline,
+        "--camera",
+        &cam,
+    ];
+    if ids {
+        args.extend(["--ids", &id]);
+    }
+    let o = fiblet(&args);
+    (o, [png.clone(), cam.clone(), id.clone()])
+}
+
 #[test]
 fn render_writes_png_ids_and_camera_and_the_pipelines_agree() {
     let dir = scratch("cli-render");
@@ -52,23 +76,7 @@ fn render_writes_png_ids_and_camera_and_the_pipelines_agree() {
     let (w, h) = (96usize, 64usize);
     let mut images = Vec::new();
     for pipeline in ["compute", "mesh", "lines"] {
-        let png = dir.join(format!("{pipeline}.png")).display().to_string();
-        let ids = dir.join(format!("{pipeline}.u32")).display().to_string();
-        let cam = dir.join(format!("{pipeline}.json")).display().to_string();
-        let o = fiblet(&[
-            "render",
-            &input,
-            "-o",
-            &png,
-            "--size",
-            "96x64",
-            "--pipeline",
-            pipeline,
-            "--ids",
-            &ids,
-            "--camera",
-            &cam,
-        ]);
+        let (o, [png, cam, ids]) = render(&dir, &input, pipeline, "96x64", true);
         if !gpu_ran(&o) {
             return;
         }
@@ -118,20 +126,7 @@ fn render_frames_a_fiblet_file_alike_in_every_pipeline() {
     let input = synth(&dir, 60, "fiblet");
     let mut cameras = Vec::new();
     for pipeline in ["lines", "compute", "mesh"] {
-        let png = dir.join(format!("{pipeline}.png")).display().to_string();
-        let cam = dir.join(format!("{pipeline}.json")).display().to_string();
-        let o = fiblet(&[
-            "render",
-            &input,
-            "-o",
-            &png,
-            "--size",
-            "64x48",
-            "--pipeline",
-            pipeline,
-            "--camera",
-            &cam,
-        ]);
+        let (o, [_, cam, _]) = render(&dir, &input, pipeline, "64x48", false);
         if !gpu_ran(&o) {
             return;
         }
