@@ -1,5 +1,6 @@
 //! `fiblet bench codec [IN...] [--json F]`: bytes per point, error and throughput of every codec
-//! mode and setting, with baselines (raw f32, f16, 16-bit grid + 2nd-order deltas + entropy).
+//! mode and setting, with baselines (raw f32, f16, 16-bit grid + 2nd-order deltas + zstd, and
+//! the same deltas' order-0 entropy as a bound).
 //! A benchmark, not a test: numbers depend on the machine and its load.
 
 use crate::cli_error::CliError;
@@ -144,49 +145,120 @@ fn via_f16(x: f32) -> f32 {
     ((a / ulp).round_ties_even() * ulp).copysign(x)
 }
 
-/// Bytes of a 16-bit grid + second-order deltas coded by an ideal order-0 entropy coder
-/// (a stand-in for zstd, which the viewer does not link), plus 6 bytes per streamline start.
-fn grid_delta_entropy(points: &[[f32; 3]], offsets: &[u64]) -> (f64, Vec<[f32; 3]>) {
+/// The 16-bit grid of the tractogram's box (the fiblet anchors' grid): quantised coordinates
+/// per point, and the points they stand for.
+fn grid16(points: &[[f32; 3]]) -> (Vec<[i64; 3]>, Vec<[f32; 3]>) {
     let bx = fiblet_codec::BoxTransform::around(points);
-    let q = |p: [f32; 3]| -> [i64; 3] {
-        let mut o = [0i64; 3];
-        for k in 0..3 {
-            o[k] = (((p[k] - bx.origin_mm[k]) / bx.scale_mm).clamp(0.0, 1.0) as f64 * 65535.0)
-                .round() as i64;
-        }
-        o
-    };
-    let mut counts = std::collections::HashMap::<i64, u64>::new();
-    let mut symbols = 0u64;
-    let mut back = Vec::with_capacity(points.len());
+    let q: Vec<[i64; 3]> = points
+        .iter()
+        .map(|p| {
+            [0, 1, 2].map(|k| {
+                (((p[k] - bx.origin_mm[k]) / bx.scale_mm).clamp(0.0, 1.0) as f64 * 65535.0).round()
+                    as i64
+            })
+        })
+        .collect();
+    let back = q
+        .iter()
+        .map(|c| [0, 1, 2].map(|k| bx.origin_mm[k] + bx.scale_mm * (c[k] as f32 / 65535.0)))
+        .collect();
+    (q, back)
+}
+
+/// Per fiber: the first grid point, then the first difference, then second-order differences
+/// (what a smooth fiber makes small), each coordinate a symbol.
+fn delta2_symbols(q: &[[i64; 3]], offsets: &[u64]) -> Vec<i64> {
+    let mut out = Vec::with_capacity(q.len() * 3);
     for w in offsets.windows(2) {
-        let f = &points[w[0] as usize..w[1] as usize];
-        let qs: Vec<[i64; 3]> = f.iter().map(|&p| q(p)).collect();
-        for (i, c) in qs.iter().enumerate() {
-            back.push([0, 1, 2].map(|k| bx.origin_mm[k] + bx.scale_mm * (c[k] as f32 / 65535.0)));
-            if i == 0 {
-                continue;
-            }
+        let f = &q[w[0] as usize..w[1] as usize];
+        for (i, c) in f.iter().enumerate() {
             for k in 0..3 {
-                let d = if i == 1 {
-                    c[k] - qs[0][k]
-                } else {
-                    c[k] - 2 * qs[i - 1][k] + qs[i - 2][k]
-                };
-                *counts.entry(d).or_default() += 1;
-                symbols += 1;
+                out.push(match i {
+                    0 => c[k],
+                    1 => c[k] - f[0][k],
+                    _ => c[k] - 2 * f[i - 1][k] + f[i - 2][k],
+                });
             }
         }
     }
+    out
+}
+
+/// Bytes per point of the deltas under an ideal order-0 entropy coder (a lower bound for any
+/// coder that sees symbols one at a time), with 6 bytes per streamline start.
+fn delta2_entropy_bpp(symbols: &[i64], points: usize, fibers: usize) -> f64 {
+    let mut counts = std::collections::HashMap::<i64, u64>::new();
+    for &d in symbols {
+        *counts.entry(d).or_default() += 1;
+    }
+    let n = symbols.len() as f64;
     let bits: f64 = counts
         .values()
-        .map(|&c| {
-            let p = c as f64 / symbols as f64;
-            -(c as f64) * p.log2()
-        })
+        .map(|&c| -(c as f64) * (c as f64 / n).log2())
         .sum();
-    let bytes = bits / 8.0 + 6.0 * (offsets.len() - 1) as f64;
-    (bytes / points.len().max(1) as f64, back)
+    (bits / 8.0 + 6.0 * fibers as f64) / points.max(1) as f64
+}
+
+/// The grid + second-order deltas as a file would hold them: the point count of each fiber
+/// and every symbol as zigzag LEB128 varints, the whole stream through zstd at `level`.
+fn delta2_zstd(q: &[[i64; 3]], offsets: &[u64], level: i32) -> Result<Vec<u8>, CliError> {
+    let mut raw = Vec::with_capacity(q.len() * 4);
+    let mut put = |v: u64| {
+        let mut v = v;
+        while v >= 0x80 {
+            raw.push((v as u8) | 0x80);
+            v >>= 7;
+        }
+        raw.push(v as u8);
+    };
+    put(offsets.len() as u64 - 1);
+    for w in offsets.windows(2) {
+        put(w[1] - w[0]);
+    }
+    for d in delta2_symbols(q, offsets) {
+        put(((d << 1) ^ (d >> 63)) as u64);
+    }
+    zstd::bulk::compress(&raw, level).map_err(CliError::environment)
+}
+
+/// Inverse of [`delta2_zstd`]: the grid points back (timed by the benchmark as its decode).
+fn delta2_unzstd(bytes: &[u8], capacity: usize) -> Result<Vec<[i64; 3]>, CliError> {
+    let raw = zstd::bulk::decompress(bytes, capacity).map_err(CliError::environment)?;
+    let mut at = 0usize;
+    let mut get = || {
+        let mut v = 0u64;
+        let mut shift = 0;
+        while let Some(&b) = raw.get(at) {
+            at += 1;
+            v |= u64::from(b & 0x7F) << shift;
+            shift += 7;
+            if b < 0x80 {
+                break;
+            }
+        }
+        v
+    };
+    let fibers = get() as usize;
+    let counts: Vec<usize> = (0..fibers).map(|_| get() as usize).collect();
+    let mut out = Vec::with_capacity(counts.iter().sum());
+    for n in counts {
+        let start = out.len();
+        for i in 0..n {
+            let mut c = [0i64; 3];
+            for (k, ck) in c.iter_mut().enumerate() {
+                let z = get();
+                let d = (z >> 1) as i64 ^ -((z & 1) as i64);
+                let prev: &[[i64; 3]] = &out[start..];
+                *ck = match i {
+                    0 => d,
+                    1 => prev[0][k] + d,
+                    _ => d + 2 * prev[i - 1][k] - prev[i - 2][k],
+                };
+            }
+            out.push(c);
+        }
+    }
+    Ok(out)
 }
 
 /// The built-in input: smooth random fibers with a constant step (simple, deterministic).
@@ -272,12 +344,35 @@ fn bench_input(
     ));
     let h: Vec<[f32; 3]> = points.iter().map(|p| p.map(via_f16)).collect();
     rows.push(base("float16 (TRX)", 6.0 + offs_bytes, stats(&points, &h)));
-    let (bpp, back) = grid_delta_entropy(&points, &offsets);
+    let (grid, back) = grid16(&points);
+    let grid_error = stats(&points, &back);
+    let symbols = delta2_symbols(&grid, &offsets);
     rows.push(base(
-        "grid16 + delta2 + entropy",
-        bpp,
-        stats(&points, &back),
+        "grid16 + delta2 entropy",
+        delta2_entropy_bpp(&symbols, points.len(), fibers as usize),
+        grid_error,
     ));
+    for level in [3, 19] {
+        let t = Instant::now();
+        let bytes = delta2_zstd(&grid, &offsets, level)?;
+        let te = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let decoded = delta2_unzstd(&bytes, symbols.len() * 10 + offsets.len() * 10 + 16)?;
+        let td = t.elapsed().as_secs_f64();
+        if decoded != grid {
+            return Err(CliError::environment(anyhow::anyhow!(
+                "{name}: the grid + delta2 + zstd baseline does not decode to its input"
+            )));
+        }
+        let mut row = base(
+            &format!("grid16 + delta2 + zstd -{level}"),
+            bytes.len() as f64 / n.max(1) as f64,
+            grid_error,
+        );
+        row.encode_pts_per_s = Some(n as f64 / te);
+        row.decode_pts_per_s = Some(n as f64 / td);
+        rows.push(row);
+    }
     for (setting, mut params) in settings(quick) {
         params.irregular = Irregular::Encode;
         let t = Instant::now();
@@ -400,6 +495,25 @@ mod tests {
         assert_eq!(via_f16(1.0 + 1.0 / 4096.0), 1.0);
         assert_eq!(via_f16(2049.0), 2048.0);
         assert!((via_f16(100.03) - 100.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn grid_delta_zstd_round_trips_and_smooth_fibers_compress() {
+        let (p, o) = synthetic(0.1, 30);
+        let (grid, back) = grid16(&p);
+        let (mean, _, max) = stats(&p, &back);
+        // within half a grid cell per axis
+        let cell_um = fiblet_codec::BoxTransform::around(&p).scale_mm as f64 / 65535.0 * 1e3;
+        assert!(
+            mean > 0.0 && max <= 0.5 * 3f64.sqrt() * cell_um * 1.001,
+            "{mean} {max} µm"
+        );
+        let bytes = delta2_zstd(&grid, &o, 3).unwrap();
+        assert_eq!(delta2_unzstd(&bytes, grid.len() * 40).unwrap(), grid);
+        let bpp = bytes.len() as f64 / p.len() as f64;
+        let bound = delta2_entropy_bpp(&delta2_symbols(&grid, &o), p.len(), o.len() - 1);
+        // smooth fibers: second differences are small, far under the 6 bytes of the grid
+        assert!(bpp < 3.0 && bound < bpp + 0.5, "{bpp} {bound}");
     }
 
     #[test]
