@@ -1,12 +1,12 @@
-//! Any bytes given to the .tck parser return Ok or Err, never panic or hang.
+//! Any bytes given to the .tck parser return Ok or Err, never panic or hang; an Ok
+//! tractogram is self-consistent.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 
+#[path = "common.rs"]
+mod common;
+
 fuzz_target!(|data: &[u8]| {
-    let _ = fiblet_format::read_bytes(
-        data.to_vec(),
-        fiblet_format::Format::Tck,
-        std::path::Path::new("fuzz.tck"),
-    );
+    common::read_checked(data, fiblet_format::Format::Tck, "fuzz.tck");
 });
