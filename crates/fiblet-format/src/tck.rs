@@ -310,6 +310,10 @@ impl TckReader {
             let partial = bytes.len() - whole;
             if ended {
                 let _ = used;
+                // Points after the last NaN and before the Inf belong to no streamline:
+                // MRtrix drops them, and so does the scanner of `stats`.
+                let last = *t.offsets.last().unwrap_or(&0) as usize;
+                t.points.truncate(last);
                 self.done = true;
                 break;
             }

@@ -376,3 +376,33 @@ fn mutated_fixtures_never_panic() {
     }
     assert!(outcomes[0] > 0 && outcomes[1] > 0, "{outcomes:?}");
 }
+
+/// Found by the `tck` and `stats` fuzz targets: points after the last NaN and before the
+/// Inf end marker used to stay in the tractogram with no offset closing them (Ok with the
+/// last offset short of the point count, and more points than `fiblet info`'s scanner
+/// counted). They are dropped, as MRtrix does; the scanner agrees.
+#[test]
+fn tck_points_between_last_nan_and_inf_are_dropped() {
+    use fiblet_format::stats::{scan_bytes, ScanOptions};
+    use fiblet_format::{read_bytes, Format};
+    let d = tempfile::tempdir().unwrap();
+    let body = [1., 2., 3., N, N, N, 4., 5., 6., 7., 8., 9., I, I, I];
+    let bytes = tck("count: 2\n", &body);
+    let p = put(d.path(), "open_at_inf.tck", &bytes);
+    let t = read(&p).unwrap();
+    t.check().unwrap();
+    assert_eq!(t.offsets, vec![0, 1]);
+    assert_eq!(t.points, vec![[1., 2., 3.]]);
+    let (m, _) = read_bytes(bytes.clone(), Format::Tck, &p).unwrap();
+    assert_eq!(m.offsets, t.offsets);
+    assert_eq!(m.points, t.points);
+    let opts = ScanOptions { chunk_bytes: 12 };
+    let s = scan_bytes(bytes, Format::Tck, &p, &opts).unwrap().unwrap();
+    assert_eq!((s.stats.streamlines, s.stats.points), (1, 1));
+    // The fuzzer's minimised input: big-endian, no count, one open point before the Inf.
+    let min = b"mrtrix tracks3\ndatatype:Float32BE\nEND\n\x00\x00\x00\x7f\xc0\x00\x00\x7f\xc0\x00\x00\x60\x7f\x80\x00\x00\x7f\x80\x00\x00\x7f\x80\x00\x00";
+    let p = put(d.path(), "fuzz_min.tck", min);
+    let t = read(&p).unwrap();
+    t.check().unwrap();
+    assert_eq!(t.n_points(), 0);
+}
