@@ -311,8 +311,18 @@ impl TckReader {
             if ended {
                 let _ = used;
                 // Points after the last NaN and before the Inf belong to no streamline:
-                // MRtrix drops them, and so does the scanner of `stats`.
+                // MRtrix drops them, and so does the scanner of `stats`; say so.
                 let last = *t.offsets.last().unwrap_or(&0) as usize;
+                if t.points.len() > last {
+                    warnings.push(Warning::new(
+                        &self.path,
+                        format!(
+                            "{} points after the last NaN delimiter, before the Inf end marker, \
+                             belong to no streamline: dropped",
+                            t.points.len() - last
+                        ),
+                    ));
+                }
                 t.points.truncate(last);
                 self.done = true;
                 break;

@@ -393,7 +393,13 @@ fn tck_points_between_last_nan_and_inf_are_dropped() {
     t.check().unwrap();
     assert_eq!(t.offsets, vec![0, 1]);
     assert_eq!(t.points, vec![[1., 2., 3.]]);
-    let (m, _) = read_bytes(bytes.clone(), Format::Tck, &p).unwrap();
+    let (m, warnings) = read_bytes(bytes.clone(), Format::Tck, &p).unwrap();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.to_string().contains("2 points after the last NaN")),
+        "{warnings:?}"
+    );
     assert_eq!(m.offsets, t.offsets);
     assert_eq!(m.points, t.points);
     let opts = ScanOptions { chunk_bytes: 12 };
