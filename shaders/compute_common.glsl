@@ -13,6 +13,8 @@
 
 // Counter word set when a shader was specialised for another subgroup width than it runs with.
 #define COUNTER_COMPUTE_ERROR 7
+// Fiblets decoded by one lane each (the sequential order), of COUNTER_DECODED.
+#define COUNTER_COMPUTE_LANE_DECODED 6
 
 // Frame parameters (one storage buffer, std430, 288 bytes), written by
 // ComputeRasterizer::record_frame; Rust mirror: compute/params.rs.

@@ -27,6 +27,8 @@ layout(constant_id = 2) const uint PROFILE = 0;
 // Lanes that decode one fiblet together, a power of two up to LANES: the decode order is
 // fiblet-codec `decode_parallel_prefix(.., GROUP)`; 1 is the sequential order.
 layout(constant_id = 3) const uint GROUP = 32;
+// 1: per batch, decode in one lane a fiblet instead when that is cheaper (sequential_is_cheaper).
+layout(constant_id = 4) const uint ADAPTIVE = 0;
 // Codes per lane: ceil((N - 2) / GROUP), as decode.rs.
 const uint K = (POINTS - 2u + GROUP - 1u) / GROUP;
 // Fiblets a subgroup decodes at once.
@@ -274,12 +276,65 @@ void draw_code_segment(bool inside, vec4 prev, vec3 prev_w, vec4 c, vec3 cw, uin
     }
 }
 
+// The fiblet's first segment (P0-P1, by `seg0`) and the join to the next fiblet (by `join`),
+// or in the decode profile one pixel of its last point.
+void draw_fiblet_ends(uint f, Block b, uint count, vec3 last_point, vec3 next_p0, bool seg0,
+                      bool join) {
+    if (PROFILE != 0u) {
+        // One pixel per fiblet keeps the decode observable (not optimised away).
+        vec4 c = clip_of(last_point);
+        if (join && c.w > 0.0 && abs(c.x) < c.w && abs(c.y) < c.w) {
+            vec2 px = (c.xy / c.w * 0.5 + 0.5) * P.viewport.xy;
+            vis_write(uint(px.x), uint(px.y), vis_pack(c.z / c.w, f, 0u, P.segment_bits));
+        }
+        return;
+    }
+    if (seg0 && count >= 2u) {
+        raster_segment(clip_of(b.p0), clip_of(b.p1), f, 0u);
+    }
+    if (join && !b.end_) {
+        raster_segment(clip_of(last_point), clip_of(next_p0), f, count - 1u);
+    }
+}
+
+// One lane decodes and draws one fiblet in the sequential order (= decode_parallel_prefix(..,
+// 1)): the frame, the offset from P1 and the previous point stream through registers, no
+// arrays and no shuffles, so lanes may diverge.
+void draw_fiblet_lane(uint f, Block b, float step, vec3 next_p0, bool inside) {
+    uint count = b.count;
+    uint m = count >= 3u ? count - 2u : 0u;
+    vec3 last_point = count >= 2u ? b.p1 : b.p0;
+    BlockWords base = block_words_of(f);
+    Rot r = anchor_frame(P.mode, b.p0, b.p1);
+    vec4 prev = clip_of(b.p1);
+    // Most fiblets lie wholly in view: their segments skip clipping, and each point is
+    // projected to the window once instead of once per segment end.
+    vec3 prev_w = inside ? to_window(prev) : vec3(0.0);
+    precise vec3 acc = vec3(0.0);
+    for (uint e = 0u; e < m; e++) {
+        r = rot_mul(r, lut_rot(b.cap, c_block_byte(base, 18u + e)));
+        precise vec3 u = step * col0(r);
+        acc = e == 0u ? u : acc + u;
+        precise vec3 p = b.p1 + acc;
+        vec4 c = clip_of(p);
+        vec3 cw = inside ? to_window(c) : vec3(0.0);
+        draw_code_segment(inside, prev, prev_w, c, cw, f, e);
+        prev = c;
+        prev_w = cw;
+        last_point = p;
+    }
+    draw_fiblet_ends(f, b, count, last_point, next_p0, true, true);
+}
+
 // Every lane of the subgroup calls this; each group of GROUP lanes decodes its own fiblet
 // (`has_fiblet`: the group has one this round), so the shuffles stay inside a group and the
-// control flow around them stays uniform. `next_p0`: the next fiblet's first point (b.p0 at a fiber's
-// end); `inside`: the fiblet's box lies wholly in view (no segment needs clipping). Both come
-// from the culling test.
-void draw_fiblet(bool has_fiblet, uint f, Block b, float step, vec3 next_p0, bool inside) {
+// control flow around them stays uniform. `next_p0`: the next fiblet's first point (b.p0 at a
+// fiber's end); `inside`: the fiblet's box lies wholly in view (no segment needs clipping).
+// Both come from the culling test.
+void draw_fiblet_group(bool has_fiblet, uint f, Block b, float step, vec3 next_p0, bool inside) {
+    // One lane a fiblet never comes here (main decodes those in their own lanes); the early
+    // return keeps the K = N - 2 register arrays of that width out of the compiled shader.
+    if (GROUP == 1u) return;
     uint lane = gl_SubgroupInvocationID;
     uint gl = lane & (GROUP - 1u);
     uint group_base = lane - gl;
@@ -295,101 +350,73 @@ void draw_fiblet(bool has_fiblet, uint f, Block b, float step, vec3 next_p0, boo
     uint join_lane = m_slots < GROUP * K ? m_slots / K : GROUP - 1u;
     Rot g1 = anchor_frame(P.mode, b.p0, b.p1);
     BlockWords base = block_words_of(f);
-    // Most fiblets lie wholly in view: their segments skip clipping, and each point is
-    // projected to the window once instead of once per segment end.
-    vec4 prev;
-    vec3 prev_w;
-    if (GROUP == 1u) {
-        prev = clip_of(b.p1);
-        prev_w = inside ? to_window(prev) : vec3(0.0);
-        // One lane, the sequential order (= decode_parallel_prefix(.., 1)): the frame, the
-        // offset from P1 and the previous point stream through registers, no arrays.
-        Rot r = g1;
-        precise vec3 acc = vec3(0.0);
-        for (uint e = 0u; e < m; e++) {
-            r = rot_mul(r, lut_rot(b.cap, c_block_byte(base, 18u + e)));
-            precise vec3 u = step * col0(r);
-            acc = e == 0u ? u : acc + u;
-            precise vec3 p = b.p1 + acc;
-            vec4 c = clip_of(p);
-            vec3 cw = inside ? to_window(c) : vec3(0.0);
+    // K codes per lane of the group: the first columns of the lane-local products (the only
+    // part of them the points need), a scan of the lane products over the group, the
+    // lane-local offset sums and a second scan (docs/compute-raster.md).
+    vec3 s[K];
+    Rot t = gl == 0u ? g1 : ROT_IDENTITY;
+    for (uint i = 0u; i < K; i++) {
+        uint e = gl * K + i;
+        if (e < m) {
+            Rot le = lut_rot(b.cap, c_block_byte(base, 18u + e));
+            t = i == 0u && gl != 0u ? le : rot_mul(t, le);
+        }
+        s[i] = col0(t);
+    }
+    // Inclusive scan of the lane products: t[l] = t[l - off] * t[l].
+    for (uint off = 1u; off < GROUP; off *= 2u) {
+        Rot o = Rot(subgroupShuffleUp(t.r0, off), subgroupShuffleUp(t.r1, off),
+                    subgroupShuffleUp(t.r2, off));
+        if (gl >= off) t = rot_mul(o, t);
+    }
+    Rot tx = Rot(subgroupShuffleUp(t.r0, 1u), subgroupShuffleUp(t.r1, 1u),
+                 subgroupShuffleUp(t.r2, 1u));
+    for (uint i = 0u; i < K; i++) {
+        // s[i] holds col0 of the lane-local product; T[l-1] * R col0 = T[l-1] * (R col0).
+        vec3 g = gl == 0u ? s[i] : rot_times_vec(tx, s[i]);
+        precise vec3 u = step * g;
+        precise vec3 acc = i == 0u ? u : s[i - 1u] + u;
+        s[i] = acc;
+    }
+    precise vec3 ts = s[K - 1u];
+    for (uint off = 1u; off < GROUP; off *= 2u) {
+        vec3 o = subgroupShuffleUp(ts, off);
+        precise vec3 sum = o + ts;
+        if (gl >= off) ts = sum;
+    }
+    vec3 tsx = subgroupShuffleUp(ts, 1u);
+    // Points 2 + gl*K + i; the segment ending at point j is segment j - 1.
+    vec3 prev_last = subgroupShuffleUp(b.p1 + (gl == 0u ? s[K - 1u] : tsx + s[K - 1u]), 1u);
+    vec4 prev = clip_of(gl == 0u ? b.p1 : prev_last);
+    vec3 prev_w = inside ? to_window(prev) : vec3(0.0);
+    for (uint i = 0u; i < K; i++) {
+        uint e = gl * K + i;
+        precise vec3 o = gl == 0u ? s[i] : tsx + s[i];
+        precise vec3 p = b.p1 + o;
+        vec4 c = clip_of(p);
+        vec3 cw = inside ? to_window(c) : vec3(0.0);
+        if (e < m) {
             draw_code_segment(inside, prev, prev_w, c, cw, f, e);
-            prev = c;
-            prev_w = cw;
-            last_point = p;
+            if (e == m - 1u) last_point = p;
         }
-    } else {
-        // K codes per lane of the group: the first columns of the lane-local products (the
-        // only part of them the points need), a scan of the lane products over the group, the
-        // lane-local offset sums and a second scan (docs/compute-raster.md).
-        vec3 s[K];
-        Rot t = gl == 0u ? g1 : ROT_IDENTITY;
-        for (uint i = 0u; i < K; i++) {
-            uint e = gl * K + i;
-            if (e < m) {
-                Rot le = lut_rot(b.cap, c_block_byte(base, 18u + e));
-                t = i == 0u && gl != 0u ? le : rot_mul(t, le);
-            }
-            s[i] = col0(t);
-        }
-        // Inclusive scan of the lane products: t[l] = t[l - off] * t[l].
-        for (uint off = 1u; off < GROUP; off *= 2u) {
-            Rot o = Rot(subgroupShuffleUp(t.r0, off), subgroupShuffleUp(t.r1, off),
-                        subgroupShuffleUp(t.r2, off));
-            if (gl >= off) t = rot_mul(o, t);
-        }
-        Rot tx = Rot(subgroupShuffleUp(t.r0, 1u), subgroupShuffleUp(t.r1, 1u),
-                     subgroupShuffleUp(t.r2, 1u));
-        for (uint i = 0u; i < K; i++) {
-            // s[i] holds col0 of the lane-local product; T[l-1] * R col0 = T[l-1] * (R col0).
-            vec3 g = gl == 0u ? s[i] : rot_times_vec(tx, s[i]);
-            precise vec3 u = step * g;
-            precise vec3 acc = i == 0u ? u : s[i - 1u] + u;
-            s[i] = acc;
-        }
-        precise vec3 ts = s[K - 1u];
-        for (uint off = 1u; off < GROUP; off *= 2u) {
-            vec3 o = subgroupShuffleUp(ts, off);
-            precise vec3 sum = o + ts;
-            if (gl >= off) ts = sum;
-        }
-        vec3 tsx = subgroupShuffleUp(ts, 1u);
-        // Points 2 + gl*K + i; the segment ending at point j is segment j - 1.
-        vec3 prev_last = subgroupShuffleUp(b.p1 + (gl == 0u ? s[K - 1u] : tsx + s[K - 1u]), 1u);
-        prev = clip_of(gl == 0u ? b.p1 : prev_last);
-        prev_w = inside ? to_window(prev) : vec3(0.0);
-        for (uint i = 0u; i < K; i++) {
-            uint e = gl * K + i;
-            precise vec3 o = gl == 0u ? s[i] : tsx + s[i];
-            precise vec3 p = b.p1 + o;
-            vec4 c = clip_of(p);
-            vec3 cw = inside ? to_window(c) : vec3(0.0);
-            if (e < m) {
-                draw_code_segment(inside, prev, prev_w, c, cw, f, e);
-                if (e == m - 1u) last_point = p;
-            }
-            prev = c;
-            prev_w = cw;
-        }
-        uint last_lane = m > 0u ? (m - 1u) / K : 0u;
-        last_point = subgroupShuffle(last_point, group_base + last_lane);
+        prev = c;
+        prev_w = cw;
     }
-    if (!has_fiblet) return;
-    if (PROFILE != 0u) {
-        // One pixel per fiblet keeps the decode observable (not optimised away).
-        vec4 c = clip_of(last_point);
-        if (gl == join_lane && c.w > 0.0 && abs(c.x) < c.w && abs(c.y) < c.w) {
-            vec2 px = (c.xy / c.w * 0.5 + 0.5) * P.viewport.xy;
-            vis_write(uint(px.x), uint(px.y), vis_pack(c.z / c.w, f, 0u, P.segment_bits));
-        }
-        return;
+    uint last_lane = m > 0u ? (m - 1u) / K : 0u;
+    last_point = subgroupShuffle(last_point, group_base + last_lane);
+    if (has_fiblet) {
+        draw_fiblet_ends(f, b, count, last_point, next_p0, gl == seg0_lane, gl == join_lane);
     }
-    if (gl == seg0_lane && count >= 2u) {
-        raster_segment(clip_of(b.p0), clip_of(b.p1), f, 0u);
-    }
-    if (gl == join_lane && !b.end_) {
-        raster_segment(clip_of(last_point), clip_of(next_p0), f, count - 1u);
-    }
+}
+
+// Per batch: decode every survivor in its own lane (sequential order) when that is cheaper
+// than the rounds of groups, by the count of 3x3 products on the longest lane: N - 2 in one
+// lane against ceil(survivors / ROUND) rounds of K + log2(GROUP) (the lane-local codes and the
+// scan). Many survivors (no culling): one fiblet a lane; a few (occlusion culling): groups.
+bool sequential_is_cheaper(uint survivors) {
+    if (ADAPTIVE == 0u || GROUP == 1u) return false;
+    uint rounds = (survivors + ROUND - 1u) / ROUND;
+    return POINTS - 2u <= rounds * (K + uint(findMSB(GROUP)));
 }
 
 void main() {
@@ -408,6 +435,7 @@ void main() {
     uint n_occluded = 0u;
     uint n_draw = 0u;
     uint n_lod = 0u;
+    uint n_lane_decoded = 0u;
     uint n_segments = 0u;
     for (uint batch = gl_WorkGroupID.x; batch < batches; batch += pc.group_count) {
         uint f0 = batch * batch_size + gl_SubgroupID * LANES;
@@ -517,6 +545,14 @@ void main() {
         bool decode = draw && !lod;
         float step = decode ? uintBitsToFloat(fibers[w3 * 4u + 2u]) : 0.0;
         uvec4 todo = subgroupBallot(decode);
+        if (GROUP == 1u || sequential_is_cheaper(subgroupBallotBitCount(todo))) {
+            n_lane_decoded += decode ? 1u : 0u;
+            if (decode && PROFILE != 2u) {
+                Block b = block_from_words(f, w0, w1, w2, w3, w4, P.mode);
+                draw_fiblet_lane(f, b, step, anchor_of_words(nw0, nw1), inside);
+            }
+            todo = uvec4(0u);
+        }
         uint my_group = lane / GROUP;
         while (subgroupBallotBitCount(todo) > 0u) {
             uint owner = NO_LANE;
@@ -535,7 +571,7 @@ void main() {
             float step_g = subgroupShuffle(step, src);
             vec3 next_p0 = anchor_of_words(subgroupShuffle(nw0, src), subgroupShuffle(nw1, src));
             bool inside_g = subgroupShuffle(inside, src);
-            if (PROFILE != 2u) draw_fiblet(has_fiblet, g, b, step_g, next_p0, inside_g);
+            if (PROFILE != 2u) draw_fiblet_group(has_fiblet, g, b, step_g, next_p0, inside_g);
         }
     }
     uint t_tested = subgroupAdd(n_tested);
@@ -543,6 +579,7 @@ void main() {
     uint t_occluded = subgroupAdd(n_occluded);
     uint t_draw = subgroupAdd(n_draw);
     uint t_lod = subgroupAdd(n_lod);
+    uint t_lane = subgroupAdd(n_lane_decoded);
     // A subgroup's share stays far below 2^32 (it handles a few hundred fiblets at most), so
     // the 32-bit sum is exact and one 64-bit atomic per subgroup carries it.
     uint t_segments = subgroupAdd(n_segments);
@@ -552,6 +589,7 @@ void main() {
         if (t_occluded > 0u) atomicAdd(counters[COUNTER_CULLED_OCCLUSION], t_occluded);
         if (t_draw > 0u) atomicAdd(counters[COUNTER_DECODED], t_draw);
         if (t_lod > 0u) atomicAdd(counters[COUNTER_CULLED_LOD], t_lod);
+        if (t_lane > 0u) atomicAdd(counters[COUNTER_COMPUTE_LANE_DECODED], t_lane);
         if (t_segments > 0u) atomicAdd(segments64, uint64_t(t_segments));
     }
 }

@@ -23,11 +23,15 @@ fn compute_pipeline_matches_cpu_reference() {
     let subgroup = ctx.info.subgroup_size;
     // Every group width draws the same: one fiblet per lane (the sequential order), two or more
     // fiblets per subgroup, and the whole subgroup on one fiblet.
-    let groups: Vec<u32> = [1, 2, subgroup / 2, subgroup]
+    // None: the default, choosing per batch between one lane a fiblet (many survivors, as
+    // without culling) and the whole subgroup (a few, as in two-pass culling's second pass).
+    let groups: Vec<Option<u32>> = [1, 2, subgroup / 2, subgroup]
         .into_iter()
         .filter(|&g| g >= 1)
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
+        .map(Some)
+        .chain([None])
         .collect();
     for (params, group) in [
         fiblet_codec::EncodeParams::paper(),
@@ -39,12 +43,18 @@ fn compute_pipeline_matches_cpu_reference() {
         let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
         let scene =
             FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
-        let r = ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, group).unwrap();
-        assert_eq!(r.lanes(), group);
-        // The shader decodes in the parallel-prefix order of the device's subgroup width.
+        let r = match group {
+            Some(g) => ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, g).unwrap(),
+            None => ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap(),
+        };
+        assert_eq!(r.adaptive(), group.is_none());
+        // The shader decodes in the parallel-prefix order of its lanes per fiblet; the
+        // adaptive one mixes that with the sequential order, equal to float32 rounding.
+        let order = group.unwrap_or(1);
         let (pts, offs) =
-            fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, r.lanes())
+            fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, order)
                 .unwrap();
+        let (mut by_lane, mut by_group) = (0u64, 0u64);
         for (name, cam) in views(&t) {
             let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
             for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
@@ -57,8 +67,21 @@ fn compute_pipeline_matches_cpu_reference() {
                     assert_eq!(n.decoded as u64, scene.fiblet_count);
                     assert_eq!(n.segments, scene.segment_count);
                 }
+                match group {
+                    Some(1) => assert_eq!(n.lane_decoded, n.decoded),
+                    Some(_) => assert_eq!(n.lane_decoded, 0),
+                    None => {
+                        // full batches go one fiblet a lane; frustum-culled views leave
+                        // sparse batches to the groups
+                        if culling == Culling::None {
+                            assert!(n.lane_decoded * 10 >= n.decoded * 9, "{n:?}");
+                        }
+                        by_lane += u64::from(n.lane_decoded);
+                        by_group += u64::from(n.decoded - n.lane_decoded);
+                    }
+                }
                 let gpu = gbuffer.read_fiber_ids().unwrap();
-                let what = format!("{:?} {group} lanes {name} {culling:?}", params.mode);
+                let what = format!("{:?} {group:?} lanes {name} {culling:?}", params.mode);
                 check(&ctx, &what, &gpu, &cpu);
                 // Same decode order and raster rule as the reference: only exact ties (a line
                 // through a diamond's corner) and one-ulp frames may differ.
@@ -79,6 +102,12 @@ fn compute_pipeline_matches_cpu_reference() {
                     }
                 }
             }
+        }
+        if group.is_none() {
+            assert!(
+                by_lane > 0 && by_group > 0,
+                "{by_lane} by lane, {by_group} by group"
+            );
         }
     }
 }

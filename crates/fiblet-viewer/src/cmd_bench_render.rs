@@ -64,8 +64,9 @@ pub struct Args {
     /// without culling, into a second G-buffer; frame times stay those of the culled draw).
     #[arg(long)]
     pub wrong_pixels: bool,
-    /// Comma-separated lanes per fiblet for the compute pipeline, each run in turn (powers of
-    /// two up to the subgroup width; 1 decodes one fiblet per lane); default: the backend's.
+    /// Comma-separated lanes per fiblet for the compute pipeline, each run in turn: powers of
+    /// two up to the subgroup width (1 decodes one fiblet per lane) or auto (the default: per
+    /// batch, one lane a fiblet or the whole subgroup, whichever is cheaper).
     #[arg(long)]
     pub compute_lanes: Option<String>,
     #[arg(long)]
@@ -360,15 +361,17 @@ pub fn run(args: Args) -> Result<(), CliError> {
     );
     let compute_lanes: Vec<Option<u32>> = match &args.compute_lanes {
         None => vec![None],
-        Some(list) => {
-            list.split(',')
-                .map(|v| {
-                    v.trim().parse::<u32>().map(Some).map_err(|_| {
-                        CliError::usage(format!("--compute-lanes: {v:?} is not a number"))
-                    })
-                })
-                .collect::<Result<_, _>>()?
-        }
+        Some(list) => list
+            .split(',')
+            .map(|v| match v.trim() {
+                "auto" => Ok(None),
+                n => n.parse::<u32>().map(Some).map_err(|_| {
+                    CliError::usage(format!(
+                        "--compute-lanes: {v:?} is neither auto nor a number"
+                    ))
+                }),
+            })
+            .collect::<Result<_, _>>()?,
     };
     let plan: Vec<(Pipe, Option<u32>)> = kinds
         .iter()
@@ -378,9 +381,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
         })
         .collect();
     for &(kind, lanes) in &plan {
-        let name = match lanes {
-            Some(l) => format!("{}:{l}", kind.name()),
-            None => kind.name().to_string(),
+        let name = match (lanes, &args.compute_lanes) {
+            (Some(l), _) => format!("{}:{l}", kind.name()),
+            (None, Some(_)) if kind == Pipe::Compute => format!("{}:auto", kind.name()),
+            _ => kind.name().to_string(),
         };
         let runs: Vec<Cull> = match kind {
             Pipe::Raster(PipelineKind::Lines) => vec![Cull::None],
@@ -579,6 +583,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             results.push(json!({
                 "pipeline": name,
                 "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes()),
+                "lanes_adaptive": compute.as_ref().map(|c| c.adaptive()),
                 "culling": culling_name,
                 "frames": frames.len(),
                 "median_ms": median,

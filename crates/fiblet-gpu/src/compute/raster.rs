@@ -33,6 +33,8 @@ const RASTER_WORKGROUP: u32 = 64;
 /// Counter word the raster shader sets when it runs with another subgroup width than the one
 /// it was specialised for (COUNTER_COMPUTE_ERROR in compute_common.glsl).
 const COUNTER_COMPUTE_ERROR: usize = 7;
+/// Fiblets decoded one a lane (COUNTER_COMPUTE_LANE_DECODED in compute_common.glsl).
+const COUNTER_COMPUTE_LANE_DECODED: usize = 6;
 /// Largest points per fiblet the decode is specialised for (fiblet-codec's limit).
 const MAX_POINTS: u32 = 124;
 /// Workgroups of one raster dispatch at most (the shader loops over the rest).
@@ -49,6 +51,9 @@ pub struct ComputeCounters {
     pub decoded: u32,
     /// Fiblets drawn as one segment by the far level of detail.
     pub lod: u32,
+    /// Fiblets decoded by one lane each (sequential order), of `decoded`: all of them with one
+    /// lane a fiblet, the batches where many survive with the per-batch choice.
+    pub lane_decoded: u32,
     /// Segments rasterized.
     pub segments: u64,
 }
@@ -86,6 +91,7 @@ pub struct ComputeRasterizer {
     height: u32,
     packing: Packing,
     group: u32,
+    adaptive: bool,
     vis: Buffer,
     visbits: Buffer,
     pyramid: Buffer,
@@ -105,28 +111,40 @@ pub struct ComputeRasterizer {
 }
 
 impl ComputeRasterizer {
-    /// Checks the device and the stream, makes the buffers and pipelines; each fiblet is
-    /// decoded by [`default_lanes_per_fiblet`] lanes (or `FIBLET_COMPUTE_LANES`, for benchmarks).
+    /// Checks the device and the stream, makes the buffers and pipelines. The decode is chosen
+    /// per batch of a subgroup's fiblets ([`Self::adaptive`]): one lane a fiblet where many
+    /// survive culling, the whole subgroup on each where a few do (`FIBLET_COMPUTE_LANES=N`
+    /// fixes N lanes a fiblet instead, for benchmarks).
     pub fn new(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
     ) -> Result<ComputeRasterizer> {
         let subgroup = ctx.info.subgroup_size;
-        let group = match lanes_from_env()? {
-            Some(g) => g,
-            None => default_lanes_per_fiblet(subgroup),
-        };
-        Self::with_lanes_per_fiblet(ctx, scene, gbuffer, group)
+        match lanes_from_env()? {
+            Some(g) => Self::build(ctx, scene, gbuffer, g, false),
+            None => Self::build(ctx, scene, gbuffer, subgroup, true),
+        }
     }
 
-    /// As [`Self::new`], with `group` lanes decoding each fiblet together (a power of two up
-    /// to the subgroup width; 1 decodes one fiblet per lane in the sequential order).
+    /// As [`Self::new`], with `group` lanes decoding each fiblet together in every batch (a
+    /// power of two up to the subgroup width; 1 decodes one fiblet per lane in the sequential
+    /// order).
     pub fn with_lanes_per_fiblet(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
         group: u32,
+    ) -> Result<ComputeRasterizer> {
+        Self::build(ctx, scene, gbuffer, group, false)
+    }
+
+    fn build(
+        ctx: &Arc<Context>,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        group: u32,
+        adaptive: bool,
     ) -> Result<ComputeRasterizer> {
         let missing = |feature: &str| GpuError::MissingFeature {
             device: ctx.info.name.clone(),
@@ -193,7 +211,13 @@ impl ComputeRasterizer {
         )?;
         let raster_spv = spirv::specialize(
             shaders::COMPUTE_RASTER,
-            &[(0, lanes), (1, n), (2, profile_mode()?), (3, group)],
+            &[
+                (0, lanes),
+                (1, n),
+                (2, profile_mode()?),
+                (3, group),
+                (4, u32::from(adaptive)),
+            ],
         )?;
         let raster = Pipeline::compute(
             ctx,
@@ -236,6 +260,7 @@ impl ComputeRasterizer {
             height: hgt,
             packing,
             group,
+            adaptive,
             vis,
             visbits,
             pyramid,
@@ -285,9 +310,16 @@ impl ComputeRasterizer {
     }
 
     /// How many lanes decode one fiblet together: the decode's operation order is
-    /// fiblet-codec's `decode_parallel_prefix(.., lanes)`.
+    /// fiblet-codec's `decode_parallel_prefix(.., lanes)`; with [`Self::adaptive`], batches
+    /// where many fiblets survive decode one fiblet a lane (`decode_parallel_prefix(.., 1)`).
     pub fn lanes(&self) -> u32 {
         self.group
+    }
+
+    /// Whether each batch picks one lane a fiblet or [`Self::lanes`] lanes a fiblet, whichever
+    /// costs its longest lane fewer 3×3 products (docs/compute-raster.md).
+    pub fn adaptive(&self) -> bool {
+        self.adaptive
     }
 
     /// How depth and id share the visibility word for this stream.
@@ -606,6 +638,7 @@ impl ComputeRasterizer {
             occlusion_culled: words[COUNTER_CULLED_OCCLUSION],
             decoded: words[COUNTER_DECODED],
             lod: words[COUNTER_CULLED_LOD],
+            lane_decoded: words[COUNTER_COMPUTE_LANE_DECODED],
             segments: u64::from(words[COUNTER_WORDS as usize])
                 | (u64::from(words[COUNTER_WORDS as usize + 1]) << 32),
         })
@@ -621,21 +654,15 @@ impl ComputeRasterizer {
     }
 }
 
-/// Lanes per fiblet when none is asked for: the whole subgroup (the first design). Fewer lanes
-/// per fiblet do less arithmetic (a scan over G lanes costs log2(G) extra 3×3 products per
-/// lane) but hold more codes in registers; `fiblet bench render --compute-lanes` measures it.
-pub fn default_lanes_per_fiblet(subgroup: u32) -> u32 {
-    subgroup
-}
-
-/// `FIBLET_COMPUTE_LANES` (benchmarks): lanes per fiblet, overriding the default.
+/// `FIBLET_COMPUTE_LANES` (benchmarks): lanes per fiblet in every batch, overriding the
+/// per-batch choice (`auto` or unset).
 fn lanes_from_env() -> Result<Option<u32>> {
     match std::env::var("FIBLET_COMPUTE_LANES") {
         Err(_) => Ok(None),
-        Ok(v) if v.is_empty() => Ok(None),
+        Ok(v) if v.is_empty() || v == "auto" => Ok(None),
         Ok(v) => v.parse::<u32>().map(Some).map_err(|_| {
             GpuError::Parameter(format!(
-                "FIBLET_COMPUTE_LANES={v:?}: expected a power of two up to the subgroup width"
+                "FIBLET_COMPUTE_LANES={v:?}: expected auto or a power of two up to the subgroup width"
             ))
         }),
     }
