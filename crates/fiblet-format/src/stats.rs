@@ -838,6 +838,8 @@ struct TckChunk {
     end_of_file: bool,
     /// The last streamline this chunk owns runs into the end of the data unterminated.
     open_at_end: bool,
+    /// Points between the last NaN and the infinite x: no streamline's, dropped.
+    dropped_before_end: usize,
 }
 
 fn tck_chunk(t: Triplets, a: usize, b: usize) -> TckChunk {
@@ -882,6 +884,7 @@ fn tck_chunk(t: Triplets, a: usize, b: usize) -> TckChunk {
             Some((_, Mark::EndOfFile)) => {
                 // Points before an infinite x without a NaN are not a streamline (MRtrix).
                 out.end_of_file = true;
+                out.dropped_before_end = m;
                 break;
             }
             Some(_) => out.stats.add_measured(m, f),
@@ -929,6 +932,9 @@ fn scan_tck(
         open_at_end |= c.open_at_end;
         if c.end_of_file {
             end_of_file = true;
+            if c.dropped_before_end > 0 {
+                warnings.push(crate::tck::dropped_before_end(path, c.dropped_before_end));
+            }
             break;
         }
     }

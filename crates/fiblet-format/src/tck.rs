@@ -314,14 +314,7 @@ impl TckReader {
                 // MRtrix drops them, and so does the scanner of `stats`; say so.
                 let last = *t.offsets.last().unwrap_or(&0) as usize;
                 if t.points.len() > last {
-                    warnings.push(Warning::new(
-                        &self.path,
-                        format!(
-                            "{} points after the last NaN delimiter, before the Inf end marker, \
-                             belong to no streamline: dropped",
-                            t.points.len() - last
-                        ),
-                    ));
+                    warnings.push(dropped_before_end(&self.path, t.points.len() - last));
                 }
                 t.points.truncate(last);
                 self.done = true;
@@ -573,4 +566,16 @@ impl TckWriter {
         patch_at(&mut tmp, self.count_at, count.as_bytes(), &self.path)?;
         persist(tmp, &self.path)
     }
+}
+
+/// The warning for `n` points between the last NaN and the Inf end marker (the reader and the
+/// `info` scanner drop them alike).
+pub(crate) fn dropped_before_end(path: &Path, n: usize) -> Warning {
+    Warning::new(
+        path,
+        format!(
+            "{n} points after the last NaN delimiter, before the Inf end marker, belong to no \
+             streamline: dropped"
+        ),
+    )
 }
