@@ -81,13 +81,8 @@ impl Stats {
     /// Lengths and turns are computed in float32, the points' own precision (lengths to
     /// ~1e-7 relative, turns to ~0.02 degrees); lengths are summed in f64.
     pub fn add(&mut self, pts: &[[f32; 3]]) {
-        let n = pts.len() as u64;
-        self.streamlines += 1;
-        self.points += n;
-        self.min_pts = self.min_pts.min(n);
-        self.max_pts = self.max_pts.max(n);
-        if n == 0 {
-            self.empty += 1;
+        if pts.is_empty() {
+            self.add_measured(0, None);
             return;
         }
         let (mut sum, mut mn, mut mx) = (0f64, f32::INFINITY, 0f32);
@@ -116,35 +111,33 @@ impl Stats {
                 prev_len = len;
             }
         }
-        self.add_fiber(n, lo, hi, sum, mn, mx, min_cos, angles);
+        let fiber = Fiber {
+            lo,
+            hi,
+            sum,
+            mn,
+            mx,
+            min_cos,
+            angles,
+        };
+        self.add_measured(pts.len(), Some(fiber));
     }
 
     /// Folds one non-empty streamline's own numbers in.
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn add_fiber(
-        &mut self,
-        n: u64,
-        lo: [f32; 3],
-        hi: [f32; 3],
-        sum: f64,
-        mn: f32,
-        mx: f32,
-        min_cos: f32,
-        angles: u64,
-    ) {
+    fn add_fiber(&mut self, n: u64, f: &Fiber) {
         for c in 0..3 {
-            self.bbox_min[c] = self.bbox_min[c].min(lo[c]);
-            self.bbox_max[c] = self.bbox_max[c].max(hi[c]);
+            self.bbox_min[c] = self.bbox_min[c].min(f.lo[c]);
+            self.bbox_max[c] = self.bbox_max[c].max(f.hi[c]);
         }
         if n > 1 {
             self.seg_n += n - 1;
-            self.seg_sum += sum;
-            self.seg_min = self.seg_min.min(mn as f64);
-            self.seg_max = self.seg_max.max(mx as f64);
+            self.seg_sum += f.sum;
+            self.seg_min = self.seg_min.min(f.mn as f64);
+            self.seg_max = self.seg_max.max(f.mx as f64);
         }
-        self.min_cos = self.min_cos.min(min_cos as f64);
-        self.angles += angles;
+        self.min_cos = self.min_cos.min(f.min_cos as f64);
+        self.angles += f.angles;
     }
 
     /// Adds the streamlines counted in `o`, which come after those of `self`.
@@ -618,7 +611,7 @@ impl Stats {
         self.max_pts = self.max_pts.max(n);
         match f {
             None => self.empty += 1,
-            Some(f) => self.add_fiber(n, f.lo, f.hi, f.sum, f.mn, f.mx, f.min_cos, f.angles),
+            Some(f) => self.add_fiber(n, &f),
         }
     }
 }
