@@ -3,15 +3,11 @@
 //! message naming the streamline unless `--resample` is given, and bad files exit 2.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+mod common;
 
-fn fiblet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fiblet"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use common::{fiblet, scratch};
+use std::process::Output;
 
 fn data(rel: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -19,13 +15,6 @@ fn data(rel: &str) -> String {
         .join(rel)
         .display()
         .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fiblet-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn text(o: &Output) -> String {

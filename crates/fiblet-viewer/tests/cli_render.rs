@@ -3,15 +3,11 @@
 //! --wrong-pixels` reports for each culling scheme.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+mod common;
 
-fn fiblet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fiblet"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use common::{fiblet, scratch};
+use std::process::Output;
 
 /// Exit 3 means "no usable Vulkan device": the test is skipped, except under CI=true where it
 /// fails (CI installs lavapipe).
@@ -27,13 +23,6 @@ fn gpu_ran(o: &Output) -> bool {
     }
     assert!(o.status.success(), "{stderr}");
     true
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fiblet-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn synth(dir: &Path, fibers: u32, ext: &str) -> String {
