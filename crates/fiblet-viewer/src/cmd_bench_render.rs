@@ -41,7 +41,9 @@ pub struct Args {
     pub elevation: f32,
     #[arg(long, default_value_t = 1.0)]
     pub zoom: f32,
-    /// Comma-separated pipelines: mesh, mesh-serial, lines, compute.
+    /// Comma-separated pipelines: mesh, mesh-serial, lines, compute. `NAME=SCHEME+SCHEME`
+    /// runs that pipeline with those culling schemes instead of `--culling`'s (for instance
+    /// `mesh-serial=none`, whose culled frames would only repeat the mesh pipeline's counts).
     #[arg(long, default_value = "mesh,mesh-serial,lines,compute")]
     pub pipeline: String,
     /// Comma-separated culling schemes: frustum, none, two-pass, paper (lines never culls).
@@ -53,6 +55,11 @@ pub struct Args {
     /// Wall-clock budget per (pipeline, culling) run, seconds; frames stop when it is spent.
     #[arg(long, default_value_t = 60.0)]
     pub max_seconds: f64,
+    /// Frames every run draws even past `--max-seconds`: the paper's and two-pass culling start
+    /// without a previous frame and decode everything in their first one, so a slow pipeline
+    /// needs at least 2 for one steady frame (`median_after_first_ms`).
+    #[arg(long, default_value_t = 1)]
+    pub min_frames: u32,
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -180,6 +187,10 @@ fn synthesize(
     })
 }
 
+fn parse_cullings(list: &str) -> Result<Vec<Cull>, CliError> {
+    list.split(',').map(parse_culling).collect()
+}
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -190,18 +201,25 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 pub fn run(args: Args) -> Result<(), CliError> {
     let (width, height) = parse_size(&args.size)?;
-    let kinds = args
+    let cullings = parse_cullings(&args.culling)?;
+    let (kinds, culling_overrides): (Vec<Pipe>, Vec<Option<Vec<Cull>>>) = args
         .pipeline
         .split(',')
-        .map(parse_pipeline)
-        .collect::<Result<Vec<_>, _>>()?;
-    let cullings = args
-        .culling
-        .split(',')
-        .map(parse_culling)
-        .collect::<Result<Vec<_>, _>>()?;
+        .map(|entry| match entry.split_once('=') {
+            Some((name, schemes)) => Ok((
+                parse_pipeline(name)?,
+                Some(parse_cullings(&schemes.replace('+', ","))?),
+            )),
+            None => Ok((parse_pipeline(entry)?, None)),
+        })
+        .collect::<Result<Vec<_>, CliError>>()?
+        .into_iter()
+        .unzip();
     if args.frames == 0 {
         return Err(CliError::usage("--frames must be at least 1"));
+    }
+    if args.min_frames > args.frames {
+        return Err(CliError::usage("--min-frames cannot exceed --frames"));
     }
     if let Some(j) = &args.json {
         if j.exists() && !args.force {
@@ -346,6 +364,30 @@ pub fn run(args: Args) -> Result<(), CliError> {
     };
     drop(encoded);
 
+    // rewritten after every run, so that a run stopped by a time limit keeps what it measured
+    // (the check above already refused an existing file without -f)
+    let fiblet_counts = fiblets.as_ref().map(|s| (s.fiber_count, s.fiblet_count));
+    let device_name = ctx.info.name.clone();
+    let save = |results: &[serde_json::Value]| -> Result<(), CliError> {
+        let Some(path) = &args.json else {
+            return Ok(());
+        };
+        let doc = json!({
+            "device": device_name,
+            "width": width,
+            "height": height,
+            "frames_requested": args.frames,
+            "step_deg": args.step_deg,
+            "far_lod": lod,
+            "segments": segments,
+            "fibers": fiblet_counts.map(|c| c.0),
+            "fiblets": fiblet_counts.map(|c| c.1),
+            "runs": results,
+        });
+        let text = serde_json::to_string_pretty(&doc)
+            .map_err(|e| CliError::environment(anyhow::Error::new(e)))?;
+        write_file(path, text.as_bytes(), true)
+    };
     let mut results = Vec::new();
     println!(
         "{:<12} {:<8} {:>7} {:>10} {:>10} {:>12} {:>14} {:>9} {:>9}",
@@ -373,14 +415,21 @@ pub fn run(args: Args) -> Result<(), CliError> {
             })
             .collect::<Result<_, _>>()?,
     };
-    let plan: Vec<(Pipe, Option<u32>)> = kinds
+    let plan: Vec<(Pipe, Option<u32>, &[Cull])> = kinds
         .iter()
-        .flat_map(|&k| match k {
-            Pipe::Compute => compute_lanes.iter().map(|&l| (k, l)).collect::<Vec<_>>(),
-            _ => vec![(k, None)],
+        .zip(&culling_overrides)
+        .flat_map(|(&k, own)| {
+            let schemes = own.as_deref().unwrap_or(&cullings);
+            match k {
+                Pipe::Compute => compute_lanes
+                    .iter()
+                    .map(|&l| (k, l, schemes))
+                    .collect::<Vec<_>>(),
+                _ => vec![(k, None, schemes)],
+            }
         })
         .collect();
-    for &(kind, lanes) in &plan {
+    for &(kind, lanes, cullings) in &plan {
         let name = match (lanes, &args.compute_lanes) {
             (Some(l), _) => format!("{}:{l}", kind.name()),
             (None, Some(_)) if kind == Pipe::Compute => format!("{}:auto", kind.name()),
@@ -393,7 +442,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 .copied()
                 .filter(|c| c.raster().is_some())
                 .collect(),
-            Pipe::Compute => cullings.clone(),
+            Pipe::Compute => cullings.to_vec(),
         };
         let mut compute = match (kind, &fiblets) {
             (Pipe::Compute, Some(scene)) => {
@@ -493,7 +542,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 }
                 .map_err(gpu_error)?;
                 frames.push(stats);
-                if let (Some(s), Some(r)) = (&fiblets, &mut reference) {
+                // without culling a frame is its own reference
+                let reference = reference.as_mut().filter(|_| culling != Cull::None);
+                if let (Some(s), Some(r)) = (&fiblets, reference) {
                     // the same pipeline without culling, into the reference G-buffer (the
                     // compute rasterizer keeps its culling state: an unculled frame through
                     // `render` touches neither its visibility bits nor its previous camera)
@@ -530,7 +581,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     let name = format!("{}-{}-{i:04}.u32", name, culling.name());
                     write_file(&dir.join(name), &ids_bytes(&ids), true)?;
                 }
-                if started.elapsed().as_secs_f64() > args.max_seconds {
+                if i + 1 >= args.min_frames && started.elapsed().as_secs_f64() > args.max_seconds {
                     break;
                 }
             }
@@ -543,6 +594,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
             let decoded = mean(&|f| f.fiblets_decoded);
             let tested = mean(&|f| f.fiblets_tested);
             let median = percentile(&ms, 0.5);
+            let mut after_first: Vec<f64> = frames[1.min(frames.len())..]
+                .iter()
+                .map(|f| f.gpu_ms)
+                .collect();
+            after_first.sort_by(|a, b| a.total_cmp(b));
             let scene_bytes = match (&lines_scene, &fiblets) {
                 (Some(s), _) => s.bytes,
                 (None, Some(s)) => s.bytes,
@@ -588,7 +644,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 "frames": frames.len(),
                 "median_ms": median,
                 "p95_ms": percentile(&ms, 0.95),
-                "frame_ms": ms,
+                "median_after_first_ms": (!after_first.is_empty())
+                    .then(|| percentile(&after_first, 0.5)),
+                "frame_ms": frames.iter().map(|f| f.gpu_ms).collect::<Vec<_>>(),
                 "segments_drawn_mean": segs,
                 "fiblets_tested_mean": tested,
                 "fiblets_decoded_mean": decoded,
@@ -600,24 +658,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 "render_target_bytes": target_bytes,
                 "wrong_pixels": (!wrong.is_empty()).then_some(&wrong),
             }));
+            save(&results)?;
         }
     }
-    if let Some(path) = &args.json {
-        let doc = json!({
-            "device": ctx.info.name,
-            "width": width,
-            "height": height,
-            "frames_requested": args.frames,
-            "step_deg": args.step_deg,
-            "far_lod": lod,
-            "segments": segments,
-            "fibers": fiblets.as_ref().map(|s| s.fiber_count),
-            "fiblets": fiblets.as_ref().map(|s| s.fiblet_count),
-            "runs": results,
-        });
-        let text = serde_json::to_string_pretty(&doc)
-            .map_err(|e| CliError::environment(anyhow::Error::new(e)))?;
-        write_file(path, text.as_bytes(), args.force)?;
-    }
+    save(&results)?;
     Ok(())
 }

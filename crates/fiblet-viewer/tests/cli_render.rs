@@ -165,6 +165,11 @@ fn bench_render_reports_wrong_pixels_per_culling_scheme() {
         let what = format!("{} {}", run["pipeline"], run["culling"]);
         let frames = run["frames"].as_u64().unwrap();
         assert_eq!(frames, 3, "{what}");
+        if run["culling"] == "none" {
+            // a frame without culling is its own reference: not drawn twice
+            assert!(run["wrong_pixels"].is_null(), "{what}");
+            continue;
+        }
         let wrong: Vec<u64> = run["wrong_pixels"]
             .as_array()
             .unwrap_or_else(|| panic!("{what}: no wrong_pixels"))
@@ -175,16 +180,67 @@ fn bench_render_reports_wrong_pixels_per_culling_scheme() {
         let decoded = run["fiblets_decoded_mean"].as_f64().unwrap();
         let tested = run["fiblets_tested_mean"].as_f64().unwrap();
         match run["culling"].as_str().unwrap() {
-            // no culling is its own reference; two-pass never drops a visible fiblet
-            "none" | "two-pass" => assert!(wrong.iter().all(|&w| w == 0), "{what}: {wrong:?}"),
+            // two-pass never drops a visible fiblet
+            "two-pass" => assert!(wrong.iter().all(|&w| w == 0), "{what}: {wrong:?}"),
             // the paper's scheme may miss a few pixels while the camera turns
             _ => assert!(wrong.iter().all(|&w| w < 50), "{what}: {wrong:?}"),
         }
-        if run["culling"] != "none" {
-            assert!(
-                decoded < tested,
-                "{what}: nothing culled ({decoded} of {tested})"
-            );
-        }
+        assert!(
+            decoded < tested,
+            "{what}: nothing culled ({decoded} of {tested})"
+        );
     }
+}
+
+#[test]
+fn bench_render_takes_schemes_per_pipeline_and_a_frame_floor() {
+    let dir = scratch("cli-bench-plan");
+    let input = synth(&dir, 300, "fiblet");
+    let json = dir.join("bench.json").display().to_string();
+    let o = fiblet(&[
+        "bench",
+        "render",
+        &input,
+        "--size",
+        "64x64",
+        "--frames",
+        "5",
+        "--pipeline",
+        "mesh=none+two-pass,compute=none",
+        "--culling",
+        "paper",
+        "--max-seconds",
+        "0",
+        "--min-frames",
+        "2",
+        "--json",
+        &json,
+    ]);
+    if !gpu_ran(&o) {
+        return;
+    }
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let runs: Vec<(String, String, u64, bool)> = report["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["pipeline"].as_str().unwrap().to_string(),
+                r["culling"].as_str().unwrap().to_string(),
+                r["frames"].as_u64().unwrap(),
+                r["median_after_first_ms"].is_f64(),
+            )
+        })
+        .collect();
+    let want = |p: &str, c: &str| (p.to_string(), c.to_string(), 2, true);
+    assert_eq!(
+        runs,
+        vec![
+            want("mesh", "none"),
+            want("mesh", "two-pass"),
+            want("compute", "none")
+        ],
+        "each pipeline its own schemes, and 2 frames past a zero budget"
+    );
 }
