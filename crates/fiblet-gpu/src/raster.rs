@@ -181,14 +181,18 @@ impl Occlusion {
         self.depth.size + self.pyramid.size + self.info.size
     }
 
-    /// Makes the visibility bits belong to `scene` (all clear when it is new).
+    /// Makes the visibility bits belong to `scene`, all set when they are new: the first frame
+    /// then draws everything in pass 1 and tests everything against that depth in pass 2,
+    /// which clears the bits of what it hides, so that the second frame already culls. (All
+    /// clear, pass 1 would draw nothing, pass 2 would find nothing hidden behind an empty
+    /// depth and set every bit: the second frame would decode everything again.)
     fn bind_scene(&mut self, ctx: &Arc<Context>, scene: &FibletScene) -> Result<()> {
         let key = (scene.blocks.raw, scene.fiblet_count);
         if self.for_scene != Some(key) {
             self.visible =
                 Buffer::storage(ctx, "visibility bits", scene.fiblet_count.div_ceil(32) * 4)?;
             command::submit(ctx, |cmd| {
-                command::fill_buffer(ctx, cmd, self.visible.raw, 0);
+                command::fill_buffer(ctx, cmd, self.visible.raw, u32::MAX);
                 Ok(())
             })?;
             self.for_scene = Some(key);
@@ -320,6 +324,8 @@ impl Renderer {
     /// compute backend) drew into the G-buffer, or when the view jumps to another sequence.
     pub fn forget_previous_frame(&mut self) {
         self.previous = None;
+        // two-pass culling starts again from "everything visible"
+        self.occlusion.for_scene = None;
     }
 
     /// The paper's coverage buffer (read it back after a `Culling::Paper` frame to inspect it).

@@ -262,6 +262,50 @@ fn two_pass_culling_loses_no_pixel() {
     testing::assert_no_validation_messages(&ctx);
 }
 
+/// Two-pass culling starts from "everything visible": its first frame tests every fiblet
+/// against the depth of all of them, so the second frame already culls (starting from
+/// "nothing visible" made the second frame decode everything again), and so does the second
+/// frame after `forget_previous_frame`.
+#[test]
+fn two_pass_culling_culls_from_the_second_frame() {
+    let Some(ctx) = mesh_context() else {
+        return;
+    };
+    let t = tractogram(1500, 0.5);
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 12;
+    let enc = encode(&t, &params);
+    let (w, h) = (128, 128);
+    let mut r = Renderer::new(&ctx, w, h).unwrap();
+    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    let two = MeshOptions {
+        culling: Culling::TwoPass,
+        prefix_width: 0,
+    };
+    for round in 0..2 {
+        let decoded: Vec<u64> = (0..2)
+            .map(|i| {
+                let cam = Camera::orbit(t.lo, t.hi, w, h, 20.0 + 1.14 * i as f32, 15.0, 1.3);
+                let stats = r
+                    .draw_fiblets(&scene, &cam, PipelineKind::Mesh, two, None)
+                    .unwrap();
+                assert_eq!(stats.fiblets_tested, scene.fiblet_count);
+                stats.fiblets_decoded
+            })
+            .collect();
+        eprintln!("round {round}: decoded {decoded:?} of {}", scene.fiblet_count);
+        assert_eq!(decoded[0], scene.fiblet_count, "round {round}: the first frame draws all");
+        assert!(
+            decoded[1] * 10 < scene.fiblet_count * 9,
+            "round {round}: the second frame decoded {} of {}",
+            decoded[1],
+            scene.fiblet_count
+        );
+        r.forget_previous_frame();
+    }
+    testing::assert_no_validation_messages(&ctx);
+}
+
 /// Far level of detail draws far fiblets as one segment each: fewer segments, a similar image.
 #[test]
 fn far_lod_draws_one_segment_per_small_fiblet() {
