@@ -223,6 +223,45 @@ fn two_pass_culling_loses_no_pixel() {
     testing::assert_no_validation_messages(&ctx);
 }
 
+/// Two-pass culling starts from "everything visible", so its second frame already culls, and
+/// again after `forget_previous_frame` (from "nothing visible", the second frame decoded
+/// everything again).
+#[test]
+fn two_pass_culling_culls_from_the_second_frame() {
+    let Some(ctx) = testing::context() else {
+        return;
+    };
+    let (w, h) = (128, 128);
+    let t = tractogram(2000, 0.25);
+    let gbuffer = GBuffer::new(&ctx, w, h).unwrap();
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper())
+        .expect("encode");
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let mut r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
+    for round in 0..2 {
+        let decoded: Vec<u64> = (0..2)
+            .map(|i| {
+                let cam = Camera::orbit(t.lo, t.hi, w, h, 1.14 * i as f32, 15.0, 1.3);
+                let n = r
+                    .render_camera(&scene, &gbuffer, &cam, Culling::TwoPass)
+                    .unwrap()
+                    .counters;
+                u64::from(n.decoded)
+            })
+            .collect();
+        eprintln!("round {round}: decoded {decoded:?} of {}", scene.fiblet_count);
+        assert!(
+            decoded[1] * 10 < scene.fiblet_count * 9,
+            "round {round}: the second frame decoded {} of {}",
+            decoded[1],
+            scene.fiblet_count
+        );
+        r.forget_previous_frame();
+    }
+    testing::assert_no_validation_messages(&ctx);
+}
+
 /// Far level of detail: far fiblets become one segment each (fewer segments, counted), near
 /// ones keep every segment, and it is off unless asked for.
 #[test]

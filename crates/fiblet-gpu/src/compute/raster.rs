@@ -107,6 +107,9 @@ pub struct ComputeRasterizer {
     /// through [`Self::render_camera`], from whose depth it is built.
     coverage: Coverage,
     previous: Option<Camera>,
+    /// Set by [`Self::forget_previous_frame`]: the next two-pass frame starts again from
+    /// "everything visible".
+    visbits_stale: std::cell::Cell<bool>,
     far_lod: bool,
 }
 
@@ -245,9 +248,12 @@ impl ComputeRasterizer {
             ],
             0,
         )?;
-        // Nothing was visible before the first frame: pass 1 draws nothing, pass 2 everything.
+        // Everything counts as visible before the first frame: pass 1 draws it all and pass 2
+        // tests it all against that depth, clearing the bits of what it hides, so that the
+        // second frame already culls. (All clear, pass 1 would draw nothing, pass 2 would find
+        // nothing hidden behind an empty depth and set every bit: two frames decoding it all.)
         command::submit(ctx, |cmd| {
-            command::fill_buffer(ctx, cmd, visbits.raw, 0);
+            command::fill_buffer(ctx, cmd, visbits.raw, u32::MAX);
             Ok(())
         })?;
         let timestamps = Timestamps::new(ctx, 2)?;
@@ -274,6 +280,7 @@ impl ComputeRasterizer {
             timestamps,
             coverage,
             previous: None,
+            visbits_stale: std::cell::Cell::new(false),
             far_lod: false,
         })
     }
@@ -518,6 +525,9 @@ impl ComputeRasterizer {
         };
         command::fill_buffer(&self.ctx, cmd, self.vis.raw, u32::MAX);
         command::fill_buffer(&self.ctx, cmd, self.counters.raw, 0);
+        if culling == Culling::TwoPass && self.visbits_stale.replace(false) {
+            command::fill_buffer(&self.ctx, cmd, self.visbits.raw, u32::MAX);
+        }
         command::full_barrier(&self.ctx, cmd);
         match culling {
             Culling::None => self.dispatch_raster(cmd, scene, 0, false),
@@ -583,9 +593,11 @@ impl ComputeRasterizer {
         frame
     }
 
-    /// The next [`Self::render_camera`] has no previous frame (a new camera path).
+    /// The next [`Self::render_camera`] has no previous frame (a new camera path), and the
+    /// next two-pass frame starts from "everything visible".
     pub fn forget_previous_frame(&mut self) {
         self.previous = None;
+        self.visbits_stale.set(true);
     }
 
     fn submit_frame(
