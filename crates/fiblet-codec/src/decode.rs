@@ -19,34 +19,9 @@ pub(crate) trait Real:
     fn from_f64(v: f64) -> Self;
     fn sqrt(self) -> Self;
     fn recip(self) -> Self;
-    /// Whether the sequential decoder runs the vectorised f32 path (with `splat` tables).
-    const FAST: bool;
-    /// Sequential decode of a batch of jobs.
-    #[allow(clippy::too_many_arguments)]
-    fn decode_jobs(
-        h: &StreamHeader,
-        luts: &[Vec<Mat<Self>>],
-        splat: &[Arc<SplatLut>],
-        blocks: &[u32],
-        words: usize,
-        jobs: &[Job],
-        out: &mut [[Self; 3]],
-    );
 }
 
 impl Real for f32 {
-    const FAST: bool = true;
-    fn decode_jobs(
-        h: &StreamHeader,
-        _luts: &[Vec<Mat<f32>>],
-        splat: &[Arc<SplatLut>],
-        blocks: &[u32],
-        words: usize,
-        jobs: &[Job],
-        out: &mut [[f32; 3]],
-    ) {
-        decode_seq_fast(h, splat, blocks, words, jobs, out)
-    }
     const ZERO: f32 = 0.0;
     const ONE: f32 = 1.0;
     fn from_f32(v: f32) -> f32 {
@@ -64,18 +39,6 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
-    const FAST: bool = false;
-    fn decode_jobs(
-        h: &StreamHeader,
-        luts: &[Vec<Mat<f64>>],
-        _splat: &[Arc<SplatLut>],
-        blocks: &[u32],
-        words: usize,
-        jobs: &[Job],
-        out: &mut [[f64; 3]],
-    ) {
-        decode_seq_lanes(h, luts, blocks, words, jobs, out)
-    }
     const ZERO: f64 = 0.0;
     const ONE: f64 = 1.0;
     fn from_f32(v: f32) -> f64 {
@@ -208,12 +171,31 @@ pub struct DecodeTables {
     pub(crate) mode: Mode,
     pub(crate) words: usize,
     pub(crate) luts: Vec<Arc<Vec<Mat<f32>>>>,
-    /// The same tables as broadcast vectors (the f32 sequential decoder's layout).
-    pub(crate) splat: Vec<Arc<SplatLut>>,
+    /// The same tables as 12 floats (the nine of the matrix, row-major, then three zeros) in
+    /// three aligned 4-float parts: the batched decoder's layout (three aligned loads).
+    pub(crate) rows: Vec<Arc<RowLut>>,
 }
 
-/// One cap's tables: the bitstream's LUT and its broadcast layout.
-type CapTables = (Arc<Vec<Mat<f32>>>, Arc<SplatLut>);
+/// Four floats of a padded rotation.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(align(16))]
+pub(crate) struct Row(pub [f32; 4]);
+
+/// One cap's rotations by code, padded.
+pub(crate) type RowLut = [[Row; 3]; 256];
+
+fn row_lut(lut: &[Mat<f32>]) -> Arc<RowLut> {
+    let mut t = [[Row::default(); 3]; 256];
+    for (d, m) in t.iter_mut().zip(lut) {
+        d[0].0 = [m[0], m[1], m[2], m[3]];
+        d[1].0 = [m[4], m[5], m[6], m[7]];
+        d[2].0 = [m[8], 0.0, 0.0, 0.0];
+    }
+    Arc::new(t)
+}
+
+/// One cap's tables (256 entries, by code): the bitstream's LUT and its padded rows.
+type CapTables = (Arc<Vec<Mat<f32>>>, Arc<RowLut>);
 
 /// Mode, cap bits, γ bits.
 type TableKey = (Mode, u32, u32);
@@ -235,8 +217,8 @@ fn cap_tables(mode: Mode, cap_deg: f32, gamma: f32) -> CapTables {
         return t;
     }
     let lut = rotation_table(mode, cap_deg, gamma);
-    let splat = Arc::new(splat_lut(&lut));
-    let t = (Arc::new(lut), splat);
+    let rows = row_lut(&lut);
+    let t = (Arc::new(lut), rows);
     let mut c = TABLE_CACHE.lock().unwrap_or_else(|e| e.into_inner());
     if c.len() >= TABLE_CACHE_MAX {
         c.clear();
@@ -251,7 +233,7 @@ impl DecodeTables {
     /// Builds the tables of `header` (validates it first).
     pub fn new(header: &StreamHeader) -> Result<DecodeTables, CodecError> {
         header.validate()?;
-        let (luts, splat) = header
+        let (luts, rows) = header
             .caps_deg
             .iter()
             .map(|&c| cap_tables(header.mode, c, header.compander_gamma))
@@ -260,7 +242,7 @@ impl DecodeTables {
             mode: header.mode,
             words: header.block_words as usize,
             luts,
-            splat,
+            rows,
         })
     }
 }
@@ -302,13 +284,13 @@ pub(crate) fn parse_block(words: &[u32], n: u16) -> BlockInfo {
     }
 }
 
-fn dequant<F: Real>(q: [u16; 3]) -> [F; 3] {
+pub(crate) fn dequant<F: Real>(q: [u16; 3]) -> [F; 3] {
     // the bitstream's value is the f32 product; f64 widens that exact value
     q.map(|v| F::from_f32(v as f32 * ANCHOR_SCALE))
 }
 
 /// Checks one block against the fiber entry that claims it; returns its cap index.
-fn check_block(
+pub(crate) fn check_block(
     t: &DecodeTables,
     info: &BlockInfo,
     fiber: u64,
@@ -517,7 +499,7 @@ enum Order {
 }
 
 /// Validates the table against the block array; returns point offsets.
-fn check_table(
+pub(crate) fn check_table(
     h: &StreamHeader,
     blocks: &[u32],
     fibers: &[FiberEntry],
@@ -569,7 +551,7 @@ fn check_table(
     Ok(offsets)
 }
 
-const GROUP: usize = 2048;
+pub(crate) const GROUP: usize = 2048;
 
 /// Blocks decoded in lockstep by the sequential decoder: independent dependency chains keep
 /// the core's floating-point units busy (each block's arithmetic is unchanged).
@@ -632,211 +614,6 @@ fn decode_seq_lanes<F: Real>(
     }
 }
 
-/// Four f32 lanes; plain element-wise operations (the compiler maps them to SSE), each element
-/// rounded exactly as the scalar operation would be.
-#[derive(Clone, Copy, Default, Debug)]
-#[repr(align(16))]
-pub(crate) struct V4([f32; 4]);
-
-impl V4 {
-    #[inline(always)]
-    fn splat(v: f32) -> V4 {
-        V4([v; 4])
-    }
-    #[inline(always)]
-    fn new(a: [f32; 3]) -> V4 {
-        V4([a[0], a[1], a[2], 0.0])
-    }
-}
-
-impl Add for V4 {
-    type Output = V4;
-    #[inline(always)]
-    fn add(self, b: V4) -> V4 {
-        let a = self.0;
-        V4([a[0] + b.0[0], a[1] + b.0[1], a[2] + b.0[2], a[3] + b.0[3]])
-    }
-}
-
-impl Mul for V4 {
-    type Output = V4;
-    #[inline(always)]
-    fn mul(self, b: V4) -> V4 {
-        let a = self.0;
-        V4([a[0] * b.0[0], a[1] * b.0[1], a[2] * b.0[2], a[3] * b.0[3]])
-    }
-}
-
-/// One LUT entry as nine broadcast vectors, `[3k + c] = L[k][c]` in every lane.
-pub(crate) type SplatMat = [V4; 9];
-
-/// A fixed-size table: a code byte indexes it without a bounds check.
-pub(crate) type SplatLut = Box<[SplatMat; 256]>;
-
-fn splat_lut(lut: &[Mat<f32>]) -> SplatLut {
-    let mut t = Box::new([[V4::default(); 9]; 256]);
-    for (d, m) in t.iter_mut().zip(lut) {
-        *d = m.map(V4::splat);
-    }
-    t
-}
-
-/// Sequential decode of up to `LANES` blocks in lockstep, f32 only. The frame is kept as three
-/// column vectors: new column c = (col0·L[0][c] + col1·L[1][c]) + col2·L[2][c], which is, element
-/// for element, the bitstream's product order; column 0 is the step direction.
-fn decode_seq_fast(
-    h: &StreamHeader,
-    luts: &[Arc<SplatLut>],
-    blocks: &[u32],
-    words: usize,
-    jobs: &[Job],
-    out: &mut [[f32; 3]],
-) {
-    let origin = V4::new(h.box_transform.origin_mm);
-    let scale = V4::splat(h.box_transform.scale_mm);
-    let mm = |p: V4| -> [f32; 3] {
-        let q = origin + scale * p;
-        [q.0[0], q.0[1], q.0[2]]
-    };
-    let mut i = 0;
-    while i < jobs.len() {
-        // pairs of equal-count blocks run together (the common case: full blocks)
-        if i + 1 < jobs.len() && jobs[i].info.count == jobs[i + 1].info.count {
-            lockstep2(h, luts, blocks, words, &jobs[i], &jobs[i + 1], out, &mm);
-            i += 2;
-        } else {
-            lockstep1(h, luts, blocks, words, &jobs[i], out, &mm);
-            i += 1;
-        }
-    }
-}
-
-struct LaneStart {
-    cols: [V4; 3],
-    p1: V4,
-    step: V4,
-}
-
-/// Writes the anchors; returns the lane state when the block has codes to run.
-#[inline(always)]
-fn lane_start(
-    h: &StreamHeader,
-    jb: &Job,
-    out: &mut [[f32; 3]],
-    mm: &impl Fn(V4) -> [f32; 3],
-) -> Option<LaneStart> {
-    let p0 = dequant::<f32>(jb.info.q0);
-    out[jb.pos] = mm(V4::new(p0));
-    if jb.info.count < 2 {
-        return None;
-    }
-    let p1 = dequant::<f32>(jb.info.q1);
-    out[jb.pos + 1] = mm(V4::new(p1));
-    let g = anchor_frame(h.mode, p0, p1);
-    Some(LaneStart {
-        cols: [
-            V4::new([g[0], g[3], g[6]]),
-            V4::new([g[1], g[4], g[7]]),
-            V4::new([g[2], g[5], g[8]]),
-        ],
-        p1: V4::new(p1),
-        step: V4::splat(jb.step),
-    })
-}
-
-#[inline(always)]
-fn codes_of<'a>(blocks: &'a [u32], words: usize, jb: &Job, buf: &'a mut [u8; 128]) -> &'a [u8] {
-    let w = &blocks[jb.block * words + 4..(jb.block + 1) * words];
-    for (d, s) in buf.chunks_exact_mut(4).zip(w) {
-        d.copy_from_slice(&s.to_le_bytes());
-    }
-    // bytes 16, 17 are meta and spare; codes start at block byte 18
-    &buf[2..jb.info.count]
-}
-
-#[inline(always)]
-fn step_frame(c: &[V4; 3], l: &SplatMat) -> [V4; 3] {
-    [
-        (c[0] * l[0] + c[1] * l[3]) + c[2] * l[6],
-        (c[0] * l[1] + c[1] * l[4]) + c[2] * l[7],
-        (c[0] * l[2] + c[1] * l[5]) + c[2] * l[8],
-    ]
-}
-
-fn lockstep1(
-    h: &StreamHeader,
-    luts: &[Arc<SplatLut>],
-    blocks: &[u32],
-    words: usize,
-    jb: &Job,
-    out: &mut [[f32; 3]],
-    mm: &impl Fn(V4) -> [f32; 3],
-) {
-    let Some(st) = lane_start(h, jb, out, mm) else {
-        return;
-    };
-    let mut buf = [0u8; 128];
-    let codes = codes_of(blocks, words, jb, &mut buf);
-    let lut = &luts[jb.cap];
-    let dst = &mut out[jb.pos + 2..jb.pos + jb.info.count];
-    let mut c = st.cols;
-    let mut o = V4::default();
-    for (slot, &code) in dst.iter_mut().zip(codes) {
-        c = step_frame(&c, &lut[code as usize]);
-        o = o + st.step * c[0];
-        *slot = mm(st.p1 + o);
-    }
-    keep_lanes(&c);
-}
-
-/// Observes every lane of the frame once per block: with the fourth lane live, the compiler
-/// keeps the column products as whole 4-lane operations (aligned loads of the splat table)
-/// instead of splitting them into 2 + 1 lanes.
-#[inline(always)]
-fn keep_lanes(c: &[V4; 3]) {
-    std::hint::black_box(c);
-}
-
-#[allow(clippy::too_many_arguments)]
-fn lockstep2(
-    h: &StreamHeader,
-    luts: &[Arc<SplatLut>],
-    blocks: &[u32],
-    words: usize,
-    ja: &Job,
-    jb: &Job,
-    out: &mut [[f32; 3]],
-    mm: &impl Fn(V4) -> [f32; 3],
-) {
-    let sa = lane_start(h, ja, out, mm);
-    let sb = lane_start(h, jb, out, mm);
-    let (Some(sa), Some(sb)) = (sa, sb) else {
-        return;
-    };
-    let count = ja.info.count;
-    let mut bufa = [0u8; 128];
-    let mut bufb = [0u8; 128];
-    let ca = codes_of(blocks, words, ja, &mut bufa);
-    let cb = codes_of(blocks, words, jb, &mut bufb);
-    let (la, lb) = (&luts[ja.cap], &luts[jb.cap]);
-    // the two blocks' outputs are disjoint: ja comes first in the output
-    let (head, tail) = out.split_at_mut(jb.pos);
-    let da = &mut head[ja.pos + 2..ja.pos + count];
-    let db = &mut tail[2..count];
-    let (mut xa, mut xb) = (sa.cols, sb.cols);
-    let (mut oa, mut ob) = (V4::default(), V4::default());
-    for (((pa, pb), &a), &b) in da.iter_mut().zip(db.iter_mut()).zip(ca).zip(cb) {
-        xa = step_frame(&xa, &la[a as usize]);
-        xb = step_frame(&xb, &lb[b as usize]);
-        oa = oa + sa.step * xa[0];
-        ob = ob + sb.step * xb[0];
-        *pa = mm(sa.p1 + oa);
-        *pb = mm(sb.p1 + ob);
-    }
-    keep_lanes(&xa);
-    keep_lanes(&xb);
-}
-
 fn decode_all<F: Real>(
     h: &StreamHeader,
     blocks: &[u32],
@@ -846,16 +623,11 @@ fn decode_all<F: Real>(
     check_points_per_fiblet(h.points_per_fiblet)?;
     let tables = DecodeTables::new(h)?;
     // the f32 sequential decoder reads the broadcast tables; the others these
-    let luts: Vec<Vec<Mat<F>>> = if F::FAST && matches!(order, Order::Sequential) {
-        Vec::new()
-    } else {
-        tables
-            .luts
-            .iter()
-            .map(|l| l.iter().map(|m| m.map(F::from_f32)).collect())
-            .collect()
-    };
-    let splat = &tables.splat;
+    let luts: Vec<Vec<Mat<F>>> = tables
+        .luts
+        .iter()
+        .map(|l| l.iter().map(|m| m.map(F::from_f32)).collect())
+        .collect();
     let offsets = check_table(h, blocks, fibers)?;
     let total = offsets[offsets.len() - 1] as usize;
     let mut points = vec![[F::ZERO; 3]; total];
@@ -898,7 +670,7 @@ fn decode_all<F: Real>(
                             pos,
                         });
                         if pending.len() == LANES {
-                            F::decode_jobs(h, &luts, splat, blocks, words, &pending, out);
+                            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
                             pending.clear();
                         }
                         pos += expect;
@@ -930,7 +702,7 @@ fn decode_all<F: Real>(
                     pos += expect;
                 }
             }
-            F::decode_jobs(h, &luts, splat, blocks, words, &pending, out);
+            decode_seq_lanes(h, &luts, blocks, words, &pending, out);
             Ok(())
         })?;
     Ok((points, offsets))
@@ -942,7 +714,7 @@ pub fn decode_sequential(
     blocks: &[u32],
     fibers: &[FiberEntry],
 ) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
-    decode_all::<f32>(header, blocks, fibers, Order::Sequential)
+    crate::decode_batch::decode_sequential_batched(header, blocks, fibers)
 }
 
 /// Decodes in the parallel-prefix order of a GPU subgroup of `subgroup_width` lanes

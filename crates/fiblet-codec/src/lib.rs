@@ -25,6 +25,7 @@
 #![forbid(unsafe_code)]
 
 mod decode;
+mod decode_batch;
 mod encode;
 mod input;
 mod map;
