@@ -7,7 +7,7 @@
 # PROFILE_LANES, which splits a frame into culling, decoding and rasterizing.
 # Writes $OUT/lanes-<fibers>.{txt,json} and $OUT/profile<1|2>-<fibers>.{txt,json}.
 #   device run, carry [".gpu"]:  FIBLET=.gpu/fiblet bench/compute_lanes.sh
-# Knobs: FIBERS, LANES=auto,1,2,4,8,16,32 (auto: the per-batch choice), PROFILE_LANES=8,32, MAX_SECONDS=3 (per run), FRAMES=315,
+# Knobs: FIBERS, LANES=auto,adaptive,1,2,4,8,16,32 (auto: the default, per culling scheme; adaptive: per batch), PROFILE_LANES=8,32, MAX_SECONDS=3 (per run), FRAMES=315,
 # TMP=/tmp (where the tractogram is made).
 set -euo pipefail
 bin=$(realpath "${FIBLET:-target/release/fiblet}")
@@ -21,7 +21,7 @@ run() { # name, lanes, culling
     --step-deg 1.14 --size 1920x1080 --pipeline compute --compute-lanes "$2" --culling "$3" \
     --max-seconds "${MAX_SECONDS:-3}" --json "$out/$1-$fibers.json" -f 2>&1 | tee "$out/$1-$fibers.txt"
 }
-run lanes "${LANES:-auto,1,2,4,8,16,32}" none,two-pass
+run lanes "${LANES:-auto,adaptive,1,2,4,8,16,32}" none,two-pass
 FIBLET_COMPUTE_PROFILE=1 run profile1 "${PROFILE_LANES:-8,32}" none
 FIBLET_COMPUTE_PROFILE=2 run profile2 "${PROFILE_LANES:-8,32}" none
 rm -f "$file"

@@ -23,8 +23,10 @@
 # coverage schemes' first frame decodes everything, `steady ms` is the median of the others),
 # PIPELINES=compute,mesh,mesh-serial=none,lines, CULLING=none,paper,two-pass,
 # WRONG_PIXELS=1 (also count, every frame, the pixels that differ from the same pipeline
-# unculled: each culled frame is drawn twice; empty to skip), COMPUTE_LANES=auto,1,32 (the
-# compute pipeline once per lanes-per-fiblet value), TMP=/tmp (where the tractograms are made;
+# unculled: each culled frame is drawn twice; empty to skip), COMPUTE_LANES=auto,adaptive,1,32
+# (the compute pipeline once per decode: auto = the default, one fiblet a lane without
+# occlusion culling and the whole subgroup with it; adaptive = chosen per batch; N lanes a
+# fiblet), TMP=/tmp (where the tractograms are made;
 # 10 M fibers take 11.4 GB). A pipeline that does not fit the card (lines at 8.6 G segments
 # need 103 GB of float32) is reported as such by `bench render` and the run goes on.
 set -euo pipefail
@@ -57,7 +59,7 @@ for i in "${!sizes[@]}"; do
     --culling "${CULLING:-none,paper,two-pass}" \
     --max-seconds "${MAX_SECONDS:-3}" --min-frames "${MIN_FRAMES:-2}" \
     ${wrong:+--wrong-pixels} \
-    --compute-lanes "${COMPUTE_LANES:-auto,1,32}" \
+    --compute-lanes "${COMPUTE_LANES:-auto,adaptive,1,32}" \
     --json "$out/render-$fibers.json" -f 2>&1 | tee "$out/render-$fibers.txt" || true
   rm -f "$tmp/fiblet-bench-$fibers.fiblet"
   if [ -n "$maker" ]; then wait "$maker"; fi

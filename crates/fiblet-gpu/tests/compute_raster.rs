@@ -7,7 +7,7 @@ mod common;
 
 use common::{check, tractogram, views, H, W};
 use fiblet_gpu::camera::Camera;
-use fiblet_gpu::compute::{ComputeRasterizer, Culling};
+use fiblet_gpu::compute::{ComputeRasterizer, Culling, Decode};
 use fiblet_gpu::cpu_raster::rasterize_polylines;
 use fiblet_gpu::gbuffer::GBuffer;
 use fiblet_gpu::scene::FibletScene;
@@ -21,43 +21,48 @@ fn compute_pipeline_matches_cpu_reference() {
     let t = tractogram(200, 0.5);
     let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
     let subgroup = ctx.info.subgroup_size;
-    // Every group width draws the same: one fiblet per lane (the sequential order), two or more
-    // fiblets per subgroup, and the whole subgroup on one fiblet.
-    // None: the default, choosing per batch between one lane a fiblet (many survivors, as
-    // without culling) and the whole subgroup (a few, as in two-pass culling's second pass).
-    let groups: Vec<Option<u32>> = [1, 2, subgroup / 2, subgroup]
+    // Every decode draws the same: one fiblet per lane (the sequential order), two or more
+    // fiblets per subgroup, the whole subgroup on one fiblet, the per-batch choice between
+    // one lane a fiblet (many survivors) and the whole subgroup (a few), and the default, one
+    // lane a fiblet without occlusion culling and the whole subgroup with it.
+    let decodes: Vec<Decode> = [1, 2, subgroup / 2, subgroup]
         .into_iter()
         .filter(|&g| g >= 1)
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
-        .map(Some)
-        .chain([None])
+        .map(Decode::Lanes)
+        .chain([Decode::PerBatch, Decode::PerScheme])
         .collect();
-    for (params, group) in [
+    for (params, decode) in [
         fiblet_codec::EncodeParams::paper(),
         fiblet_codec::EncodeParams::best(),
     ]
     .into_iter()
-    .flat_map(|p| groups.iter().map(move |&g| (p.clone(), g)))
+    .flat_map(|p| decodes.iter().map(move |&d| (p.clone(), d)))
     {
         let enc = fiblet_codec::encode(&t.points, &t.offsets, &params).expect("encode");
         let scene =
             FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
-        let r = match group {
-            Some(g) => ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, g).unwrap(),
-            None => ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap(),
-        };
-        assert_eq!(r.adaptive(), group.is_none());
-        // The shader decodes in the parallel-prefix order of its lanes per fiblet; the
-        // adaptive one mixes that with the sequential order, equal to float32 rounding.
-        let order = group.unwrap_or(1);
-        let (pts, offs) =
-            fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, order)
-                .unwrap();
+        let r = ComputeRasterizer::with_decode(&ctx, &scene, &gbuffer, decode).unwrap();
+        assert_eq!(r.decode(), decode);
         let (mut by_lane, mut by_group) = (0u64, 0u64);
         for (name, cam) in views(&t) {
-            let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
             for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
+                // The shader decodes in the parallel-prefix order of its lanes per fiblet; the
+                // per-batch choice mixes that with the sequential order, equal to float32
+                // rounding.
+                let order = match decode {
+                    Decode::PerBatch => 1,
+                    _ => r.lanes_for(culling),
+                };
+                let (pts, offs) = fiblet_codec::decode_parallel_prefix(
+                    &enc.header,
+                    &enc.blocks,
+                    &enc.fibers,
+                    order,
+                )
+                .unwrap();
+                let cpu = rasterize_polylines(&pts, &offs, cam.view_proj(), W, H);
                 let n = r
                     .render(&scene, &gbuffer, &cam.view_proj(), culling)
                     .unwrap()
@@ -67,10 +72,14 @@ fn compute_pipeline_matches_cpu_reference() {
                     assert_eq!(n.decoded as u64, scene.fiblet_count);
                     assert_eq!(n.segments, scene.segment_count);
                 }
-                match group {
-                    Some(1) => assert_eq!(n.lane_decoded, n.decoded),
-                    Some(_) => assert_eq!(n.lane_decoded, 0),
-                    None => {
+                match (decode, culling) {
+                    (Decode::Lanes(1), _) => assert_eq!(n.lane_decoded, n.decoded),
+                    (Decode::Lanes(_), _) => assert_eq!(n.lane_decoded, 0),
+                    (Decode::PerScheme, Culling::None | Culling::Frustum) => {
+                        assert_eq!(n.lane_decoded, n.decoded, "{n:?}")
+                    }
+                    (Decode::PerScheme, _) => assert_eq!(n.lane_decoded, 0, "{n:?}"),
+                    (Decode::PerBatch, _) => {
                         // full batches go one fiblet a lane; frustum-culled views leave
                         // sparse batches to the groups
                         if culling == Culling::None {
@@ -81,7 +90,7 @@ fn compute_pipeline_matches_cpu_reference() {
                     }
                 }
                 let gpu = gbuffer.read_fiber_ids().unwrap();
-                let what = format!("{:?} {group:?} lanes {name} {culling:?}", params.mode);
+                let what = format!("{:?} {decode:?} {name} {culling:?}", params.mode);
                 check(&ctx, &what, &gpu, &cpu);
                 // Same decode order and raster rule as the reference: only exact ties (a line
                 // through a diamond's corner) and one-ulp frames may differ.
@@ -103,7 +112,7 @@ fn compute_pipeline_matches_cpu_reference() {
                 }
             }
         }
-        if group.is_none() {
+        if decode == Decode::PerBatch {
             assert!(
                 by_lane > 0 && by_group > 0,
                 "{by_lane} by lane, {by_group} by group"
@@ -198,7 +207,8 @@ fn two_pass_culling_loses_no_pixel() {
     let mut decoded = 0u64;
     for (frame, &az) in azimuths.iter().enumerate() {
         let cam = Camera::orbit(t.lo, t.hi, w, h, az, 15.0, 1.3);
-        r.render(&scene, &gbuffer, &cam.view_proj(), Culling::None)
+        // unculled, in the rounding order of the culled frame
+        r.render_unculled_as(&scene, &gbuffer, &cam.view_proj(), Culling::TwoPass)
             .unwrap();
         let full = gbuffer.read_fiber_ids().unwrap();
         let n = r
@@ -250,7 +260,10 @@ fn two_pass_culling_culls_from_the_second_frame() {
                 u64::from(n.decoded)
             })
             .collect();
-        eprintln!("round {round}: decoded {decoded:?} of {}", scene.fiblet_count);
+        eprintln!(
+            "round {round}: decoded {decoded:?} of {}",
+            scene.fiblet_count
+        );
         assert!(
             decoded[1] * 10 < scene.fiblet_count * 9,
             "round {round}: the second frame decoded {} of {}",
@@ -333,7 +346,8 @@ fn compute_draws_124_points_per_fiblet_and_mesh_refuses() {
         FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
     assert_eq!(scene.points_per_fiblet, 124);
     for group in [1, ctx.info.subgroup_size] {
-        let r = ComputeRasterizer::with_lanes_per_fiblet(&ctx, &scene, &gbuffer, group).unwrap();
+        let r =
+            ComputeRasterizer::with_decode(&ctx, &scene, &gbuffer, Decode::Lanes(group)).unwrap();
         let (pts, offs) =
             fiblet_codec::decode_parallel_prefix(&enc.header, &enc.blocks, &enc.fibers, group)
                 .unwrap();

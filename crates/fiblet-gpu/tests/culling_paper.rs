@@ -390,22 +390,24 @@ fn paper_culling_in_the_compute_backend() {
     assert!(r
         .render(&scene, &gbuffer, &cam0.view_proj(), ComputeCulling::Paper)
         .is_err());
-    let mut path = |step: f32, frames: usize, culling: ComputeCulling| {
+    // `reference`: every fiblet, decoded in the paper scheme's rounding order
+    let path = |r: &mut ComputeRasterizer, step: f32, frames: usize, reference: bool| {
         r.forget_previous_frame();
         (0..frames)
             .map(|i| {
                 let cam = Camera::orbit(t.lo, t.hi, 256, 256, 20.0 + step * i as f32, 15.0, 2.0);
-                let n = r
-                    .render_camera(&scene, &gbuffer, &cam, culling)
-                    .unwrap()
-                    .counters;
-                (gbuffer.read_fiber_ids().unwrap(), n)
+                let frame = if reference {
+                    r.render_unculled_as(&scene, &gbuffer, &cam.view_proj(), ComputeCulling::Paper)
+                } else {
+                    r.render_camera(&scene, &gbuffer, &cam, ComputeCulling::Paper)
+                };
+                (gbuffer.read_fiber_ids().unwrap(), frame.unwrap().counters)
             })
             .collect::<Vec<_>>()
     };
     for (step, frames) in [(0.0, 2), (1.14, 6), (60.0, 5)] {
-        let reference = path(step, frames, ComputeCulling::None);
-        let paper = path(step, frames, ComputeCulling::Paper);
+        let reference = path(&mut r, step, frames, true);
+        let paper = path(&mut r, step, frames, false);
         let mut wrong = Vec::new();
         for (i, ((want, _), (got, n))) in reference.iter().zip(&paper).enumerate() {
             let w = want.iter().zip(got).filter(|(a, b)| a != b).count();

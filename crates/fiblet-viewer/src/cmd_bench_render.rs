@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use fiblet_gpu::camera::Camera;
+use fiblet_gpu::compute::{ComputeRasterizer, Decode};
 use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
 use serde_json::json;
@@ -71,9 +72,10 @@ pub struct Args {
     /// without culling, into a second G-buffer; frame times stay those of the culled draw).
     #[arg(long)]
     pub wrong_pixels: bool,
-    /// Comma-separated lanes per fiblet for the compute pipeline, each run in turn: powers of
-    /// two up to the subgroup width (1 decodes one fiblet per lane) or auto (the default: per
-    /// batch, one lane a fiblet or the whole subgroup, whichever is cheaper).
+    /// Comma-separated decodes for the compute pipeline, each run in turn: lanes per fiblet
+    /// (powers of two up to the subgroup width; 1 decodes one fiblet per lane), auto (the
+    /// default: one fiblet a lane without occlusion culling, the whole subgroup with it) or
+    /// adaptive (per batch, one lane a fiblet or the whole subgroup, whichever is cheaper).
     #[arg(long)]
     pub compute_lanes: Option<String>,
     #[arg(long)]
@@ -401,21 +403,20 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "decoded",
         "B/seg"
     );
-    let compute_lanes: Vec<Option<u32>> = match &args.compute_lanes {
+    let compute_lanes: Vec<Option<Decode>> = match &args.compute_lanes {
         None => vec![None],
         Some(list) => list
             .split(',')
-            .map(|v| match v.trim() {
-                "auto" => Ok(None),
-                n => n.parse::<u32>().map(Some).map_err(|_| {
+            .map(|v| {
+                Decode::parse(v).map(Some).ok_or_else(|| {
                     CliError::usage(format!(
-                        "--compute-lanes: {v:?} is neither auto nor a number"
+                        "--compute-lanes: {v:?} is not auto, adaptive or a number"
                     ))
-                }),
+                })
             })
             .collect::<Result<_, _>>()?,
     };
-    let plan: Vec<(Pipe, Option<u32>, &[Cull])> = kinds
+    let plan: Vec<(Pipe, Option<Decode>, &[Cull])> = kinds
         .iter()
         .zip(&culling_overrides)
         .flat_map(|(&k, own)| {
@@ -430,10 +431,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
         })
         .collect();
     for &(kind, lanes, cullings) in &plan {
-        let name = match (lanes, &args.compute_lanes) {
-            (Some(l), _) => format!("{}:{l}", kind.name()),
-            (None, Some(_)) if kind == Pipe::Compute => format!("{}:auto", kind.name()),
-            _ => kind.name().to_string(),
+        let name = match lanes {
+            Some(Decode::Lanes(l)) => format!("{}:{l}", kind.name()),
+            Some(Decode::PerScheme) => format!("{}:auto", kind.name()),
+            Some(Decode::PerBatch) => format!("{}:adaptive", kind.name()),
+            None => kind.name().to_string(),
         };
         let runs: Vec<Cull> = match kind {
             Pipe::Raster(PipelineKind::Lines) => vec![Cull::None],
@@ -447,15 +449,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
         let mut compute = match (kind, &fiblets) {
             (Pipe::Compute, Some(scene)) => {
                 let made = match lanes {
-                    Some(l) => fiblet_gpu::compute::ComputeRasterizer::with_lanes_per_fiblet(
-                        &ctx,
-                        scene,
-                        &renderer.gbuffer,
-                        l,
-                    ),
-                    None => {
-                        fiblet_gpu::compute::ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer)
-                    }
+                    Some(d) => ComputeRasterizer::with_decode(&ctx, scene, &renderer.gbuffer, d),
+                    None => ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer),
                 };
                 match made {
                     Ok(mut c) => {
@@ -546,8 +541,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 let reference = reference.as_mut().filter(|_| culling != Cull::None);
                 if let (Some(s), Some(r)) = (&fiblets, reference) {
                     // the same pipeline without culling, into the reference G-buffer (the
-                    // compute rasterizer keeps its culling state: an unculled frame through
-                    // `render` touches neither its visibility bits nor its previous camera)
+                    // compute rasterizer keeps its culling state and decodes in the culled
+                    // frame's rounding order: only culling can make a pixel differ)
                     let drawn = match (kind, &compute) {
                         (Pipe::Raster(raster), _) if raster != PipelineKind::Lines => {
                             let none = MeshOptions {
@@ -559,11 +554,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
                             true
                         }
                         (Pipe::Compute, Some(c)) => {
-                            c.render(
+                            c.render_unculled_as(
                                 s,
                                 &r.gbuffer,
                                 &cam.view_proj(),
-                                fiblet_gpu::compute::Culling::None,
+                                culling.compute(),
                             )
                             .map_err(gpu_error)?;
                             true
@@ -638,8 +633,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
             results.push(json!({
                 "pipeline": name,
-                "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes()),
-                "lanes_adaptive": compute.as_ref().map(|c| c.adaptive()),
+                "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes_for(culling.compute())),
+                "lanes_adaptive": compute.as_ref().map(|c| c.decode() == Decode::PerBatch),
                 "culling": culling_name,
                 "frames": frames.len(),
                 "median_ms": median,

@@ -25,4 +25,4 @@ pub mod spirv;
 
 pub use model::Culling;
 pub use pack::{Packing, EMPTY};
-pub use raster::{ComputeCounters, ComputeFrame, ComputeRasterizer};
+pub use raster::{ComputeCounters, ComputeFrame, ComputeRasterizer, Decode};

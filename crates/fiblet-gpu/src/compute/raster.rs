@@ -80,6 +80,37 @@ impl From<ComputeFrame> for crate::raster::FrameStats {
     }
 }
 
+/// How the raster shader's lanes share out the decode of the fiblets that survive culling
+/// (docs/compute-raster.md). Measured on the H100 (BENCHMARKS.md, session 4): one fiblet a
+/// lane is fastest without culling (30.6 ms for 2.57 G segments, against 98.7 with the whole
+/// subgroup on each), the whole subgroup is fastest with occlusion culling (two-pass 12.3 ms,
+/// against 24.9), and the per-batch choice lies between (14.8 ms two-pass), mixing two
+/// rounding orders in one frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Decode {
+    /// The default: one fiblet a lane without occlusion culling (`None`, `Frustum`: whole
+    /// batches survive), the whole subgroup on each fiblet with it (`Paper`, `TwoPass`: a few
+    /// survivors a batch). One rounding order per frame.
+    PerScheme,
+    /// Each batch picks one lane a fiblet or the whole subgroup, whichever costs its longest
+    /// lane fewer 3×3 products.
+    PerBatch,
+    /// This many lanes a fiblet in every batch (a power of two up to the subgroup width; 1
+    /// decodes one fiblet a lane in the sequential order).
+    Lanes(u32),
+}
+
+impl Decode {
+    /// `auto` (per scheme), `adaptive` (per batch) or a number of lanes a fiblet.
+    pub fn parse(s: &str) -> Option<Decode> {
+        match s.trim() {
+            "auto" | "" => Some(Decode::PerScheme),
+            "adaptive" => Some(Decode::PerBatch),
+            n => n.parse().ok().map(Decode::Lanes),
+        }
+    }
+}
+
 /// The compute rasterizer for scenes of one shape (points per fiblet, fiblet count) into
 /// G-buffers of one size. It borrows nothing: the scene and the G-buffer are passed to each
 /// frame, so a renderer that owns both can own this too.
@@ -90,8 +121,8 @@ pub struct ComputeRasterizer {
     width: u32,
     height: u32,
     packing: Packing,
-    group: u32,
-    adaptive: bool,
+    decode: Decode,
+    subgroup: u32,
     vis: Buffer,
     visbits: Buffer,
     pyramid: Buffer,
@@ -99,7 +130,10 @@ pub struct ComputeRasterizer {
     depth: Buffer,
     counters: Buffer,
     params: Buffer,
+    /// Decodes with `decode`; under `Decode::PerScheme`, the whole subgroup a fiblet.
     raster: Pipeline,
+    /// `Decode::PerScheme` only: one fiblet a lane, for the schemes without occlusion culling.
+    raster_one_a_lane: Option<Pipeline>,
     build_pyramid: Pipeline,
     resolve: Pipeline,
     timestamps: Timestamps,
@@ -114,40 +148,23 @@ pub struct ComputeRasterizer {
 }
 
 impl ComputeRasterizer {
-    /// Checks the device and the stream, makes the buffers and pipelines. The decode is chosen
-    /// per batch of a subgroup's fiblets ([`Self::adaptive`]): one lane a fiblet where many
-    /// survive culling, the whole subgroup on each where a few do (`FIBLET_COMPUTE_LANES=N`
-    /// fixes N lanes a fiblet instead, for benchmarks).
+    /// Checks the device and the stream, makes the buffers and pipelines, with the default
+    /// decode, [`Decode::PerScheme`] (`FIBLET_COMPUTE_LANES=adaptive|N` picks another, for
+    /// benchmarks).
     pub fn new(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
     ) -> Result<ComputeRasterizer> {
-        let subgroup = ctx.info.subgroup_size;
-        match lanes_from_env()? {
-            Some(g) => Self::build(ctx, scene, gbuffer, g, false),
-            None => Self::build(ctx, scene, gbuffer, subgroup, true),
-        }
+        Self::with_decode(ctx, scene, gbuffer, decode_from_env()?)
     }
 
-    /// As [`Self::new`], with `group` lanes decoding each fiblet together in every batch (a
-    /// power of two up to the subgroup width; 1 decodes one fiblet per lane in the sequential
-    /// order).
-    pub fn with_lanes_per_fiblet(
+    /// As [`Self::new`], with the given decode.
+    pub fn with_decode(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
-        group: u32,
-    ) -> Result<ComputeRasterizer> {
-        Self::build(ctx, scene, gbuffer, group, false)
-    }
-
-    fn build(
-        ctx: &Arc<Context>,
-        scene: &FibletScene,
-        gbuffer: &GBuffer,
-        group: u32,
-        adaptive: bool,
+        decode: Decode,
     ) -> Result<ComputeRasterizer> {
         let missing = |feature: &str| GpuError::MissingFeature {
             device: ctx.info.name.clone(),
@@ -164,10 +181,12 @@ impl ComputeRasterizer {
                 "a power-of-two subgroup width up to {RASTER_WORKGROUP} (it has {lanes})"
             )));
         }
-        if !group.is_power_of_two() || group > lanes {
-            return Err(GpuError::Parameter(format!(
-                "{group} lanes per fiblet: use a power of two up to the subgroup width {lanes}"
-            )));
+        if let Decode::Lanes(group) = decode {
+            if !group.is_power_of_two() || group > lanes {
+                return Err(GpuError::Parameter(format!(
+                    "{group} lanes per fiblet: use a power of two up to the subgroup width {lanes}"
+                )));
+            }
         }
         let n = scene.points_per_fiblet;
         if !(4..=MAX_POINTS).contains(&n) {
@@ -212,22 +231,33 @@ impl ComputeRasterizer {
             "compute params",
             std::mem::size_of::<ComputeParams>() as u64,
         )?;
-        let raster_spv = spirv::specialize(
-            shaders::COMPUTE_RASTER,
-            &[
-                (0, lanes),
-                (1, n),
-                (2, profile_mode()?),
-                (3, group),
-                (4, u32::from(adaptive)),
-            ],
-        )?;
-        let raster = Pipeline::compute(
-            ctx,
-            &raster_spv,
-            &[0, 2, 3, 4, 5, 6, 7, 8, 9].map(Binding::storage_buffer),
-            std::mem::size_of::<RasterPush>() as u32,
-        )?;
+        let profile = profile_mode()?;
+        let raster_pipeline = |group: u32, adaptive: bool| -> Result<Pipeline> {
+            let spv = spirv::specialize(
+                shaders::COMPUTE_RASTER,
+                &[
+                    (0, lanes),
+                    (1, n),
+                    (2, profile),
+                    (3, group),
+                    (4, u32::from(adaptive)),
+                ],
+            )?;
+            Pipeline::compute(
+                ctx,
+                &spv,
+                &[0, 2, 3, 4, 5, 6, 7, 8, 9].map(Binding::storage_buffer),
+                std::mem::size_of::<RasterPush>() as u32,
+            )
+        };
+        let (raster, raster_one_a_lane) = match decode {
+            Decode::PerScheme => (
+                raster_pipeline(lanes, false)?,
+                Some(raster_pipeline(1, false)?),
+            ),
+            Decode::PerBatch => (raster_pipeline(lanes, true)?, None),
+            Decode::Lanes(group) => (raster_pipeline(group, false)?, None),
+        };
         let build_pyramid = Pipeline::compute(
             ctx,
             shaders::COMPUTE_PYRAMID,
@@ -265,8 +295,8 @@ impl ComputeRasterizer {
             width: w,
             height: hgt,
             packing,
-            group,
-            adaptive,
+            decode,
+            subgroup: lanes,
             vis,
             visbits,
             pyramid,
@@ -275,6 +305,7 @@ impl ComputeRasterizer {
             counters,
             params,
             raster,
+            raster_one_a_lane,
             build_pyramid,
             resolve,
             timestamps,
@@ -316,17 +347,31 @@ impl ComputeRasterizer {
         self.far_lod = on;
     }
 
-    /// How many lanes decode one fiblet together: the decode's operation order is
-    /// fiblet-codec's `decode_parallel_prefix(.., lanes)`; with [`Self::adaptive`], batches
-    /// where many fiblets survive decode one fiblet a lane (`decode_parallel_prefix(.., 1)`).
-    pub fn lanes(&self) -> u32 {
-        self.group
+    /// How the lanes share out the decode.
+    pub fn decode(&self) -> Decode {
+        self.decode
     }
 
-    /// Whether each batch picks one lane a fiblet or [`Self::lanes`] lanes a fiblet, whichever
-    /// costs its longest lane fewer 3×3 products (docs/compute-raster.md).
-    pub fn adaptive(&self) -> bool {
-        self.adaptive
+    /// How many lanes decode one fiblet together in frames culled by `culling`: the decode's
+    /// operation order is fiblet-codec's `decode_parallel_prefix(.., lanes)`; with
+    /// [`Decode::PerBatch`], batches where many fiblets survive decode one fiblet a lane
+    /// (`decode_parallel_prefix(.., 1)`) and the others with this many.
+    pub fn lanes_for(&self, culling: Culling) -> u32 {
+        match self.decode {
+            Decode::Lanes(group) => group,
+            Decode::PerBatch => self.subgroup,
+            Decode::PerScheme => match culling {
+                Culling::None | Culling::Frustum => 1,
+                Culling::Paper | Culling::TwoPass => self.subgroup,
+            },
+        }
+    }
+
+    fn raster_for(&self, culling: Culling) -> &Pipeline {
+        match (&self.raster_one_a_lane, culling) {
+            (Some(p), Culling::None | Culling::Frustum) => p,
+            _ => &self.raster,
+        }
     }
 
     /// How depth and id share the visibility word for this stream.
@@ -384,6 +429,7 @@ impl ComputeRasterizer {
         &self,
         cmd: vk::CommandBuffer,
         scene: &FibletScene,
+        raster: &Pipeline,
         pass: u32,
         frustum_on: bool,
     ) {
@@ -395,8 +441,8 @@ impl ComputeRasterizer {
             group_count: groups,
             lod: u32::from(self.far_lod),
         };
-        self.raster.bind(cmd);
-        self.raster.push_descriptors(
+        raster.bind(cmd);
+        raster.push_descriptors(
             cmd,
             &[
                 Descriptor::Buffer(0, &self.params),
@@ -410,7 +456,7 @@ impl ComputeRasterizer {
                 Descriptor::Buffer(9, &self.coverage.texels),
             ],
         );
-        self.raster.push_constants(cmd, bytemuck::bytes_of(&push));
+        raster.push_constants(cmd, bytemuck::bytes_of(&push));
         // SAFETY: `cmd` is recording with the pipeline bound and its descriptors pushed.
         unsafe { self.ctx.device.cmd_dispatch(cmd, groups, 1, 1) };
         command::full_barrier(&self.ctx, cmd);
@@ -515,6 +561,20 @@ impl ComputeRasterizer {
         view_proj_mm: &Mat4,
         culling: Culling,
     ) {
+        self.record_frame_decoded_as(cmd, scene, gbuffer, view_proj_mm, culling, culling);
+    }
+
+    /// [`Self::record_frame`] culled by `culling`, decoded as `decode_as` decodes.
+    fn record_frame_decoded_as(
+        &self,
+        cmd: vk::CommandBuffer,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        view_proj_mm: &Mat4,
+        culling: Culling,
+        decode_as: Culling,
+    ) {
+        let raster = self.raster_for(decode_as);
         let p = self.frame_params(scene, view_proj_mm);
         // SAFETY: `cmd` is recording outside a render pass; the params buffer has TRANSFER_DST
         // and is exactly size_of::<ComputeParams>() (≤ 65536, a multiple of 4) long.
@@ -530,14 +590,14 @@ impl ComputeRasterizer {
         }
         command::full_barrier(&self.ctx, cmd);
         match culling {
-            Culling::None => self.dispatch_raster(cmd, scene, 0, false),
-            Culling::Frustum => self.dispatch_raster(cmd, scene, 0, true),
+            Culling::None => self.dispatch_raster(cmd, scene, raster, 0, false),
+            Culling::Frustum => self.dispatch_raster(cmd, scene, raster, 0, true),
             Culling::TwoPass => {
-                self.dispatch_raster(cmd, scene, 1, true);
+                self.dispatch_raster(cmd, scene, raster, 1, true);
                 self.dispatch_pyramid(cmd);
-                self.dispatch_raster(cmd, scene, 2, true);
+                self.dispatch_raster(cmd, scene, raster, 2, true);
             }
-            Culling::Paper => self.dispatch_raster(cmd, scene, 3, true),
+            Culling::Paper => self.dispatch_raster(cmd, scene, raster, 3, true),
         }
         self.dispatch_resolve(cmd, scene, gbuffer);
     }
@@ -573,7 +633,20 @@ impl ComputeRasterizer {
                 "paper culling builds on the previous frame's camera: use render_camera".into(),
             ));
         }
-        self.submit_frame(scene, gbuffer, view_proj_mm, culling, None)
+        self.submit_frame(scene, gbuffer, view_proj_mm, culling, culling, None)
+    }
+
+    /// What a frame culled by `culling` must look like: every fiblet drawn, decoded as
+    /// `culling` decodes them (the same rounding order), without touching the culling state
+    /// (visibility bits, previous camera). Wrongly culled pixels are those that differ from it.
+    pub fn render_unculled_as(
+        &self,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        view_proj_mm: &Mat4,
+        culling: Culling,
+    ) -> Result<ComputeFrame> {
+        self.submit_frame(scene, gbuffer, view_proj_mm, Culling::None, culling, None)
     }
 
     /// [`Self::render`] for `camera`, which also remembers it: with `Culling::Paper` each frame
@@ -588,7 +661,14 @@ impl ComputeRasterizer {
     ) -> Result<ComputeFrame> {
         let previous = self.previous.take();
         let coverage = (culling == Culling::Paper).then_some((previous.as_ref(), camera));
-        let frame = self.submit_frame(scene, gbuffer, &camera.view_proj(), culling, coverage);
+        let frame = self.submit_frame(
+            scene,
+            gbuffer,
+            &camera.view_proj(),
+            culling,
+            culling,
+            coverage,
+        );
         self.previous = Some(*camera);
         frame
     }
@@ -606,6 +686,7 @@ impl ComputeRasterizer {
         gbuffer: &GBuffer,
         view_proj_mm: &Mat4,
         culling: Culling,
+        decode_as: Culling,
         coverage: Option<(Option<&Camera>, &Camera)>,
     ) -> Result<ComputeFrame> {
         self.check_fits(scene, gbuffer)?;
@@ -616,7 +697,7 @@ impl ComputeRasterizer {
             if let Some((previous, current)) = coverage {
                 self.record_coverage(cmd, scene, gbuffer, previous, current);
             }
-            self.record_frame(cmd, scene, gbuffer, view_proj_mm, culling);
+            self.record_frame_decoded_as(cmd, scene, gbuffer, view_proj_mm, culling, decode_as);
             self.timestamps
                 .write(cmd, vk::PipelineStageFlags2::BOTTOM_OF_PIPE, 1);
             Ok(())
@@ -666,15 +747,15 @@ impl ComputeRasterizer {
     }
 }
 
-/// `FIBLET_COMPUTE_LANES` (benchmarks): lanes per fiblet in every batch, overriding the
-/// per-batch choice (`auto` or unset).
-fn lanes_from_env() -> Result<Option<u32>> {
+/// `FIBLET_COMPUTE_LANES` (benchmarks): `auto` or unset (per scheme), `adaptive` (per batch)
+/// or lanes per fiblet in every batch.
+fn decode_from_env() -> Result<Decode> {
     match std::env::var("FIBLET_COMPUTE_LANES") {
-        Err(_) => Ok(None),
-        Ok(v) if v.is_empty() || v == "auto" => Ok(None),
-        Ok(v) => v.parse::<u32>().map(Some).map_err(|_| {
+        Err(_) => Ok(Decode::PerScheme),
+        Ok(v) => Decode::parse(&v).ok_or_else(|| {
             GpuError::Parameter(format!(
-                "FIBLET_COMPUTE_LANES={v:?}: expected auto or a power of two up to the subgroup width"
+                "FIBLET_COMPUTE_LANES={v:?}: expected auto, adaptive or a power of two up to \
+                 the subgroup width"
             ))
         }),
     }
