@@ -164,6 +164,7 @@ impl Stats {
 const K: usize = 4;
 type V = [f32; K];
 
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn vsub(a: V, b: V) -> V {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3]]
@@ -176,10 +177,12 @@ fn vmul(a: V, b: V) -> V {
 fn vadd(a: V, b: V) -> V {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]
 }
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn vdiv(a: V, b: V) -> V {
     [a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3]]
 }
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn vsqrt(a: V) -> V {
     [a[0].sqrt(), a[1].sqrt(), a[2].sqrt(), a[3].sqrt()]
@@ -196,6 +199,7 @@ fn vmax(a: V, b: V) -> V {
     [m(a[0], b[0]), m(a[1], b[1]), m(a[2], b[2]), m(a[3], b[3])]
 }
 /// `[first, v[0], v[1], v[2]]`: each lane's predecessor.
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn shift_in(first: f32, v: V) -> V {
     [first, v[0], v[1], v[2]]
@@ -280,6 +284,270 @@ fn length(d: [f32; 3]) -> f32 {
     (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
 }
 
+/// `.trk` points stored as plain Float32LE triplets whose voxmm → RAS+ affine only flips
+/// and shifts each axis (`a[r][r] = ±1`, the other entries of the 3×3 block 0, and shifts
+/// that are non-zero floats): for finite coordinates, `space::apply` in f64 rounded to f32 is
+/// then `±v + shift` in f32 (`±v + shift` is exact in f64 unless one term is below 2^-28 of
+/// the other, where both roundings give the larger; `±v` times 0 adds only a zero, and a
+/// zero before the shift is lost in it). Blocks with a coordinate that is not finite (where
+/// `0 × v` is NaN) go through the affine.
+struct FlipShift<'a> {
+    /// The record's points.
+    b: LeFloats<'a>,
+    /// Per vector of a block of `K` points in the stored layout (lane `k` of vector `v`:
+    /// coordinate `(4 v + k) % 3`), the sign and the shift of each lane's axis.
+    sign: [V; 3],
+    shift: [V; 3],
+}
+
+impl FlipShift<'_> {
+    /// The parts of `a` this needs, if it is such an affine.
+    fn of(a: &Mat4) -> Option<([V; 3], [V; 3])> {
+        for r in 0..3 {
+            for c in 0..3 {
+                let want = if r == c {
+                    a[r][r].abs() == 1.0
+                } else {
+                    a[r][c] == 0.0
+                };
+                if !want {
+                    return None;
+                }
+            }
+            let t = a[r][3];
+            if !(t.is_finite() && t != 0.0 && (t as f32) as f64 == t) {
+                return None;
+            }
+        }
+        let lanes = |f: &dyn Fn(usize) -> f32| -> [V; 3] {
+            std::array::from_fn(|v| std::array::from_fn(|k| f((4 * v + k) % 3)))
+        };
+        Some((lanes(&|c| a[c][c] as f32), lanes(&|c| a[c][3] as f32)))
+    }
+}
+
+/// [`fiber`] in SSE2 instructions, which every x86_64 has (so the intrinsics are safe to
+/// call): the same IEEE operations on the same lanes as [`fiber_portable`], so the same floats
+/// (`MINPS a, b` is `a < b ? a : b`, [`vmin`]; `MAXPS` likewise [`vmax`]). `fast`: the points
+/// of `p` as stored, for blocks read without `p`'s affine.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn fiber_sse2<P: Points>(p: &P, avail: usize, fast: Option<&FlipShift>) -> (usize, Option<Fiber>) {
+    use std::arch::x86_64::*;
+    let lane3 = |v: __m128| bytemuck::cast::<__m128, V>(v)[K - 1];
+    let m = |v: V| -> __m128 { bytemuck::cast(v) };
+    if avail == 0 {
+        return (0, None);
+    }
+    let Some(first) = p.get(0) else {
+        return (0, None);
+    };
+    let (mut lo, mut hi) = (first, first);
+    let mut w = Walk::new();
+    let (zero, one) = (_mm_setzero_ps(), _mm_set1_ps(1.0));
+    let (inf, neg_inf) = (_mm_set1_ps(f32::INFINITY), _mm_set1_ps(f32::NEG_INFINITY));
+    let (mut lane_lo, mut lane_hi) = ([inf; 3], [neg_inf; 3]);
+    let (mut lane_mn, mut lane_mx, mut lane_cos) = (inf, zero, one);
+    let (mut s01, mut s23) = (_mm_setzero_pd(), _mm_setzero_pd());
+    let mut tail_sum = 0f64;
+    // Lane K - 1 of each: the last point; the last segment of non-zero length and its length
+    // (`w.prev`, `w.prev_len`, which are kept here while blocks run in lanes).
+    let mut last = first.map(|v| _mm_set1_ps(v));
+    let (mut qx, mut qy, mut qz, mut ql) = (zero, zero, zero, zero);
+    let mut i = 1;
+    while i + K <= avail {
+        let block = match fast {
+            Some(fs) => {
+                let blk = fs.b.block::<{ 12 * K }>(3 * i);
+                let raw = [ld(blk, 0), ld(blk, 16), ld(blk, 32)];
+                let t: [__m128; 3] = std::array::from_fn(|v| {
+                    _mm_add_ps(_mm_mul_ps(raw[v], m(fs.sign[v])), m(fs.shift[v]))
+                });
+                let e = _mm_add_ps(
+                    _mm_add_ps(_mm_mul_ps(t[0], zero), _mm_mul_ps(t[1], zero)),
+                    _mm_mul_ps(t[2], zero),
+                );
+                if _mm_movemask_ps(_mm_cmpunord_ps(e, e)) == 0 {
+                    // x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3 to x, y and z lanes.
+                    let [a, b, c] = t;
+                    let s = _mm_shuffle_ps::<{ shuf(2, 1, 3, 2) }>(b, c); // x2 y2 x3 y3
+                    let u = _mm_shuffle_ps::<{ shuf(1, 0, 2, 1) }>(a, b); // y0 z0 y1 z1
+                    let v = _mm_shuffle_ps::<{ shuf(3, 0, 3, 0) }>(c, c); // z2 z3 z2 z3
+                    Some([
+                        _mm_shuffle_ps::<{ shuf(2, 0, 3, 0) }>(a, s),
+                        _mm_shuffle_ps::<{ shuf(3, 1, 2, 0) }>(u, s),
+                        _mm_shuffle_ps::<{ shuf(1, 0, 3, 1) }>(u, v),
+                    ])
+                } else {
+                    p.get_block(i).map(|b| b.map(m))
+                }
+            }
+            None => p.get_block(i).map(|b| b.map(m)),
+        };
+        let Some([x, y, z]) = block else {
+            break;
+        };
+        let dx = _mm_sub_ps(x, shift_sse2(last[0], x));
+        let dy = _mm_sub_ps(y, shift_sse2(last[1], y));
+        let dz = _mm_sub_ps(z, shift_sse2(last[2], z));
+        let len = lengths_sse2(dx, dy, dz);
+        if _mm_movemask_ps(_mm_cmpgt_ps(len, zero)) == 0b1111 {
+            // As in `fiber`: with no predecessor yet the first cosine is 0/0 = NaN.
+            let (px, py, pz) = (shift_sse2(qx, dx), shift_sse2(qy, dy), shift_sse2(qz, dz));
+            let dot = _mm_add_ps(
+                _mm_add_ps(_mm_mul_ps(dx, px), _mm_mul_ps(dy, py)),
+                _mm_mul_ps(dz, pz),
+            );
+            let c = _mm_div_ps(dot, _mm_mul_ps(len, shift_sse2(ql, len)));
+            lane_cos = _mm_min_ps(c, lane_cos);
+            lane_mn = _mm_min_ps(len, lane_mn);
+            lane_mx = _mm_max_ps(len, lane_mx);
+            w.angles += if w.prev_len > 0.0 {
+                K as u64
+            } else {
+                K as u64 - 1
+            };
+            (qx, qy, qz, ql) = (dx, dy, dz, len);
+            w.prev_len = lane3(len);
+        } else {
+            w.prev = [lane3(qx), lane3(qy), lane3(qz)];
+            let d: [V; 3] = [dx, dy, dz].map(bytemuck::cast);
+            let l: V = bytemuck::cast(len);
+            for k in 0..K {
+                w.add([d[0][k], d[1][k], d[2][k]], l[k]);
+            }
+            let [a, b, c] = w.prev;
+            (qx, qy, qz, ql) = (
+                _mm_set1_ps(a),
+                _mm_set1_ps(b),
+                _mm_set1_ps(c),
+                _mm_set1_ps(w.prev_len),
+            );
+        }
+        s01 = _mm_add_pd(s01, _mm_cvtps_pd(len));
+        s23 = _mm_add_pd(s23, _mm_cvtps_pd(_mm_movehl_ps(len, len)));
+        let xyz = [x, y, z];
+        for c in 0..3 {
+            lane_lo[c] = _mm_min_ps(xyz[c], lane_lo[c]);
+            lane_hi[c] = _mm_max_ps(xyz[c], lane_hi[c]);
+        }
+        last = xyz;
+        i += K;
+    }
+    w.prev = [lane3(qx), lane3(qy), lane3(qz)];
+    let mut last = last.map(lane3);
+    while i < avail {
+        let Some(q) = p.get(i) else {
+            break;
+        };
+        for c in 0..3 {
+            lo[c] = if q[c] < lo[c] { q[c] } else { lo[c] };
+            hi[c] = if q[c] > hi[c] { q[c] } else { hi[c] };
+        }
+        let d = [q[0] - last[0], q[1] - last[1], q[2] - last[2]];
+        let len = length(d);
+        tail_sum += len as f64;
+        w.add(d, len);
+        last = q;
+        i += 1;
+    }
+    // A NaN first point keeps its coordinate NaN, as in `add` (the comparisons fail).
+    let (lane_lo, lane_hi): ([V; 3], [V; 3]) = (bytemuck::cast(lane_lo), bytemuck::cast(lane_hi));
+    for c in 0..3 {
+        for k in 0..K {
+            lo[c] = if lane_lo[c][k] < lo[c] {
+                lane_lo[c][k]
+            } else {
+                lo[c]
+            };
+            hi[c] = if lane_hi[c][k] > hi[c] {
+                lane_hi[c][k]
+            } else {
+                hi[c]
+            };
+        }
+    }
+    let (lane_mn, lane_mx, lane_cos): (V, V, V) = (
+        bytemuck::cast(lane_mn),
+        bytemuck::cast(lane_mx),
+        bytemuck::cast(lane_cos),
+    );
+    for k in 0..K {
+        w.mn = w.mn.min(lane_mn[k]);
+        w.mx = w.mx.max(lane_mx[k]);
+        w.min_cos = w.min_cos.min(lane_cos[k]);
+    }
+    let (s01, s23): ([f64; 2], [f64; 2]) = (bytemuck::cast(s01), bytemuck::cast(s23));
+    let sum = (s01[0] + s01[1]) + (s23[0] + s23[1]) + tail_sum;
+    let f = Fiber {
+        lo,
+        hi,
+        sum,
+        mn: w.mn,
+        mx: w.mx,
+        min_cos: w.min_cos,
+        angles: w.angles,
+    };
+    (i, Some(f))
+}
+
+/// The `N`-byte block's four floats at byte `at`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn ld<const N: usize>(blk: &[u8; N], at: usize) -> std::arch::x86_64::__m128 {
+    bytemuck::pod_read_unaligned(&blk[at..at + 16])
+}
+
+/// The immediate of `SHUFPS a, b` that gives `[a[w], a[x], b[y], b[z]]` (`_MM_SHUFFLE`).
+#[cfg(target_arch = "x86_64")]
+const fn shuf(z: i32, y: i32, x: i32, w: i32) -> i32 {
+    (z << 6) | (y << 4) | (x << 2) | w
+}
+
+/// `[p[3], v[0], v[1], v[2]]`: each lane's predecessor ([`shift_in`] of `p[3]`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn shift_sse2(
+    p: std::arch::x86_64::__m128,
+    v: std::arch::x86_64::__m128,
+) -> std::arch::x86_64::__m128 {
+    use std::arch::x86_64::*;
+    let t = _mm_shuffle_ps::<{ shuf(0, 0, 3, 3) }>(p, v);
+    _mm_shuffle_ps::<{ shuf(2, 1, 2, 0) }>(t, v)
+}
+
+/// [`lengths`] in SSE2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+#[inline]
+fn lengths_sse2(
+    dx: std::arch::x86_64::__m128,
+    dy: std::arch::x86_64::__m128,
+    dz: std::arch::x86_64::__m128,
+) -> std::arch::x86_64::__m128 {
+    use std::arch::x86_64::*;
+    let sq = _mm_add_ps(
+        _mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)),
+        _mm_mul_ps(dz, dz),
+    );
+    _mm_sqrt_ps(sq)
+}
+
+/// The fused pass over the points `0..` of `p` ([`fiber_portable`]), in SSE2 where there is.
+#[inline(always)]
+fn fiber<P: Points>(p: &P, avail: usize, fast: Option<&FlipShift>) -> (usize, Option<Fiber>) {
+    // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    return unsafe { fiber_sse2(p, avail, fast) };
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = fast;
+        fiber_portable(p, avail)
+    }
+}
+
 /// The fused pass over the points `0..` of `p`, up to the first end mark or `avail`
 /// points: how many points there were, and their numbers (`None` for none).
 ///
@@ -289,8 +557,9 @@ fn length(d: [f32; 3]) -> f32 {
 /// and the tail run one segment at a time, exactly as `add`. The lengths are summed in `K`
 /// lanes of f64 (equal to `add`'s running sum to the rounding of the summation order: exact
 /// whenever the f64 sum of the f32 lengths is).
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
-fn fiber<P: Points>(p: &P, avail: usize) -> (usize, Option<Fiber>) {
+fn fiber_portable<P: Points>(p: &P, avail: usize) -> (usize, Option<Fiber>) {
     if avail == 0 {
         return (0, None);
     }
@@ -461,39 +730,273 @@ fn count_points_f32le(f: &LeFloats, avail: usize) -> usize {
     }
 }
 
+/// One window's lanes of the Float32LE pass: minima and maxima of the lengths, minima of the
+/// cosines, and the lengths summed in f64, lane `k` taking the segments `k mod K`.
+struct WindowLanes {
+    mn: V,
+    mx: V,
+    cos: V,
+    sum: [f64; K],
+}
+
+/// The bounding-box lanes of the Float32LE pass: vector `v` of a block of `K` points, lane
+/// `k`, holds coordinate `(4 v + k) % 3`, in the stored layout.
+struct BoxLanes {
+    lo: [V; 3],
+    hi: [V; 3],
+}
+
+impl BoxLanes {
+    /// The block of points `i..i + K`.
+    #[inline(always)]
+    fn add(&mut self, f: &LeFloats, i: usize) {
+        let blk = f.block::<48>(3 * i);
+        self.add_vectors([v_at(blk, 0), v_at(blk, 16), v_at(blk, 32)]);
+    }
+    #[inline(always)]
+    fn add_vectors(&mut self, p: [V; 3]) {
+        for v in 0..3 {
+            self.lo[v] = vmin(p[v], self.lo[v]);
+            self.hi[v] = vmax(p[v], self.hi[v]);
+        }
+    }
+}
+
+/// Blocks of `K` segments from segment `j` (segment `s` joins points `s` and `s + 1`), at
+/// most `blocks` of them, while each has only positive finite lengths: their lengths and
+/// cosines, each segment's predecessor taken to be the one before it (the first one's:
+/// `prev`, `prev_len`; with none yet, 0/0 = NaN, which the minimum skips), into `lanes`,
+/// their end points into `bbox`. Stops before the first block with a length that is zero or
+/// not finite (which the end mark of a streamline makes: its x is not finite), and returns
+/// how many blocks were taken and the last segment taken (with its length).
+#[inline(always)]
+fn window_f32le(
+    f: &LeFloats,
+    j: usize,
+    blocks: usize,
+    prev: ([f32; 3], f32),
+    lanes: &mut WindowLanes,
+    bbox: &mut BoxLanes,
+) -> (usize, ([f32; 3], f32)) {
+    // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    return unsafe { window_f32le_sse2(f, j, blocks, prev, lanes, bbox) };
+    #[cfg(not(target_arch = "x86_64"))]
+    return window_f32le_portable(f, j, blocks, prev, lanes, bbox);
+}
+
+/// [`window_f32le_portable`] in SSE2 instructions, which every x86_64 has (so the intrinsics
+/// are safe to call): the same IEEE operations on the same lanes, so the same floats
+/// (`MINPS a, b` is `a < b ? a : b`, [`vmin`]; `MAXPS` likewise [`vmax`]). The compiler does
+/// not find this form itself from the portable code: it builds the lanes one float at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn window_f32le_sse2(
+    f: &LeFloats,
+    j: usize,
+    blocks: usize,
+    prev: ([f32; 3], f32),
+    lanes: &mut WindowLanes,
+    bbox: &mut BoxLanes,
+) -> (usize, ([f32; 3], f32)) {
+    use std::arch::x86_64::*;
+    let shift = |p, v| shift_sse2(p, v);
+    let lane3 = |v: __m128| bytemuck::cast::<__m128, V>(v)[K - 1];
+    let ([x, y, z], l) = prev;
+    let (mut px, mut py, mut pz, mut pl) = (
+        _mm_set1_ps(x),
+        _mm_set1_ps(y),
+        _mm_set1_ps(z),
+        _mm_set1_ps(l),
+    );
+    let mut mn: __m128 = bytemuck::cast(lanes.mn);
+    let mut mx: __m128 = bytemuck::cast(lanes.mx);
+    let mut cs: __m128 = bytemuck::cast(lanes.cos);
+    let mut s01: __m128d = bytemuck::cast([lanes.sum[0], lanes.sum[1]]);
+    let mut s23: __m128d = bytemuck::cast([lanes.sum[2], lanes.sum[3]]);
+    let mut lo: [__m128; 3] = bytemuck::cast(bbox.lo);
+    let mut hi: [__m128; 3] = bytemuck::cast(bbox.hi);
+    let (zero, inf) = (_mm_setzero_ps(), _mm_set1_ps(f32::INFINITY));
+    let mut taken = blocks;
+    for q in 0..blocks {
+        let s = j + K * q;
+        // Points s..s + K + 1: `a` from point s, `b` (the block's end points) from s + 1.
+        let blk = f.block::<{ 12 * (K + 1) }>(3 * s);
+        let [a0, a1, a2] = [ld(blk, 0), ld(blk, 16), ld(blk, 32)];
+        let [b0, b1, b2] = [ld(blk, 12), ld(blk, 28), ld(blk, 44)];
+        // da = [x0 y0 z0 x1], db = [y1 z1 x2 y2], dc = [z2 x3 y3 z3] to x, y and z lanes.
+        let (da, db, dc) = (_mm_sub_ps(b0, a0), _mm_sub_ps(b1, a1), _mm_sub_ps(b2, a2));
+        let t = _mm_shuffle_ps::<{ shuf(2, 1, 3, 2) }>(db, dc); // x2 y2 x3 y3
+        let u = _mm_shuffle_ps::<{ shuf(1, 0, 2, 1) }>(da, db); // y0 z0 y1 z1
+        let v = _mm_shuffle_ps::<{ shuf(3, 0, 3, 0) }>(dc, dc); // z2 z3 z2 z3
+        let dx = _mm_shuffle_ps::<{ shuf(2, 0, 3, 0) }>(da, t);
+        let dy = _mm_shuffle_ps::<{ shuf(3, 1, 2, 0) }>(u, t);
+        let dz = _mm_shuffle_ps::<{ shuf(1, 0, 3, 1) }>(u, v);
+        let sq = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)),
+            _mm_mul_ps(dz, dz),
+        );
+        let len = _mm_sqrt_ps(sq);
+        let good = _mm_and_ps(_mm_cmpgt_ps(len, zero), _mm_cmplt_ps(len, inf));
+        if _mm_movemask_ps(good) != 0b1111 {
+            taken = q;
+            break;
+        }
+        let (qx, qy, qz, ql) = (shift(px, dx), shift(py, dy), shift(pz, dz), shift(pl, len));
+        let dot = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(dx, qx), _mm_mul_ps(dy, qy)),
+            _mm_mul_ps(dz, qz),
+        );
+        let c = _mm_div_ps(dot, _mm_mul_ps(len, ql));
+        mn = _mm_min_ps(len, mn);
+        mx = _mm_max_ps(len, mx);
+        cs = _mm_min_ps(c, cs);
+        s01 = _mm_add_pd(s01, _mm_cvtps_pd(len));
+        s23 = _mm_add_pd(s23, _mm_cvtps_pd(_mm_movehl_ps(len, len)));
+        for (v, b) in [b0, b1, b2].into_iter().enumerate() {
+            lo[v] = _mm_min_ps(b, lo[v]);
+            hi[v] = _mm_max_ps(b, hi[v]);
+        }
+        (px, py, pz, pl) = (dx, dy, dz, len);
+    }
+    lanes.mn = bytemuck::cast(mn);
+    lanes.mx = bytemuck::cast(mx);
+    lanes.cos = bytemuck::cast(cs);
+    let (s01, s23): ([f64; 2], [f64; 2]) = (bytemuck::cast(s01), bytemuck::cast(s23));
+    lanes.sum = [s01[0], s01[1], s23[0], s23[1]];
+    bbox.lo = bytemuck::cast(lo);
+    bbox.hi = bytemuck::cast(hi);
+    (taken, ([lane3(px), lane3(py), lane3(pz)], lane3(pl)))
+}
+
+/// [`window_f32le`] as written for any target: the definition the SSE2 one is tested against.
+#[cfg(any(test, not(target_arch = "x86_64")))]
+#[inline(always)]
+fn window_f32le_portable(
+    f: &LeFloats,
+    j: usize,
+    blocks: usize,
+    prev: ([f32; 3], f32),
+    lanes: &mut WindowLanes,
+    bbox: &mut BoxLanes,
+) -> (usize, ([f32; 3], f32)) {
+    let ([mut px, mut py, mut pz], mut pl) = prev;
+    for q in 0..blocks {
+        let s = j + K * q;
+        // Points s..s + K + 1.
+        let blk = f.block::<{ 12 * (K + 1) }>(3 * s);
+        let [a0, a1, a2] = [v_at(blk, 0), v_at(blk, 16), v_at(blk, 32)];
+        let [b0, b1, b2] = [v_at(blk, 12), v_at(blk, 28), v_at(blk, 44)];
+        let (da, db, dc) = (vsub(b0, a0), vsub(b1, a1), vsub(b2, a2));
+        let dx = [da[0], da[3], db[2], dc[1]];
+        let dy = [da[1], db[0], db[3], dc[2]];
+        let dz = [da[2], db[1], dc[0], dc[3]];
+        let len = lengths(dx, dy, dz);
+        let mut good = true;
+        for k in 0..K {
+            good &= (len[k] > 0.0) & (len[k] < f32::INFINITY);
+        }
+        if !good {
+            return (q, ([px, py, pz], pl));
+        }
+        let (qx, qy, qz) = (shift_in(px, dx), shift_in(py, dy), shift_in(pz, dz));
+        let dot = vadd(vadd(vmul(dx, qx), vmul(dy, qy)), vmul(dz, qz));
+        let c = vdiv(dot, vmul(len, shift_in(pl, len)));
+        lanes.mn = vmin(len, lanes.mn);
+        lanes.mx = vmax(len, lanes.mx);
+        lanes.cos = vmin(c, lanes.cos);
+        for k in 0..K {
+            lanes.sum[k] += len[k] as f64;
+        }
+        // The block's end points, s + 1..s + K + 1, are the bounding box's block.
+        bbox.add_vectors([b0, b1, b2]);
+        (px, py, pz, pl) = (dx[K - 1], dy[K - 1], dz[K - 1], len[K - 1]);
+    }
+    (blocks, ([px, py, pz], pl))
+}
+
 /// [`fiber`] for Float32LE `.tck` triplets (`b`: from the streamline's first point to the
-/// end of the data), the common case, as simple loops over the streamline (which the first
-/// brings into the cache): its end; its bounding box, in the stored layout (vector `v` of a
-/// block of `K` points, lane `k`, holds coordinate `(4 v + k) % 3`); then, window by window,
-/// the lengths and cosines of its segments into two small arrays, and their minima, maxima
-/// and sums. A window with a segment of zero or non-finite length is done again one segment
-/// at a time, exactly as [`Stats::add`]. Lengths and cosines are `add`'s floats; the sum is
-/// grouped differently (see [`fiber`]).
+/// end of the data, `avail` triplets), the common case, in one pass over the streamline that
+/// finds its end on the way.
+///
+/// It computes what the pass over a streamline of known length `n` would: its bounding box
+/// (points `1..` in blocks of `K` into [`BoxLanes`], the last `(n - 1) % K` and the first one
+/// by one); its segments in windows of `W` from segment 0 (the last window: the whole blocks
+/// left), each window's lanes ([`window_f32le`]) taken when all its lengths are positive and
+/// finite, the window otherwise done again one segment at a time exactly as [`Stats::add`];
+/// the last `(n - 1) % K` segments one at a time. Lengths and cosines are `add`'s floats; the
+/// sum is grouped by window and lane (see [`fiber`]). `n` is found where a block with a zero
+/// or non-finite length stops a window (the end mark gives its segment a non-finite length):
+/// the points before it are finite, so from there on `n` is known and bounds the windows.
 #[inline(always)]
 fn fiber_f32le(b: &[u8], avail: usize) -> (usize, Option<Fiber>) {
-    let n = count_points_f32le(&LeFloats(b), avail);
-    if n == 0 {
+    if avail == 0 {
         return (0, None);
     }
-    let f = LeFloats(&b[..12 * n]);
+    let f = LeFloats(&b[..12 * avail]);
     let first = f.point(0);
+    if !first[0].is_finite() {
+        return (0, None);
+    }
     let (mut lo, mut hi) = (first, first);
     let mut w = Walk::new();
     let mut sum = 0f64;
-    // The bounding box of points 1..n.
-    let mut llo = [[f32::INFINITY; K]; 3];
-    let mut lhi = [[f32::NEG_INFINITY; K]; 3];
-    let mut i = 1;
-    while i + K <= n {
-        let blk = f.block::<48>(3 * i);
-        for v in 0..3 {
-            let x = v_at(blk, 16 * v);
-            llo[v] = vmin(x, llo[v]);
-            lhi[v] = vmax(x, lhi[v]);
+    let mut bbox = BoxLanes {
+        lo: [[f32::INFINITY; K]; 3],
+        hi: [[f32::NEG_INFINITY; K]; 3],
+    };
+    // Points known to be in the streamline: `avail` until its end is found.
+    let mut n: Option<usize> = None;
+    let mut j = 0;
+    loop {
+        let points = n.unwrap_or(avail);
+        let mut m = (points - 1 - j).min(W) / K * K;
+        if m == 0 {
+            break;
         }
-        i += K;
+        let mut lanes = WindowLanes {
+            mn: [f32::INFINITY; K],
+            mx: [0f32; K],
+            cos: [1f32; K],
+            sum: [0f64; K],
+        };
+        let (done, last) = window_f32le(&f, j, m / K, (w.prev, w.prev_len), &mut lanes, &mut bbox);
+        if n.is_none() && done * K < m {
+            // Points up to j + K * done have finite coordinates; the end is after them.
+            let p = j + K * done + 1;
+            let end = p + count_points_f32le(&LeFloats(&b[12 * p..12 * avail]), avail - p);
+            n = Some(end);
+            m = (end - 1 - j).min(W) / K * K;
+        }
+        if done * K == m {
+            if m > 0 {
+                for k in 0..K {
+                    w.mn = w.mn.min(lanes.mn[k]);
+                    w.mx = w.mx.max(lanes.mx[k]);
+                    w.min_cos = w.min_cos.min(lanes.cos[k]);
+                }
+                sum += (lanes.sum[0] + lanes.sum[1]) + (lanes.sum[2] + lanes.sum[3]);
+                w.angles += if w.prev_len > 0.0 { m } else { m - 1 } as u64;
+                (w.prev, w.prev_len) = last;
+            }
+        } else {
+            // A zero or non-finite length in the window: its blocks' points still go into
+            // the bounding box by block, its segments one at a time.
+            for q in done..m / K {
+                bbox.add(&f, j + K * q + 1);
+            }
+            segments_f32le(&f, j..j + m, &mut w, &mut sum);
+        }
+        j += m;
     }
-    for i in i..n {
+    let n = match n {
+        Some(n) => n,
+        None => j + 1 + count_points_f32le(&LeFloats(&b[12 * (j + 1)..12 * avail]), avail - j - 1),
+    };
+    // Segments j.. and their end points: fewer than K.
+    segments_f32le(&f, j..n - 1, &mut w, &mut sum);
+    for i in j + 1..n {
         let q = f.point(i);
         for c in 0..3 {
             lo[c] = if q[c] < lo[c] { q[c] } else { lo[c] };
@@ -504,71 +1007,11 @@ fn fiber_f32le(b: &[u8], avail: usize) -> (usize, Option<Fiber>) {
     for v in 0..3 {
         for k in 0..K {
             let c = (4 * v + k) % 3;
-            lo[c] = if llo[v][k] < lo[c] { llo[v][k] } else { lo[c] };
-            hi[c] = if lhi[v][k] > hi[c] { lhi[v][k] } else { hi[c] };
+            let (l, h) = (bbox.lo[v][k], bbox.hi[v][k]);
+            lo[c] = if l < lo[c] { l } else { lo[c] };
+            hi[c] = if h > hi[c] { h } else { hi[c] };
         }
     }
-    // Segment j joins points j and j + 1.
-    let segments = n - 1;
-    let mut lens = [0f32; W];
-    let mut coss = [0f32; W];
-    let mut j = 0;
-    while segments - j >= K {
-        let m = (segments - j).min(W) / K * K;
-        // Lengths and cosines, each segment's predecessor taken to be the one before it
-        // (the window's first one's: `prev`; with none yet, 0/0 = NaN, which the minimum
-        // skips). That holds when no length in the window is zero, which is checked next.
-        let (mut px, mut py, mut pz, mut pl) = (w.prev[0], w.prev[1], w.prev[2], w.prev_len);
-        for t in (0..m).step_by(K) {
-            let s = j + t;
-            // Points s..s + K + 1.
-            let blk = f.block::<{ 12 * (K + 1) }>(3 * s);
-            let [a0, a1, a2] = [v_at(blk, 0), v_at(blk, 16), v_at(blk, 32)];
-            let [b0, b1, b2] = [v_at(blk, 12), v_at(blk, 28), v_at(blk, 44)];
-            let (da, db, dc) = (vsub(b0, a0), vsub(b1, a1), vsub(b2, a2));
-            let dx = [da[0], da[3], db[2], dc[1]];
-            let dy = [da[1], db[0], db[3], dc[2]];
-            let dz = [da[2], db[1], dc[0], dc[3]];
-            let len = lengths(dx, dy, dz);
-            let (qx, qy, qz) = (shift_in(px, dx), shift_in(py, dy), shift_in(pz, dz));
-            let dot = vadd(vadd(vmul(dx, qx), vmul(dy, qy)), vmul(dz, qz));
-            let c = vdiv(dot, vmul(len, shift_in(pl, len)));
-            lens[t..t + K].copy_from_slice(&len);
-            coss[t..t + K].copy_from_slice(&c);
-            (px, py, pz, pl) = (dx[K - 1], dy[K - 1], dz[K - 1], len[K - 1]);
-        }
-        let (mut wmn, mut wmx, mut bad) = ([f32::INFINITY; K], [0f32; K], [0f32; K]);
-        let mut wcos = [1f32; K];
-        let mut wsum = [0f64; K];
-        for t in (0..m).step_by(K) {
-            let l: V = [lens[t], lens[t + 1], lens[t + 2], lens[t + 3]];
-            let c: V = [coss[t], coss[t + 1], coss[t + 2], coss[t + 3]];
-            wmn = vmin(l, wmn);
-            wmx = vmax(l, wmx);
-            // l * 0 is NaN exactly when l is not finite.
-            bad = vadd(bad, vmul(l, [0.0; K]));
-            wcos = vmin(c, wcos);
-            for k in 0..K {
-                wsum[k] += l[k] as f64;
-            }
-        }
-        let clean = (0..K).all(|k| wmn[k] > 0.0 && bad[k] == 0.0);
-        if clean {
-            for k in 0..K {
-                w.mn = w.mn.min(wmn[k]);
-                w.mx = w.mx.max(wmx[k]);
-                w.min_cos = w.min_cos.min(wcos[k]);
-            }
-            sum += (wsum[0] + wsum[1]) + (wsum[2] + wsum[3]);
-            w.angles += if w.prev_len > 0.0 { m } else { m - 1 } as u64;
-            w.prev = [px, py, pz];
-            w.prev_len = pl;
-        } else {
-            segments_f32le(&f, j..j + m, &mut w, &mut sum);
-        }
-        j += m;
-    }
-    segments_f32le(&f, j..segments, &mut w, &mut sum);
     let fiber = Fiber {
         lo,
         hi,
@@ -595,6 +1038,7 @@ fn segments_f32le(f: &LeFloats, range: std::ops::Range<usize>, w: &mut Walk, sum
 }
 
 /// Segment lengths as [`Stats::add`] computes them.
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn lengths(dx: V, dy: V, dz: V) -> V {
     vsqrt(vadd(vadd(vmul(dx, dx), vmul(dy, dy)), vmul(dz, dz)))
@@ -863,10 +1307,10 @@ fn tck_chunk(t: Triplets, a: usize, b: usize) -> TckChunk {
             #[cfg(target_endian = "little")]
             DataType::F32Le => fiber_f32le(rest, avail),
             #[cfg(not(target_endian = "little"))]
-            DataType::F32Le => fiber(&F32Le(rest), avail),
-            DataType::F32Be => fiber(&F32Be(rest), avail),
-            DataType::F64Le => fiber(&F64Le(rest), avail),
-            DataType::F64Be => fiber(&F64Be(rest), avail),
+            DataType::F32Le => fiber(&F32Le(rest), avail, None),
+            DataType::F32Be => fiber(&F32Be(rest), avail, None),
+            DataType::F64Le => fiber(&F64Le(rest), avail, None),
+            DataType::F64Be => fiber(&F64Be(rest), avail, None),
         };
         let end = start + m;
         match t.next_mark(end, (end + 1).min(n)) {
@@ -1026,6 +1470,12 @@ fn trk_chunk(map: &[u8], h: &TrkHeader, at: usize, count: u64) -> Stats {
     let stride = 4 * (3 + h.n_scalars);
     let props = 4 * h.n_properties;
     let mut pos = at;
+    // Plain little-endian triplets under a flip-and-shift affine: most blocks read directly.
+    let flip_shift = if cfg!(target_endian = "little") && !h.be && stride == 12 {
+        FlipShift::of(&h.to_rasmm)
+    } else {
+        None
+    };
     for _ in 0..count {
         let c = [map[pos], map[pos + 1], map[pos + 2], map[pos + 3]];
         let m = if h.be {
@@ -1040,7 +1490,12 @@ fn trk_chunk(map: &[u8], h: &TrkHeader, at: usize, count: u64) -> Stats {
             be: h.be,
             a: &h.to_rasmm,
         };
-        let (got, f) = fiber(&p, m);
+        let fast = flip_shift.map(|(sign, shift)| FlipShift {
+            b: LeFloats(body),
+            sign,
+            shift,
+        });
+        let (got, f) = fiber(&p, m, fast.as_ref());
         debug_assert_eq!(got, m, "trk points have no end marks");
         s.add_measured(m, f);
         pos += 4 + m * stride + props;
@@ -1117,4 +1572,178 @@ fn scan_trk(
         stats.merge(s);
     }
     Ok(stats)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    //! The SSE2 passes against the portable ones they transcribe, float for float (the file
+    //! tests in `tests/stats.rs` check both against the reader).
+    use super::*;
+
+    fn rnd(s: &mut u64) -> u64 {
+        *s ^= *s << 13;
+        *s ^= *s >> 7;
+        *s ^= *s << 17;
+        *s
+    }
+
+    /// Points of a walk with repeated points, zeros of both signs, NaN and infinite
+    /// coordinates, and values far above and below the shifts, each as 12 bytes.
+    fn triplets(s: &mut u64, n: usize) -> Vec<u8> {
+        let mut p = [1.5f32, -2.25, 3.0];
+        let mut out = Vec::new();
+        for _ in 0..n {
+            match rnd(s) % 64 {
+                0 => {}
+                1 => p = [0.0, -0.0, 0.0],
+                2 => p[(rnd(s) % 3) as usize] = f32::NAN,
+                3 => p[(rnd(s) % 3) as usize] = f32::INFINITY,
+                4 => p = [1e-30, -3e-38, 7e30],
+                5 => p = [32.5, 24.5, 20.5],
+                _ => {
+                    for c in &mut p {
+                        if !c.is_finite() {
+                            *c = 0.0;
+                        }
+                        *c += ((rnd(s) % 2001) as f32 - 1000.0) / 1000.0;
+                    }
+                }
+            }
+            for c in p {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// Bits of a float, every NaN as one (the sign of a NaN is not kept by the arithmetic).
+    fn b32(x: f32) -> u64 {
+        if x.is_nan() {
+            u64::MAX
+        } else {
+            x.to_bits() as u64
+        }
+    }
+    fn b64(x: f64) -> u64 {
+        if x.is_nan() {
+            u64::MAX
+        } else {
+            x.to_bits()
+        }
+    }
+
+    fn bits(r: (usize, Option<Fiber>)) -> (usize, Option<Vec<u64>>) {
+        let f = r.1.map(|f| {
+            let mut v: Vec<u64> = f.lo.iter().chain(&f.hi).map(|&x| b32(x)).collect();
+            v.extend([b64(f.sum), b32(f.mn), b32(f.mx)]);
+            // min_cos may be either zero where both occur (`f32::min` leaves it open).
+            v.extend([b32(f.min_cos + 0.0), f.angles]);
+            v
+        });
+        (r.0, f)
+    }
+
+    #[test]
+    fn sse2_fiber_is_the_portable_one() {
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let affines: [Mat4; 3] = [
+            [
+                [1.0, 0.0, 0.0, -32.5],
+                [0.0, -1.0, 0.0, 24.5],
+                [0.0, 0.0, 1.0, -20.5],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            [
+                [0.5, 0.1, 0.0, 3.0],
+                [0.0, 2.0, 0.0, -1.0],
+                [0.2, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            crate::space::IDENTITY,
+        ];
+        for round in 0..3000 {
+            let n = (rnd(&mut s) % 70) as usize;
+            let b = triplets(&mut s, n);
+            let a = &affines[round % 3];
+            let p = TrkPoints {
+                b: &b,
+                stride: 12,
+                be: false,
+                a,
+            };
+            let want = bits(fiber_portable(&p, n));
+            assert_eq!(bits(fiber(&p, n, None)), want, "round {round}");
+            if let Some((sign, shift)) = FlipShift::of(a) {
+                let fs = FlipShift {
+                    b: LeFloats(&b),
+                    sign,
+                    shift,
+                };
+                assert_eq!(
+                    bits(fiber(&p, n, Some(&fs))),
+                    want,
+                    "round {round} (flip-shift)"
+                );
+            }
+            let be: Vec<u8> = b
+                .chunks_exact(4)
+                .flat_map(|c| [c[3], c[2], c[1], c[0]])
+                .collect();
+            let want = bits(fiber_portable(&F32Be(&be), n));
+            assert_eq!(
+                bits(fiber(&F32Be(&be), n, None)),
+                want,
+                "round {round} (Float32BE)"
+            );
+        }
+        assert!(FlipShift::of(&affines[0]).is_some());
+        assert!(FlipShift::of(&affines[1]).is_none() && FlipShift::of(&affines[2]).is_none());
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn sse2_window_is_the_portable_one() {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        for round in 0..3000 {
+            let n = 1 + (rnd(&mut s) % 300) as usize;
+            let b = triplets(&mut s, n);
+            let f = LeFloats(&b);
+            let j = (rnd(&mut s) % 8) as usize;
+            let blocks = (n.saturating_sub(j + 1)) / K;
+            let prev = ([0.25, -0.5, 0.0], if round % 2 == 0 { 0.0 } else { 0.56 });
+            let run = |sse: bool| {
+                let mut lanes = WindowLanes {
+                    mn: [f32::INFINITY; K],
+                    mx: [0.0; K],
+                    cos: [1.0; K],
+                    sum: [0.0; K],
+                };
+                let mut bbox = BoxLanes {
+                    lo: [[f32::INFINITY; K]; 3],
+                    hi: [[f32::NEG_INFINITY; K]; 3],
+                };
+                let r = if sse {
+                    window_f32le(&f, j, blocks, prev, &mut lanes, &mut bbox)
+                } else {
+                    window_f32le_portable(&f, j, blocks, prev, &mut lanes, &mut bbox)
+                };
+                let mut v: Vec<u64> = [lanes.mn, lanes.mx, lanes.cos]
+                    .concat()
+                    .into_iter()
+                    .map(b32)
+                    .collect();
+                v.extend(
+                    bbox.lo
+                        .concat()
+                        .into_iter()
+                        .chain(bbox.hi.concat())
+                        .map(b32),
+                );
+                v.extend(r.1 .0.into_iter().chain([r.1 .1]).map(b32));
+                (r.0, v, lanes.sum.map(b64))
+            };
+            assert_eq!(run(true), run(false), "round {round}");
+        }
+    }
 }
