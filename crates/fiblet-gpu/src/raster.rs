@@ -52,18 +52,21 @@ impl PipelineKind {
     }
 }
 
-/// Which fiblets the task shader skips.
+/// Which fiblets the task shader skips. The default is two-pass culling, for a sequence of
+/// frames: on the H100 it beats the paper's scheme in both backends (BENCHMARKS.md, session 4)
+/// and never misses a visible pixel. A single frame gains nothing from it (its first frame
+/// draws everything): `fiblet render` culls by the frustum.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Culling {
     /// Every fiblet is decoded.
     None,
     /// Bounding sphere against the dilated frustum (METHOD §4).
-    #[default]
     Frustum,
     /// Frustum, then two-pass occlusion culling: draw the fiblets visible last frame, build a
     /// max depth pyramid of that depth, test every other fiblet's sphere against it and draw
     /// those that may be visible; one visibility bit per fiblet carries over to the next frame.
     /// No visible fiblet is missed, whatever the camera does.
+    #[default]
     TwoPass,
     /// Frustum, then the paper's coverage buffer (METHOD §4, [`crate::coverage`]): the previous
     /// frame's depth, max-filtered 4 times, dilated by each fiblet's sphere and re-projected

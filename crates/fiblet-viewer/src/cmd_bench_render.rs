@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, default_value = "mesh,mesh-serial,lines,compute")]
     pub pipeline: String,
     /// Comma-separated culling schemes: frustum, none, two-pass, paper (lines never culls).
-    #[arg(long, default_value = "frustum,none,two-pass")]
+    #[arg(long, default_value = "none,frustum,paper,two-pass")]
     pub culling: String,
     /// Far level of detail for the fiblet pipelines (mesh, mesh-serial, compute): on or off.
     #[arg(long, default_value = "off", value_parser = on_off, action = clap::ArgAction::Set)]

@@ -290,11 +290,12 @@ pub struct Counters {
     pub segments: u32,
 }
 
-/// Culling schedule of a frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Culling schedule of a frame; the default, as the mesh pipeline's, is two-pass culling.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Culling {
     None,
     Frustum,
+    #[default]
     TwoPass,
     /// Frustum, then the paper's coverage buffer built from the previous frame (METHOD §4,
     /// `crate::coverage`): it may miss pixels after camera moves. The CPU model has no coverage
