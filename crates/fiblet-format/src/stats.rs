@@ -188,11 +188,13 @@ fn vsqrt(a: V) -> V {
     [a[0].sqrt(), a[1].sqrt(), a[2].sqrt(), a[3].sqrt()]
 }
 /// `a` where `a < b`, else `b`: a NaN `a` never wins (MINPS).
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn vmin(a: V, b: V) -> V {
     let m = |x: f32, y: f32| if x < y { x } else { y };
     [m(a[0], b[0]), m(a[1], b[1]), m(a[2], b[2]), m(a[3], b[3])]
 }
+#[cfg(any(test, not(target_arch = "x86_64")))]
 #[inline(always)]
 fn vmax(a: V, b: V) -> V {
     let m = |x: f32, y: f32| if x > y { x } else { y };
@@ -747,26 +749,55 @@ struct BoxLanes {
 }
 
 impl BoxLanes {
-    /// The block of points `i..i + K`.
+    /// The `blocks` blocks of `K` points from point `i`.
     #[inline(always)]
-    fn add(&mut self, f: &LeFloats, i: usize) {
-        let blk = f.block::<48>(3 * i);
-        self.add_vectors([v_at(blk, 0), v_at(blk, 16), v_at(blk, 32)]);
+    fn add(&mut self, f: &LeFloats, i: usize, blocks: usize) {
+        // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        return unsafe { self.add_sse2(f, i, blocks) };
+        #[cfg(not(target_arch = "x86_64"))]
+        self.add_portable(f, i, blocks);
     }
+
+    #[cfg(any(test, not(target_arch = "x86_64")))]
     #[inline(always)]
-    fn add_vectors(&mut self, p: [V; 3]) {
-        for v in 0..3 {
-            self.lo[v] = vmin(p[v], self.lo[v]);
-            self.hi[v] = vmax(p[v], self.hi[v]);
+    fn add_portable(&mut self, f: &LeFloats, i: usize, blocks: usize) {
+        for q in 0..blocks {
+            let blk = f.block::<48>(3 * (i + K * q));
+            for v in 0..3 {
+                let p = v_at(blk, 16 * v);
+                self.lo[v] = vmin(p, self.lo[v]);
+                self.hi[v] = vmax(p, self.hi[v]);
+            }
         }
+    }
+
+    /// [`BoxLanes::add_portable`] in SSE2 (`MINPS`, `MAXPS`: [`vmin`], [`vmax`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "sse2")]
+    fn add_sse2(&mut self, f: &LeFloats, i: usize, blocks: usize) {
+        use std::arch::x86_64::*;
+        let mut lo: [__m128; 3] = bytemuck::cast(self.lo);
+        let mut hi: [__m128; 3] = bytemuck::cast(self.hi);
+        for q in 0..blocks {
+            let blk = f.block::<48>(3 * (i + K * q));
+            for v in 0..3 {
+                let p = ld(blk, 16 * v);
+                lo[v] = _mm_min_ps(p, lo[v]);
+                hi[v] = _mm_max_ps(p, hi[v]);
+            }
+        }
+        self.lo = bytemuck::cast(lo);
+        self.hi = bytemuck::cast(hi);
     }
 }
 
 /// Blocks of `K` segments from segment `j` (segment `s` joins points `s` and `s + 1`), at
 /// most `blocks` of them, while each has only positive finite lengths: their lengths and
 /// cosines, each segment's predecessor taken to be the one before it (the first one's:
-/// `prev`, `prev_len`; with none yet, 0/0 = NaN, which the minimum skips), into `lanes`,
-/// their end points into `bbox`. Stops before the first block with a length that is zero or
+/// `prev`, `prev_len`; with none yet, 0/0 = NaN, which the minimum skips), into `lanes`.
+/// Stops before the first block with a length that is zero or
 /// not finite (which the end mark of a streamline makes: its x is not finite), and returns
 /// how many blocks were taken and the last segment taken (with its length).
 #[inline(always)]
@@ -776,14 +807,13 @@ fn window_f32le(
     blocks: usize,
     prev: ([f32; 3], f32),
     lanes: &mut WindowLanes,
-    bbox: &mut BoxLanes,
 ) -> (usize, ([f32; 3], f32)) {
     // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
     #[cfg(target_arch = "x86_64")]
     #[allow(unsafe_code)]
-    return unsafe { window_f32le_sse2(f, j, blocks, prev, lanes, bbox) };
+    return unsafe { window_f32le_sse2(f, j, blocks, prev, lanes) };
     #[cfg(not(target_arch = "x86_64"))]
-    return window_f32le_portable(f, j, blocks, prev, lanes, bbox);
+    return window_f32le_portable(f, j, blocks, prev, lanes);
 }
 
 /// [`window_f32le_portable`] in SSE2 instructions, which every x86_64 has (so the intrinsics
@@ -798,7 +828,6 @@ fn window_f32le_sse2(
     blocks: usize,
     prev: ([f32; 3], f32),
     lanes: &mut WindowLanes,
-    bbox: &mut BoxLanes,
 ) -> (usize, ([f32; 3], f32)) {
     use std::arch::x86_64::*;
     let shift = |p, v| shift_sse2(p, v);
@@ -815,8 +844,6 @@ fn window_f32le_sse2(
     let mut cs: __m128 = bytemuck::cast(lanes.cos);
     let mut s01: __m128d = bytemuck::cast([lanes.sum[0], lanes.sum[1]]);
     let mut s23: __m128d = bytemuck::cast([lanes.sum[2], lanes.sum[3]]);
-    let mut lo: [__m128; 3] = bytemuck::cast(bbox.lo);
-    let mut hi: [__m128; 3] = bytemuck::cast(bbox.hi);
     let (zero, inf) = (_mm_setzero_ps(), _mm_set1_ps(f32::INFINITY));
     let mut taken = blocks;
     for q in 0..blocks {
@@ -854,10 +881,6 @@ fn window_f32le_sse2(
         cs = _mm_min_ps(c, cs);
         s01 = _mm_add_pd(s01, _mm_cvtps_pd(len));
         s23 = _mm_add_pd(s23, _mm_cvtps_pd(_mm_movehl_ps(len, len)));
-        for (v, b) in [b0, b1, b2].into_iter().enumerate() {
-            lo[v] = _mm_min_ps(b, lo[v]);
-            hi[v] = _mm_max_ps(b, hi[v]);
-        }
         (px, py, pz, pl) = (dx, dy, dz, len);
     }
     lanes.mn = bytemuck::cast(mn);
@@ -865,8 +888,6 @@ fn window_f32le_sse2(
     lanes.cos = bytemuck::cast(cs);
     let (s01, s23): ([f64; 2], [f64; 2]) = (bytemuck::cast(s01), bytemuck::cast(s23));
     lanes.sum = [s01[0], s01[1], s23[0], s23[1]];
-    bbox.lo = bytemuck::cast(lo);
-    bbox.hi = bytemuck::cast(hi);
     (taken, ([lane3(px), lane3(py), lane3(pz)], lane3(pl)))
 }
 
@@ -879,7 +900,6 @@ fn window_f32le_portable(
     blocks: usize,
     prev: ([f32; 3], f32),
     lanes: &mut WindowLanes,
-    bbox: &mut BoxLanes,
 ) -> (usize, ([f32; 3], f32)) {
     let ([mut px, mut py, mut pz], mut pl) = prev;
     for q in 0..blocks {
@@ -909,8 +929,6 @@ fn window_f32le_portable(
         for k in 0..K {
             lanes.sum[k] += len[k] as f64;
         }
-        // The block's end points, s + 1..s + K + 1, are the bounding box's block.
-        bbox.add_vectors([b0, b1, b2]);
         (px, py, pz, pl) = (dx[K - 1], dy[K - 1], dz[K - 1], len[K - 1]);
     }
     (blocks, ([px, py, pz], pl))
@@ -961,7 +979,7 @@ fn fiber_f32le(b: &[u8], avail: usize) -> (usize, Option<Fiber>) {
             cos: [1f32; K],
             sum: [0f64; K],
         };
-        let (done, last) = window_f32le(&f, j, m / K, (w.prev, w.prev_len), &mut lanes, &mut bbox);
+        let (done, last) = window_f32le(&f, j, m / K, (w.prev, w.prev_len), &mut lanes);
         if n.is_none() && done * K < m {
             // Points up to j + K * done have finite coordinates; the end is after them.
             let p = j + K * done + 1;
@@ -981,13 +999,11 @@ fn fiber_f32le(b: &[u8], avail: usize) -> (usize, Option<Fiber>) {
                 (w.prev, w.prev_len) = last;
             }
         } else {
-            // A zero or non-finite length in the window: its blocks' points still go into
-            // the bounding box by block, its segments one at a time.
-            for q in done..m / K {
-                bbox.add(&f, j + K * q + 1);
-            }
+            // A zero or non-finite length in the window: its segments one at a time.
             segments_f32le(&f, j..j + m, &mut w, &mut sum);
         }
+        // The segments' end points, j + 1..j + m + 1, into the bounding box by block.
+        bbox.add(&f, j + 1, m / K);
         j += m;
     }
     let n = match n {
@@ -1724,9 +1740,11 @@ mod tests {
                     hi: [[f32::NEG_INFINITY; K]; 3],
                 };
                 let r = if sse {
-                    window_f32le(&f, j, blocks, prev, &mut lanes, &mut bbox)
+                    bbox.add(&f, j + 1, blocks);
+                    window_f32le(&f, j, blocks, prev, &mut lanes)
                 } else {
-                    window_f32le_portable(&f, j, blocks, prev, &mut lanes, &mut bbox)
+                    bbox.add_portable(&f, j + 1, blocks);
+                    window_f32le_portable(&f, j, blocks, prev, &mut lanes)
                 };
                 let mut v: Vec<u64> = [lanes.mn, lanes.mx, lanes.cos]
                     .concat()
