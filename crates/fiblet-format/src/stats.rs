@@ -539,10 +539,8 @@ fn lengths_sse2(
 /// The fused pass over the points `0..` of `p` ([`fiber_portable`]), in SSE2 where there is.
 #[inline(always)]
 fn fiber<P: Points>(p: &P, avail: usize, fast: Option<&FlipShift>) -> (usize, Option<Fiber>) {
-    // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
     #[cfg(target_arch = "x86_64")]
-    #[allow(unsafe_code)]
-    return unsafe { fiber_sse2(p, avail, fast) };
+    return sse2_calls::fiber(p, avail, fast);
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = fast;
@@ -752,10 +750,8 @@ impl BoxLanes {
     /// The `blocks` blocks of `K` points from point `i`.
     #[inline(always)]
     fn add(&mut self, f: &LeFloats, i: usize, blocks: usize) {
-        // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
         #[cfg(target_arch = "x86_64")]
-        #[allow(unsafe_code)]
-        return unsafe { self.add_sse2(f, i, blocks) };
+        return sse2_calls::box_add(self, f, i, blocks);
         #[cfg(not(target_arch = "x86_64"))]
         self.add_portable(f, i, blocks);
     }
@@ -808,10 +804,8 @@ fn window_f32le(
     prev: ([f32; 3], f32),
     lanes: &mut WindowLanes,
 ) -> (usize, ([f32; 3], f32)) {
-    // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
     #[cfg(target_arch = "x86_64")]
-    #[allow(unsafe_code)]
-    return unsafe { window_f32le_sse2(f, j, blocks, prev, lanes) };
+    return sse2_calls::window_f32le(f, j, blocks, prev, lanes);
     #[cfg(not(target_arch = "x86_64"))]
     return window_f32le_portable(f, j, blocks, prev, lanes);
 }
@@ -1588,6 +1582,44 @@ fn scan_trk(
         stats.merge(s);
     }
     Ok(stats)
+}
+
+/// This crate's only `unsafe` besides the memory map: the calls of the SSE2 kernels above.
+/// They are `#[target_feature(enable = "sse2")]` functions, so that the intrinsics in them are
+/// safe to call, and Rust lets only `unsafe` code call such a function from one without the
+/// attribute, even though every x86_64 processor has SSE2.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod sse2_calls {
+    use super::*;
+
+    #[inline(always)]
+    pub(super) fn fiber<P: Points>(
+        p: &P,
+        avail: usize,
+        fast: Option<&FlipShift>,
+    ) -> (usize, Option<Fiber>) {
+        // SAFETY: SSE2 is part of x86_64 itself: every x86_64 processor has it.
+        unsafe { fiber_sse2(p, avail, fast) }
+    }
+
+    #[inline(always)]
+    pub(super) fn box_add(b: &mut BoxLanes, f: &LeFloats, i: usize, blocks: usize) {
+        // SAFETY: as in `fiber`.
+        unsafe { b.add_sse2(f, i, blocks) }
+    }
+
+    #[inline(always)]
+    pub(super) fn window_f32le(
+        f: &LeFloats,
+        j: usize,
+        blocks: usize,
+        prev: ([f32; 3], f32),
+        lanes: &mut WindowLanes,
+    ) -> (usize, ([f32; 3], f32)) {
+        // SAFETY: as in `fiber`.
+        unsafe { window_f32le_sse2(f, j, blocks, prev, lanes) }
+    }
 }
 
 #[cfg(test)]
