@@ -171,31 +171,30 @@ pub struct DecodeTables {
     pub(crate) mode: Mode,
     pub(crate) words: usize,
     pub(crate) luts: Vec<Arc<Vec<Mat<f32>>>>,
-    /// The same tables as 12 floats (the nine of the matrix, row-major, then three zeros) in
-    /// three aligned 4-float parts: the batched decoder's layout (three aligned loads).
-    pub(crate) rows: Vec<Arc<RowLut>>,
+    /// The same tables as nine splats a code: the sequential decoder's layout.
+    pub(crate) splats: Vec<Arc<SplatLut>>,
 }
 
-/// Four floats of a padded rotation.
+/// Four floats, 16-byte aligned: one SSE register.
 #[derive(Clone, Copy, Debug, Default)]
-#[repr(align(16))]
-pub(crate) struct Row(pub [f32; 4]);
+#[repr(C, align(16))]
+pub(crate) struct V4(pub [f32; 4]);
 
-/// One cap's rotations by code, padded.
-pub(crate) type RowLut = [[Row; 3]; 256];
+/// One cap's rotations by code as splats: `[code][3 * r + c]` holds `M[r][c]` in every lane.
+pub(crate) type SplatLut = [[V4; 9]; 256];
 
-fn row_lut(lut: &[Mat<f32>]) -> Arc<RowLut> {
-    let mut t = [[Row::default(); 3]; 256];
+fn splat_lut(lut: &[Mat<f32>]) -> Arc<SplatLut> {
+    let mut t = [[V4::default(); 9]; 256];
     for (d, m) in t.iter_mut().zip(lut) {
-        d[0].0 = [m[0], m[1], m[2], m[3]];
-        d[1].0 = [m[4], m[5], m[6], m[7]];
-        d[2].0 = [m[8], 0.0, 0.0, 0.0];
+        for (v, &x) in d.iter_mut().zip(m) {
+            *v = V4([x; 4]);
+        }
     }
     Arc::new(t)
 }
 
-/// One cap's tables (256 entries, by code): the bitstream's LUT and its padded rows.
-type CapTables = (Arc<Vec<Mat<f32>>>, Arc<RowLut>);
+/// One cap's tables (256 entries, by code): the bitstream's LUT and its splats.
+type CapTables = (Arc<Vec<Mat<f32>>>, Arc<SplatLut>);
 
 /// Mode, cap bits, γ bits.
 type TableKey = (Mode, u32, u32);
@@ -217,8 +216,8 @@ fn cap_tables(mode: Mode, cap_deg: f32, gamma: f32) -> CapTables {
         return t;
     }
     let lut = rotation_table(mode, cap_deg, gamma);
-    let rows = row_lut(&lut);
-    let t = (Arc::new(lut), rows);
+    let splats = splat_lut(&lut);
+    let t = (Arc::new(lut), splats);
     let mut c = TABLE_CACHE.lock().unwrap_or_else(|e| e.into_inner());
     if c.len() >= TABLE_CACHE_MAX {
         c.clear();
@@ -233,7 +232,7 @@ impl DecodeTables {
     /// Builds the tables of `header` (validates it first).
     pub fn new(header: &StreamHeader) -> Result<DecodeTables, CodecError> {
         header.validate()?;
-        let (luts, rows) = header
+        let (luts, splats) = header
             .caps_deg
             .iter()
             .map(|&c| cap_tables(header.mode, c, header.compander_gamma))
@@ -242,7 +241,7 @@ impl DecodeTables {
             mode: header.mode,
             words: header.block_words as usize,
             luts,
-            rows,
+            splats,
         })
     }
 }

@@ -1,34 +1,35 @@
-//! The f32 sequential decoder, batched: `W` blocks decode in lock-step in structure-of-arrays
-//! form (one `[f32; W]` per frame element, offset and point component), so that each line of
-//! arithmetic is one vector operation over the blocks. Every lane does exactly the float
-//! operations of [`crate::decode::decode_block_seq`] followed by `to_mm`, in the same order
-//! (no fused multiply-add: Rust does not contract), so the output is bit-identical to the
-//! per-block reference; `tests/batch_decode.rs` checks this on random tractograms.
+//! The f32 sequential decoder. Each block runs on its own with the frame held as three column
+//! vectors (4-float, the fourth lane unused): a step `g · M[code]` is nine vector products of a
+//! column by a table splat plus six sums (each table entry is stored as nine splats, so the
+//! loads are contiguous: no gathers), then `o += step · g[.][0]` and the point in mm. Two
+//! blocks are interleaved in one loop body: two independent dependency chains (three or four
+//! spill the 16 SSE registers and ran slower). Every element gets exactly the float operations of
+//! [`crate::decode::decode_block_seq`] followed by `to_mm`, in the same order (no fused
+//! multiply-add: Rust does not contract), so the output is bit-identical to the per-block
+//! reference; `tests/batch_decode.rs` checks this on random tractograms.
 //!
 //! Blocks are gathered in windows of [`WINDOW`] (in stream order, checked as they are read),
-//! sorted by point count inside the window so that a batch holds blocks of equal or nearly equal
-//! length (the shorter lanes of a batch run on with code 0, and their extra points are dropped),
-//! decoded into a window buffer and appended to the output: the output is never zero-filled
-//! first on one thread.
+//! sorted by point count inside the window so that a pair holds blocks of equal or nearly equal
+//! length (the longer one finishes alone), in batches of [`W`] whose anchor frames are computed
+//! together in structure-of-arrays form, and decoded straight into the output; on one thread the
+//! output grows window by window (zeroed while the window is in cache, then written once).
 
 use crate::decode::{
-    check_block, check_table, dequant, parse_block, BlockInfo, DecodeTables, Row, RowLut, GROUP,
+    check_block, check_table, dequant, parse_block, BlockInfo, DecodeTables, SplatLut, GROUP, V4,
 };
 use crate::{
     check_points_per_fiblet, CodecError, FiberEntry, Mode, StreamHeader, PAPER_FRAME_VECTOR,
 };
 use rayon::prelude::*;
 
-/// Blocks per batch: one SSE vector (with W = 8 and -C target-cpu=native, LLVM turned the
-/// table loads into gathers and ran 3x slower).
+/// Blocks per batch: their anchor frames are one SSE vector; they decode as two pairs.
 pub(crate) const W: usize = 4;
 
 /// Blocks gathered, sorted by count and decoded together.
 const WINDOW: usize = 64;
 
-/// Longest block (points) and its number of codes.
+/// Longest block (points).
 const MAX_POINTS: usize = crate::MAX_POINTS_PER_FIBLET as usize;
-const MAX_CODES: usize = MAX_POINTS - 2;
 
 #[derive(Clone, Copy)]
 struct Job {
@@ -36,7 +37,7 @@ struct Job {
     info: BlockInfo,
     cap: usize,
     step: f32,
-    /// First point in the window buffer.
+    /// First point in the window.
     pos: usize,
 }
 
@@ -45,7 +46,7 @@ struct Ctx<'a> {
     blocks: &'a [u32],
     fibers: &'a [FiberEntry],
     tables: &'a DecodeTables,
-    luts: Vec<&'a RowLut>,
+    luts: Vec<&'a SplatLut>,
     origin: [f32; 3],
     scale: f32,
 }
@@ -58,7 +59,7 @@ pub(crate) fn decode_sequential_batched(
 ) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
     check_points_per_fiblet(h.points_per_fiblet)?;
     let tables = DecodeTables::new(h)?;
-    let luts: Vec<&RowLut> = tables.rows.iter().map(|r| &**r).collect();
+    let luts: Vec<&SplatLut> = tables.splats.iter().map(|r| &**r).collect();
     let offsets = check_table(h, blocks, fibers)?;
     let total = offsets[offsets.len() - 1] as usize;
     let ctx = Ctx {
@@ -71,9 +72,9 @@ pub(crate) fn decode_sequential_batched(
         scale: h.box_transform.scale_mm,
     };
     if fibers.len() <= GROUP || rayon::current_num_threads() <= 1 {
-        // one thread: append window after window (no zero fill)
+        // one thread: the output grows window by window (zeroed while the window is in cache)
         let mut points = Vec::with_capacity(total);
-        decode_fibers(&ctx, 0, fibers.len(), &mut |s| points.extend_from_slice(s))?;
+        decode_fibers(&ctx, 0, fibers.len(), &mut points)?;
         return Ok((points, offsets));
     }
     // several threads: one output slice per group of fibers (the split depends on the data only)
@@ -89,28 +90,43 @@ pub(crate) fn decode_sequential_batched(
     }
     parts.into_par_iter().try_for_each(|(g, out)| {
         let end = (g + GROUP).min(fibers.len());
-        let mut at = 0usize;
-        decode_fibers(&ctx, g, end, &mut |s| {
-            out[at..at + s.len()].copy_from_slice(s);
-            at += s.len();
-        })
+        decode_fibers(&ctx, g, end, &mut &mut *out)
     })?;
     Ok((points, offsets))
 }
 
-/// Decodes fibers `first..end`, handing the points to `sink` in stream order.
+/// Where a decode writes its points: `window(start, len)` gives points `start..start + len`
+/// (flat), for windows in stream order.
+trait Output {
+    fn window(&mut self, start: usize, len: usize) -> &mut [f32];
+}
+
+impl Output for Vec<[f32; 3]> {
+    fn window(&mut self, start: usize, len: usize) -> &mut [f32] {
+        self.resize(start + len, [0.0; 3]);
+        self[start..].as_flattened_mut()
+    }
+}
+
+impl Output for &mut [[f32; 3]] {
+    fn window(&mut self, start: usize, len: usize) -> &mut [f32] {
+        self[start..start + len].as_flattened_mut()
+    }
+}
+
+/// Decodes fibers `first..end` into `out`, window by window (their points in stream order).
 fn decode_fibers(
     ctx: &Ctx,
     first: usize,
     end: usize,
-    sink: &mut dyn FnMut(&[[f32; 3]]),
+    out: &mut impl Output,
 ) -> Result<(), CodecError> {
     let n = ctx.h.points_per_fiblet as usize;
     let words = ctx.h.block_words as usize;
-    let mut win = vec![[0.0f32; 3]; WINDOW * n];
     let mut jobs: Vec<Job> = Vec::with_capacity(WINDOW);
-    let mut wpos = 0usize;
-    let mut sc = Scratch::new();
+    // the window's first point, and the next point in the window
+    let mut start = 0usize;
+    let mut pos = 0usize;
     for (fi, f) in ctx.fibers.iter().enumerate().take(end).skip(first) {
         let nb = f.block_count(ctx.h.points_per_fiblet);
         for bi in 0..nb {
@@ -126,29 +142,26 @@ fn decode_fibers(
                 info,
                 cap,
                 step: f.step,
-                pos: wpos,
+                pos,
             });
-            wpos += expect;
+            pos += expect;
             if jobs.len() == WINDOW {
-                run_window(ctx, &mut jobs, &mut win, &mut sc);
-                sink(&win[..wpos]);
+                run_window(ctx, &mut jobs, out.window(start, pos));
                 jobs.clear();
-                wpos = 0;
+                start += pos;
+                pos = 0;
             }
         }
     }
-    if !jobs.is_empty() {
-        run_window(ctx, &mut jobs, &mut win, &mut sc);
-        sink(&win[..wpos]);
-    }
+    run_window(ctx, &mut jobs, out.window(start, pos));
     Ok(())
 }
 
-fn run_window(ctx: &Ctx, jobs: &mut [Job], win: &mut [[f32; 3]], sc: &mut Scratch) {
+fn run_window(ctx: &Ctx, jobs: &mut [Job], out: &mut [f32]) {
     // longest first: a batch's lanes have (nearly) equal counts
     jobs.sort_unstable_by_key(|j| std::cmp::Reverse(j.info.count));
     for batch in jobs.chunks(W) {
-        run_batch(ctx, batch, win, sc);
+        run_batch(ctx, batch, out);
     }
 }
 
@@ -251,46 +264,101 @@ fn anchor_frames(mode: Mode, p0: &[V; 3], p1: &[V; 3]) -> [V; 9] {
     }
 }
 
-/// Per-batch buffers, reused: each step's points, `[step][component][lane]`.
-pub(crate) struct Scratch {
-    res: Box<[[V; 3]; MAX_CODES]>,
-}
-
-impl Scratch {
-    fn new() -> Scratch {
-        Scratch {
-            res: Box::new([[[0.0; W]; 3]; MAX_CODES]),
-        }
+impl std::ops::Add for V4 {
+    type Output = V4;
+    #[inline(always)]
+    fn add(self, b: V4) -> V4 {
+        V4(std::array::from_fn(|i| self.0[i] + b.0[i]))
     }
 }
 
-/// Transposes four lanes' 4-float parts into four vectors `[element][lane]`, staged as
-/// unpack-low/high and move-low/high shuffles.
-#[inline(always)]
-fn transpose4(a: [f32; 4], b: [f32; 4], c: [f32; 4], d: [f32; 4]) -> [[f32; 4]; 4] {
-    let t0 = [a[0], b[0], a[1], b[1]];
-    let t1 = [c[0], d[0], c[1], d[1]];
-    let t2 = [a[2], b[2], a[3], b[3]];
-    let t3 = [c[2], d[2], c[3], d[3]];
-    [
-        [t0[0], t0[1], t1[0], t1[1]],
-        [t0[2], t0[3], t1[2], t1[3]],
-        [t2[0], t2[1], t3[0], t3[1]],
-        [t2[2], t2[3], t3[2], t3[3]],
-    ]
+impl std::ops::Mul for V4 {
+    type Output = V4;
+    #[inline(always)]
+    fn mul(self, b: V4) -> V4 {
+        V4(std::array::from_fn(|i| self.0[i] * b.0[i]))
+    }
 }
 
-/// Decodes up to `W` blocks (sorted by count, longest first) into `win`.
-fn run_batch(ctx: &Ctx, batch: &[Job], win: &mut [[f32; 3]], sc: &mut Scratch) {
+/// One block's decoder state: the frame as three column vectors (the fourth lane is unused),
+/// the running offset, and what stays fixed over the block.
+#[derive(Clone, Copy, Default)]
+struct Chain {
+    g: [V4; 3],
+    o: V4,
+    p1: V4,
+    st: V4,
+}
+
+/// Bytes 16.. of each lane's block: `codes[l][j + 2]` is the code of step j.
+type Codes = [[u8; MAX_POINTS + 4]; W];
+
+/// One step of one block: `g = g · M[code]` column by column, in [`crate::decode::matmul`]'s
+/// order, `o += step · g[.][0]`; returns the point, `origin + scale · (p1 + o)`.
+#[inline(always)]
+fn step(ch: &mut Chain, m: &[V4; 9], origin: V4, scale: V4) -> V4 {
+    let [g0, g1, g2] = ch.g;
+    ch.g = [
+        (g0 * m[0] + g1 * m[3]) + g2 * m[6],
+        (g0 * m[1] + g1 * m[4]) + g2 * m[7],
+        (g0 * m[2] + g1 * m[5]) + g2 * m[8],
+    ];
+    ch.o = ch.o + ch.st * ch.g[0];
+    origin + scale * (ch.p1 + ch.o)
+}
+
+/// Steps `from..to` of the blocks of `lanes`, interleaved (independent dependency chains in one
+/// loop body), each point stored as four floats: the fourth lands on the block's next point, so
+/// `to` is before each block's last step.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn advance<const K: usize>(
+    lanes: [usize; K],
+    c: &mut [Chain; W],
+    luts: &[&SplatLut; W],
+    codes: &Codes,
+    dst: &mut [&mut [f32]; W],
+    from: usize,
+    to: usize,
+    origin: V4,
+    scale: V4,
+) {
+    if from >= to {
+        return;
+    }
+    let mut ch: [Chain; K] = lanes.map(|l| c[l]);
+    let lut: [&SplatLut; K] = lanes.map(|l| luts[l]);
+    let mut d: [&mut [f32]; K] = lanes.map(|_| Default::default());
+    for (dk, &l) in d.iter_mut().zip(&lanes) {
+        *dk = std::mem::take(&mut dst[l]);
+    }
+    // (the bound, clamped to the arrays, lets the compiler drop the index checks)
+    for j in from + 2..(to + 2).min(MAX_POINTS + 4) {
+        for k in 0..K {
+            let p = step(
+                &mut ch[k],
+                &lut[k][codes[lanes[k]][j] as usize],
+                origin,
+                scale,
+            );
+            let o = std::mem::take(&mut d[k]);
+            o[..4].copy_from_slice(&p.0);
+            d[k] = &mut o[3..];
+        }
+    }
+    for ((chk, dk), &l) in ch.into_iter().zip(d).zip(&lanes) {
+        c[l] = chk;
+        dst[l] = dk;
+    }
+}
+
+/// Decodes up to `W` blocks (sorted by count, longest first) into `out`.
+fn run_batch(ctx: &Ctx, batch: &[Job], out: &mut [f32]) {
     let words = ctx.h.block_words as usize;
     let mut p0 = [[0.0f32; W]; 3];
     let mut p1 = [[0.0f32; W]; 3];
-    let mut st = [0.0f32; W];
-    let mut luts: [&RowLut; W] = [ctx.luts[0]; W];
-    // block bytes 16.. of each lane: codes are bytes 18.. (16, 17 are meta and spare); lanes
-    // past a block's count read zeros (code 0, a valid entry) and their points are dropped
-    let mut bytes = [[0u8; MAX_POINTS + 4]; W];
-    let mut maxc = 0usize;
+    let mut steps = [0usize; W];
+    let mm = |p: [f32; 3]| [0, 1, 2].map(|k| ctx.origin[k] + ctx.scale * p[k]);
     for (l, jb) in batch.iter().enumerate() {
         let a = dequant::<f32>(jb.info.q0);
         let b = dequant::<f32>(jb.info.q1);
@@ -298,86 +366,64 @@ fn run_batch(ctx: &Ctx, batch: &[Job], win: &mut [[f32; 3]], sc: &mut Scratch) {
             p0[k][l] = a[k];
             p1[k][l] = b[k];
         }
-        st[l] = jb.step;
-        luts[l] = ctx.luts[jb.cap];
-        maxc = maxc.max(jb.info.count);
-        let w = &ctx.blocks[jb.block * words + 4..(jb.block + 1) * words];
-        for (d, s) in bytes[l].chunks_exact_mut(4).zip(w) {
-            d.copy_from_slice(&s.to_le_bytes());
-        }
-        // bytes of the block past its count are not codes of this block
-        for b in bytes[l].iter_mut().skip(jb.info.count) {
-            *b = 0;
-        }
-    }
-    let (origin, scale) = (ctx.origin, ctx.scale);
-    let mm = |p: [f32; 3]| {
-        [
-            origin[0] + scale * p[0],
-            origin[1] + scale * p[1],
-            origin[2] + scale * p[2],
-        ]
-    };
-    for (l, jb) in batch.iter().enumerate() {
-        win[jb.pos] = mm([p0[0][l], p0[1][l], p0[2][l]]);
+        steps[l] = jb.info.count.saturating_sub(2);
+        let at = 3 * jb.pos;
+        out[at..at + 3].copy_from_slice(&mm(a));
         if jb.info.count >= 2 {
-            win[jb.pos + 1] = mm([p1[0][l], p1[1][l], p1[2][l]]);
+            out[at + 3..at + 6].copy_from_slice(&mm(b));
         }
     }
-    let steps = maxc.saturating_sub(2);
-    if steps == 0 {
+    if steps[0] == 0 {
         return;
     }
-    let mut g = anchor_frames(ctx.h.mode, &p0, &p1);
-    let mut o = [[0.0f32; W]; 3];
-    for (j, r) in sc.res.iter_mut().enumerate().take(steps) {
-        let mut m = [[0.0f32; W]; 9];
-        for q in 0..W / 4 {
-            let e: [&[Row; 3]; 4] =
-                std::array::from_fn(|i| &luts[4 * q + i][bytes[4 * q + i][j + 2] as usize]);
-            for part in 0..2 {
-                let t = transpose4(e[0][part].0, e[1][part].0, e[2][part].0, e[3][part].0);
-                for (k, v) in t.iter().enumerate() {
-                    m[4 * part + k][4 * q..4 * q + 4].copy_from_slice(v);
-                }
-            }
-            let last = [e[0][2].0[0], e[1][2].0[0], e[2][2].0[0], e[3][2].0[0]];
-            m[8][4 * q..4 * q + 4].copy_from_slice(&last);
-        }
-        g = step(&g, &m);
-        for i in 0..3 {
-            for l in 0..W {
-                o[i][l] += st[l] * g[3 * i][l];
-            }
-        }
-        for i in 0..3 {
-            for l in 0..W {
-                r[i][l] = origin[i] + scale * (p1[i][l] + o[i][l]);
-            }
+    let origin = V4([ctx.origin[0], ctx.origin[1], ctx.origin[2], 0.0]);
+    let scale = V4([ctx.scale; 4]);
+    let g = anchor_frames(ctx.h.mode, &p0, &p1);
+    let mut c: [Chain; W] = std::array::from_fn(|l| Chain {
+        g: [0, 1, 2].map(|k| V4([g[k][l], g[3 + k][l], g[6 + k][l], 0.0])),
+        o: V4([0.0; 4]),
+        p1: V4([p1[0][l], p1[1][l], p1[2][l], 0.0]),
+        st: V4([batch.get(l).map_or(0.0, |j| j.step); 4]),
+    });
+    let luts: [&SplatLut; W] = std::array::from_fn(|l| ctx.luts[batch.get(l).map_or(0, |j| j.cap)]);
+    let mut codes: Codes = [[0u8; MAX_POINTS + 4]; W];
+    for (cd, jb) in codes.iter_mut().zip(batch) {
+        let w = &ctx.blocks[jb.block * words + 4..(jb.block + 1) * words];
+        for (d, s) in cd.chunks_exact_mut(4).zip(w) {
+            d.copy_from_slice(&s.to_le_bytes());
         }
     }
-    for (l, jb) in batch.iter().enumerate() {
-        let n = jb.info.count;
-        if n < 3 {
+    // each block's points after the anchors, as disjoint slices (taken in stream order)
+    let mut dst: [&mut [f32]; W] = Default::default();
+    let mut order: [usize; W] = std::array::from_fn(|l| l);
+    order[..batch.len()].sort_unstable_by_key(|&l| batch[l].pos);
+    let mut rest = out;
+    let mut base = 0usize;
+    for &l in &order[..batch.len()] {
+        let start = 3 * (batch[l].pos + 2);
+        let len = 3 * steps[l];
+        if len == 0 {
             continue;
         }
-        for (d, r) in win[jb.pos + 2..jb.pos + n].iter_mut().zip(sc.res.iter()) {
-            *d = [r[0][l], r[1][l], r[2][l]];
+        let (_, r) = std::mem::take(&mut rest).split_at_mut(start - base);
+        let (a, r) = r.split_at_mut(len);
+        dst[l] = a;
+        rest = r;
+        base = start + len;
+    }
+    // lanes in pairs (sorted: 0 and 1 are the longer), each pair to its shorter block's last
+    // step, then the longer goes on alone; each block's last step stores three floats
+    let last = steps.map(|s| s.saturating_sub(1));
+    let (c, dst) = (&mut c, &mut dst);
+    for (a, b) in [(0, 1), (2, 3)] {
+        advance([a, b], c, &luts, &codes, dst, 0, last[b], origin, scale);
+        advance([a], c, &luts, &codes, dst, last[b], last[a], origin, scale);
+    }
+    for l in 0..W {
+        if steps[l] > 0 {
+            let m = &luts[l][codes[l][last[l] + 2] as usize];
+            let p = step(&mut c[l], m, origin, scale);
+            dst[l][..3].copy_from_slice(&p.0[..3]);
         }
     }
-}
-
-/// `g · m` per lane, [`crate::decode::matmul`]'s order.
-#[inline(always)]
-fn step(g: &[V; 9], m: &[V; 9]) -> [V; 9] {
-    let mut n = [[0.0f32; W]; 9];
-    for r in 0..3 {
-        for c in 0..3 {
-            for l in 0..W {
-                n[3 * r + c][l] = (g[3 * r][l] * m[c][l] + g[3 * r + 1][l] * m[3 + c][l])
-                    + g[3 * r + 2][l] * m[6 + c][l];
-            }
-        }
-    }
-    n
 }
