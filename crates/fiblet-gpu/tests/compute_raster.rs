@@ -5,13 +5,15 @@
 
 mod common;
 
-use common::{check, tractogram, views, H, W};
+use common::{check, tractogram, views, Tracts, H, W};
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::compute::{ComputeRasterizer, Culling, Decode};
 use fiblet_gpu::cpu_raster::rasterize_polylines;
 use fiblet_gpu::gbuffer::GBuffer;
 use fiblet_gpu::scene::FibletScene;
 use fiblet_gpu::testing;
+use fiblet_gpu::Context;
+use std::sync::Arc;
 
 #[test]
 fn compute_pipeline_matches_cpu_reference() {
@@ -185,19 +187,25 @@ fn compute_tangents_follow_the_fibers() {
     testing::assert_no_validation_messages(&ctx);
 }
 
+/// A scene dense enough at 128 × 128 that fiblets hide behind others (short steps: small
+/// spheres), and its G-buffer.
+fn occluding_scene(ctx: &Arc<Context>) -> (Tracts, GBuffer, FibletScene) {
+    let t = tractogram(2000, 0.25);
+    let gbuffer = GBuffer::new(ctx, 128, 128).unwrap();
+    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper())
+        .expect("encode");
+    let scene =
+        FibletScene::new(ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    (t, gbuffer, scene)
+}
+
 #[test]
 fn two_pass_culling_loses_no_pixel() {
     let Some(ctx) = testing::context() else {
         return;
     };
-    // Dense enough at 128 × 128 that fiblets hide behind others (short steps: small spheres).
-    let (w, h) = (128, 128);
-    let t = tractogram(2000, 0.25);
-    let gbuffer = GBuffer::new(&ctx, w, h).unwrap();
-    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper())
-        .expect("encode");
-    let scene =
-        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let (t, gbuffer, scene) = occluding_scene(&ctx);
+    let (w, h) = (gbuffer.width, gbuffer.height);
     let r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
     // 1.14° steps (the paper's protocol), then 60° jumps (the paper's failure case), from a
     // zoomed view where occlusion and the frustum both matter.
@@ -241,13 +249,8 @@ fn two_pass_culling_culls_from_the_second_frame() {
     let Some(ctx) = testing::context() else {
         return;
     };
-    let (w, h) = (128, 128);
-    let t = tractogram(2000, 0.25);
-    let gbuffer = GBuffer::new(&ctx, w, h).unwrap();
-    let enc = fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper())
-        .expect("encode");
-    let scene =
-        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let (t, gbuffer, scene) = occluding_scene(&ctx);
+    let (w, h) = (gbuffer.width, gbuffer.height);
     let mut r = ComputeRasterizer::new(&ctx, &scene, &gbuffer).unwrap();
     for round in 0..2 {
         let decoded: Vec<u64> = (0..2)

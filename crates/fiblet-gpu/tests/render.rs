@@ -210,6 +210,18 @@ fn mesh_pipeline_matches_cpu_reference() {
     }
 }
 
+/// A scene dense enough (small fiblets, a 128 × 128 image) that whole spheres hide behind
+/// nearer fibers, and its renderer.
+fn occluding_scene(ctx: &Arc<Context>) -> (Tracts, Renderer, FibletScene) {
+    let t = tractogram(1500, 0.5);
+    let mut params = fiblet_codec::EncodeParams::paper();
+    params.points_per_fiblet = 12;
+    let enc = encode(&t, &params);
+    let r = Renderer::new(ctx, 128, 128).unwrap();
+    let scene = FibletScene::new(ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    (t, r, scene)
+}
+
 /// Two-pass occlusion culling never changes a pixel: the same camera path drawn with it and
 /// without culling gives identical fiber ids, at 1.14° per frame and at 60° jumps.
 #[test]
@@ -217,14 +229,8 @@ fn two_pass_culling_loses_no_pixel() {
     let Some(ctx) = mesh_context() else {
         return;
     };
-    // dense enough (small fiblets, small image) that whole spheres hide behind nearer fibers
-    let t = tractogram(1500, 0.5);
-    let mut params = fiblet_codec::EncodeParams::paper();
-    params.points_per_fiblet = 12;
-    let enc = encode(&t, &params);
-    let (w, h) = (128, 128);
-    let mut r = Renderer::new(&ctx, w, h).unwrap();
-    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    let (t, mut r, scene) = occluding_scene(&ctx);
+    let (w, h) = (r.gbuffer.width, r.gbuffer.height);
     let mut occluded = 0;
     for (step, frames) in [(1.14f32, 6), (60.0, 6)] {
         for i in 0..frames {
@@ -271,13 +277,8 @@ fn two_pass_culling_culls_from_the_second_frame() {
     let Some(ctx) = mesh_context() else {
         return;
     };
-    let t = tractogram(1500, 0.5);
-    let mut params = fiblet_codec::EncodeParams::paper();
-    params.points_per_fiblet = 12;
-    let enc = encode(&t, &params);
-    let (w, h) = (128, 128);
-    let mut r = Renderer::new(&ctx, w, h).unwrap();
-    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, r.bytes()).unwrap();
+    let (t, mut r, scene) = occluding_scene(&ctx);
+    let (w, h) = (r.gbuffer.width, r.gbuffer.height);
     let two = MeshOptions {
         culling: Culling::TwoPass,
         prefix_width: 0,
@@ -293,8 +294,14 @@ fn two_pass_culling_culls_from_the_second_frame() {
                 stats.fiblets_decoded
             })
             .collect();
-        eprintln!("round {round}: decoded {decoded:?} of {}", scene.fiblet_count);
-        assert_eq!(decoded[0], scene.fiblet_count, "round {round}: the first frame draws all");
+        eprintln!(
+            "round {round}: decoded {decoded:?} of {}",
+            scene.fiblet_count
+        );
+        assert_eq!(
+            decoded[0], scene.fiblet_count,
+            "round {round}: the first frame draws all"
+        );
         assert!(
             decoded[1] * 10 < scene.fiblet_count * 9,
             "round {round}: the second frame decoded {} of {}",
