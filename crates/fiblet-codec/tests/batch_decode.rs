@@ -1,9 +1,9 @@
-//! The batched sequential decoder behind `decode_sequential` (several blocks in lock-step,
-//! sorted by length inside a window) against the one-block-at-a-time reference
-//! (`decode_block`, the scalar loop the encoder simulates): the same bits, point for point, in
-//! both modes, with fibers of mixed lengths (full blocks, tails of every length, one- and
-//! two-point fibers), on one thread (output appended window by window) and on two (output split
-//! by groups of fibers).
+//! The sequential decoder behind `decode_sequential` (blocks decoded in interleaved pairs,
+//! sorted by length inside a window, each frame as column vectors) against the
+//! one-block-at-a-time reference (`decode_block`, the scalar loop the encoder simulates): the
+//! same bits, point for point, in both modes, with fibers of mixed lengths (full blocks, tails of
+//! every length, one- and two-point fibers), on one thread (output grown window by window) and
+//! on two (output split by groups of fibers).
 #![allow(clippy::unwrap_used)]
 mod common;
 use fiblet_codec::*;
