@@ -225,17 +225,22 @@ impl Encoder {
                 let mut blocks = Vec::new();
                 let mut entries = Vec::with_capacity(end - g);
                 let mut report = EncodeReport::default();
+                let single = !ctx.p.per_fiblet_caps && ctx.p.beam_width <= 1;
+                if single {
+                    return encode_group_greedy(
+                        &ctx,
+                        points,
+                        offsets,
+                        g..end,
+                        first_fiber_id,
+                        meas,
+                    );
+                }
                 let mut scratch =
                     Scratch::new(ctx.p.points_per_fiblet as usize, ctx.p.beam_width as usize);
                 for i in g..end {
                     let pts = &points[offsets[i] as usize..offsets[i + 1] as usize];
-                    let single = !ctx.p.per_fiblet_caps && ctx.p.beam_width <= 1;
-                    let run = if single {
-                        encode_fiber_greedy
-                    } else {
-                        encode_fiber
-                    };
-                    let e = run(
+                    let e = encode_fiber(
                         &ctx,
                         pts,
                         first_fiber_id + i as u64,
@@ -713,7 +718,7 @@ fn encode_fiber_greedy(
     fiber: u64,
     meas: &FiberMeasure,
     blocks: &mut Vec<u32>,
-    report: &mut EncodeReport,
+    sink: &mut Deferred,
     s: &mut Scratch,
 ) -> FiberEntry {
     let n = ctx.p.points_per_fiblet as usize;
@@ -726,14 +731,7 @@ fn encode_fiber_greedy(
         first_block,
         blocks: nb,
     } = fiber_start(ctx, pts, meas, blocks.len() / words);
-    s.ftarget.clear();
-    s.ftarget.extend(pts.iter().map(|p| {
-        [
-            (p[0] as f64 - bx.origin_mm[0] as f64) / scale,
-            (p[1] as f64 - bx.origin_mm[1] as f64) / scale,
-            (p[2] as f64 - bx.origin_mm[2] as f64) / scale,
-        ]
-    }));
+    box_targets(&mut s.ftarget, pts, bx.origin_mm, scale);
     s.fdecoded.clear();
     s.fdecoded.resize(pts.len(), [0.0; 3]);
     s.fcodes.clear();
@@ -821,7 +819,7 @@ fn encode_fiber_greedy(
         words_out[3] = fiber as u32;
         if count >= 3 && b.clamped > 0 {
             flags |= fiber_flags::CLAMPED;
-            report.clamped_codes += b.clamped as u64;
+            sink.clamped += b.clamped as u64;
         }
         for j in 2..count {
             let k = 16 + j;
@@ -837,18 +835,165 @@ fn encode_fiber_greedy(
         let spare = low7 | ((count as u32 >> 6) & 1) << 7;
         words_out[4] |= meta | spare << 8;
         // the greedy chain's positions are the sequential decoder's (same operations)
-        for j in 0..count {
-            let d = to_mm(ctx.h, s.fdecoded[start + j]);
-            let p = pts[start + j];
-            let e = ((d[0] as f64 - p[0] as f64).powi(2)
-                + (d[1] as f64 - p[1] as f64).powi(2)
-                + (d[2] as f64 - p[2] as f64).powi(2))
-            .sqrt();
-            report.record_error(e * 1000.0, fiber);
-        }
+        sink.block_errors(
+            ctx.h,
+            &s.fdecoded[start..start + count],
+            &pts[start..start + count],
+        );
         blocks.extend_from_slice(words_out);
     }
-    fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
+    FiberEntry {
+        first_block,
+        point_count: pts.len() as u32,
+        step,
+        flags,
+    }
+}
+
+/// Fibers [`encode_group_greedy`] hands to one task: small, so that two threads share even
+/// a group of a few thousand fibers evenly.
+const GREEDY_TASK_FIBERS: usize = 64;
+
+/// What [`encode_fiber_greedy`] leaves for the group's report: every point's error (µm), in
+/// point order, and the clamped codes.
+struct Deferred {
+    errors: Vec<f64>,
+    clamped: u64,
+}
+
+impl Deferred {
+    /// The errors of a block's points, as [`EncodeReport::record_error`] would get them.
+    fn block_errors(&mut self, h: &StreamHeader, decoded: &[[f32; 3]], pts: &[[f32; 3]]) {
+        let from = self.errors.len();
+        self.errors.extend(decoded.iter().zip(pts).map(|(d, p)| {
+            let d = to_mm(h, *d);
+            (d[0] as f64 - p[0] as f64).powi(2)
+                + (d[1] as f64 - p[1] as f64).powi(2)
+                + (d[2] as f64 - p[2] as f64).powi(2)
+        }));
+        for e in &mut self.errors[from..] {
+            *e = e.sqrt() * 1000.0;
+        }
+    }
+}
+
+/// A group of fibers through [`encode_fiber_greedy`], in tasks of [`GREEDY_TASK_FIBERS`] run
+/// in parallel; the group's report is then built in fiber and point order, exactly as the
+/// fibers one after the other would have built it (the same sums, in the same order).
+fn encode_group_greedy(
+    ctx: &Ctx,
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    range: std::ops::Range<usize>,
+    first_fiber_id: u64,
+    meas: &[FiberMeasure],
+) -> (Vec<u32>, Vec<FiberEntry>, EncodeReport) {
+    let n = ctx.p.points_per_fiblet;
+    let words = ctx.h.block_words as usize;
+    let tasks: Vec<usize> = range.clone().step_by(GREEDY_TASK_FIBERS).collect();
+    let parts: Vec<(Vec<u32>, Vec<FiberEntry>, Deferred)> = tasks
+        .into_par_iter()
+        .map(|c| {
+            let end = (c + GREEDY_TASK_FIBERS).min(range.end);
+            let mut blocks = Vec::new();
+            let mut entries = Vec::with_capacity(end - c);
+            let mut d = Deferred {
+                errors: Vec::with_capacity((offsets[end] - offsets[c]) as usize),
+                clamped: 0,
+            };
+            let mut scratch = Scratch::new(n as usize, 1);
+            for i in c..end {
+                let pts = &points[offsets[i] as usize..offsets[i + 1] as usize];
+                entries.push(encode_fiber_greedy(
+                    ctx,
+                    pts,
+                    first_fiber_id + i as u64,
+                    &meas[i],
+                    &mut blocks,
+                    &mut d,
+                    &mut scratch,
+                ));
+            }
+            (blocks, entries, d)
+        })
+        .collect();
+    let mut blocks = Vec::new();
+    let mut entries = Vec::with_capacity(range.len());
+    let mut report = EncodeReport::default();
+    for (b, es, d) in parts {
+        let base = (blocks.len() / words) as u32;
+        let mut pos = 0;
+        for mut e in es {
+            let fiber = first_fiber_id + (range.start + entries.len()) as u64;
+            let pc = e.point_count as usize;
+            record_errors(&mut report, &d.errors[pos..pos + pc], fiber);
+            pos += pc;
+            report.points += pc as u64;
+            report.blocks += e.block_count(n) as u64;
+            report.flag(fiber, e.flags);
+            e.first_block += base;
+            entries.push(e);
+        }
+        report.clamped_codes += d.clamped;
+        blocks.extend_from_slice(&b);
+    }
+    (blocks, entries, report)
+}
+
+/// [`EncodeReport::record_error`] for each error in order (the same sum, maximum and
+/// histogram), with the bin divisions done first, side by side.
+fn record_errors(report: &mut EncodeReport, errors: &[f64], fiber: u64) {
+    let mut errors = errors;
+    if report.error_histogram.is_empty() {
+        // the first error sizes the histogram
+        let Some((&first, rest)) = errors.split_first() else {
+            return;
+        };
+        report.record_error(first, fiber);
+        errors = rest;
+    }
+    let last = report.error_histogram.len() - 1;
+    const CHUNK: usize = 64;
+    for e in errors.chunks(CHUNK) {
+        let mut q = [0.0f64; CHUNK];
+        for (q, e) in q.iter_mut().zip(e) {
+            *q = *e / crate::ERROR_BIN_UM;
+        }
+        for (&e, &q) in e.iter().zip(&q) {
+            report.sum_error_um += e;
+            if e > report.max_error_um {
+                report.max_error_um = e;
+                report.worst_fiber = fiber;
+            }
+            report.error_histogram[(q as usize).min(last)] += 1;
+        }
+    }
+}
+
+/// The points in box units, (p − origin) / scale in f64, two points (six values) at a time so
+/// that the divisions pair up.
+fn box_targets(out: &mut Vec<[f64; 3]>, pts: &[[f32; 3]], origin: [f32; 3], scale: f64) {
+    let o = origin.map(|v| v as f64);
+    let o6 = [o[0], o[1], o[2], o[0], o[1], o[2]];
+    out.clear();
+    out.resize(pts.len(), [0.0; 3]);
+    let (pairs, rest) = pts.as_chunks::<2>();
+    let (opairs, orest) = out.as_chunks_mut::<2>();
+    for (t, p) in opairs.iter_mut().zip(pairs) {
+        let p = p.as_flattened();
+        let mut v = [0.0f64; 6];
+        for k in 0..6 {
+            v[k] = (p[k] as f64 - o6[k]) / scale;
+        }
+        *t = [[v[0], v[1], v[2]], [v[3], v[4], v[5]]];
+    }
+    for (t, p) in orest.iter_mut().zip(rest) {
+        *t = [
+            (p[0] as f64 - o[0]) / scale,
+            (p[1] as f64 - o[1]) / scale,
+            (p[2] as f64 - o[2]) / scale,
+        ];
+    }
 }
 
 /// Candidate codes for the step from `cur` towards `target`, best guess first; returns how many
