@@ -732,10 +732,9 @@ fn encode_fiber_greedy(
         blocks: nb,
     } = fiber_start(ctx, pts, meas, blocks.len() / words);
     box_targets(&mut s.ftarget, pts, bx.origin_mm, scale);
-    s.fdecoded.clear();
-    s.fdecoded.resize(pts.len(), [0.0; 3]);
-    s.fcodes.clear();
-    s.fcodes.resize(pts.len(), 0);
+    // every code and position a block reads is written first: grow the buffers, never clear
+    grow(&mut s.fdecoded, pts.len());
+    grow(&mut s.fcodes, pts.len());
     s.fblocks.clear();
     for bi in 0..nb {
         let start = bi * n;
@@ -747,7 +746,12 @@ fn encode_fiber_greedy(
         } else {
             (q0, false)
         };
-        if out0 || out1 || t.iter().any(|t| t.iter().any(|v| !(0.0..=1.0).contains(v))) {
+        // no early exit: the comparisons run side by side
+        let outside = t
+            .as_flattened()
+            .iter()
+            .fold(false, |a, v| a | !(0.0..=1.0).contains(v));
+        if out0 || out1 || outside {
             flags |= fiber_flags::OUTSIDE_BOX;
         }
         let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
@@ -970,15 +974,21 @@ fn record_errors(report: &mut EncodeReport, errors: &[f64], fiber: u64) {
     }
 }
 
+/// Makes `v` at least `n` long (what lies there is left as it is).
+fn grow<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+    if v.len() < n {
+        v.resize(n, T::default());
+    }
+}
+
 /// The points in box units, (p − origin) / scale in f64, two points (six values) at a time so
 /// that the divisions pair up.
 fn box_targets(out: &mut Vec<[f64; 3]>, pts: &[[f32; 3]], origin: [f32; 3], scale: f64) {
     let o = origin.map(|v| v as f64);
     let o6 = [o[0], o[1], o[2], o[0], o[1], o[2]];
-    out.clear();
-    out.resize(pts.len(), [0.0; 3]);
+    grow(out, pts.len());
     let (pairs, rest) = pts.as_chunks::<2>();
-    let (opairs, orest) = out.as_chunks_mut::<2>();
+    let (opairs, orest) = out[..pts.len()].as_chunks_mut::<2>();
     for (t, p) in opairs.iter_mut().zip(pairs) {
         let p = p.as_flattened();
         let mut v = [0.0f64; 6];
