@@ -552,6 +552,24 @@ pub(crate) fn check_table(
 
 pub(crate) const GROUP: usize = 2048;
 
+/// The output points split per group of `GROUP` fibers (first fiber, its slice), so that the
+/// parallel work is fixed by the data alone.
+pub(crate) fn split_per_group<'a, T>(
+    points: &'a mut [T],
+    offsets: &[u64],
+) -> Vec<(usize, &'a mut [T])> {
+    let fibers = offsets.len() - 1;
+    let mut parts = Vec::new();
+    let mut rest = points;
+    for g in (0..fibers).step_by(GROUP) {
+        let end = (g + GROUP).min(fibers);
+        let (a, b) = rest.split_at_mut((offsets[end] - offsets[g]) as usize);
+        parts.push((g, a));
+        rest = b;
+    }
+    parts
+}
+
 /// Blocks decoded in lockstep by the sequential decoder: independent dependency chains keep
 /// the core's floating-point units busy (each block's arithmetic is unchanged).
 const LANES: usize = 4;
@@ -630,16 +648,7 @@ fn decode_all<F: Real>(
     let offsets = check_table(h, blocks, fibers)?;
     let total = offsets[offsets.len() - 1] as usize;
     let mut points = vec![[F::ZERO; 3]; total];
-    // split the output per group of fibers, so the parallel work is fixed by the data alone
-    let mut parts: Vec<(usize, &mut [[F; 3]])> = Vec::new();
-    let mut rest: &mut [[F; 3]] = &mut points;
-    for g in (0..fibers.len()).step_by(GROUP) {
-        let end = (g + GROUP).min(fibers.len());
-        let len = (offsets[end] - offsets[g]) as usize;
-        let (a, b) = rest.split_at_mut(len);
-        parts.push((g, a));
-        rest = b;
-    }
+    let parts = split_per_group(&mut points, &offsets);
     let n = h.points_per_fiblet as usize;
     let words = h.block_words as usize;
     parts

@@ -15,7 +15,8 @@
 //! output grows window by window (zeroed while the window is in cache, then written once).
 
 use crate::decode::{
-    check_block, check_table, dequant, parse_block, BlockInfo, DecodeTables, SplatLut, GROUP, V4,
+    check_block, check_table, dequant, parse_block, split_per_group, BlockInfo, DecodeTables,
+    SplatLut, GROUP, V4,
 };
 use crate::{
     check_points_per_fiblet, CodecError, FiberEntry, Mode, StreamHeader, PAPER_FRAME_VECTOR,
@@ -79,15 +80,7 @@ pub(crate) fn decode_sequential_batched(
     }
     // several threads: one output slice per group of fibers (the split depends on the data only)
     let mut points = vec![[0.0f32; 3]; total];
-    let mut parts: Vec<(usize, &mut [[f32; 3]])> = Vec::new();
-    let mut rest: &mut [[f32; 3]] = &mut points;
-    for g in (0..fibers.len()).step_by(GROUP) {
-        let end = (g + GROUP).min(fibers.len());
-        let len = (offsets[end] - offsets[g]) as usize;
-        let (a, b) = rest.split_at_mut(len);
-        parts.push((g, a));
-        rest = b;
-    }
+    let parts = split_per_group(&mut points, &offsets);
     parts.into_par_iter().try_for_each(|(g, out)| {
         let end = (g + GROUP).min(fibers.len());
         decode_fibers(&ctx, g, end, &mut &mut *out)
