@@ -580,8 +580,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     break;
                 }
             }
-            let mut ms: Vec<f64> = frames.iter().map(|f| f.gpu_ms).collect();
-            ms.sort_by(|a, b| a.total_cmp(b));
+            let frame_ms: Vec<f64> = frames.iter().map(|f| f.gpu_ms).collect();
+            let sorted = |v: &[f64]| {
+                let mut v = v.to_vec();
+                v.sort_by(|a, b| a.total_cmp(b));
+                v
+            };
+            let ms = sorted(&frame_ms);
+            let after_first = sorted(&frame_ms[1.min(frame_ms.len())..]);
             let n = frames.len() as f64;
             let mean =
                 |f: &dyn Fn(&FrameStats) -> u64| frames.iter().map(f).sum::<u64>() as f64 / n;
@@ -589,11 +595,6 @@ pub fn run(args: Args) -> Result<(), CliError> {
             let decoded = mean(&|f| f.fiblets_decoded);
             let tested = mean(&|f| f.fiblets_tested);
             let median = percentile(&ms, 0.5);
-            let mut after_first: Vec<f64> = frames[1.min(frames.len())..]
-                .iter()
-                .map(|f| f.gpu_ms)
-                .collect();
-            after_first.sort_by(|a, b| a.total_cmp(b));
             let scene_bytes = match (&lines_scene, &fiblets) {
                 (Some(s), _) => s.bytes,
                 (None, Some(s)) => s.bytes,
@@ -641,7 +642,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 "p95_ms": percentile(&ms, 0.95),
                 "median_after_first_ms": (!after_first.is_empty())
                     .then(|| percentile(&after_first, 0.5)),
-                "frame_ms": frames.iter().map(|f| f.gpu_ms).collect::<Vec<_>>(),
+                "frame_ms": frame_ms,
                 "segments_drawn_mean": segs,
                 "fiblets_tested_mean": tested,
                 "fiblets_decoded_mean": decoded,

@@ -132,33 +132,42 @@ fn render_frames_a_fiblet_file_alike_in_every_pipeline() {
     }
 }
 
+/// `fiblet bench render` on `fibers` synthetic fibers with `args`: its JSON report, or `None`
+/// when there is no GPU (see [`gpu_ran`]).
+fn bench_report(scratch_name: &str, fibers: u32, args: &[&str]) -> Option<serde_json::Value> {
+    let dir = scratch(scratch_name);
+    let input = synth(&dir, fibers, "fiblet");
+    let json = dir.join("bench.json").display().to_string();
+    let mut all = vec!["bench", "render", &input];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--json", &json]);
+    if !gpu_ran(&fiblet(&all)) {
+        return None;
+    }
+    Some(serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap())
+}
+
 #[test]
 fn bench_render_reports_wrong_pixels_per_culling_scheme() {
-    let dir = scratch("cli-bench");
-    let input = synth(&dir, 800, "fiblet");
-    let json = dir.join("bench.json").display().to_string();
-    let o = fiblet(&[
-        "bench",
-        "render",
-        &input,
-        "--size",
-        "96x96",
-        "--zoom",
-        "2",
-        "--frames",
-        "3",
-        "--pipeline",
-        "compute,mesh",
-        "--culling",
-        "none,paper,two-pass",
-        "--wrong-pixels",
-        "--json",
-        &json,
-    ]);
-    if !gpu_ran(&o) {
+    let Some(report) = bench_report(
+        "cli-bench",
+        800,
+        &[
+            "--size",
+            "96x96",
+            "--zoom",
+            "2",
+            "--frames",
+            "3",
+            "--pipeline",
+            "compute,mesh",
+            "--culling",
+            "none,paper,two-pass",
+            "--wrong-pixels",
+        ],
+    ) else {
         return;
-    }
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    };
     let runs = report["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 6, "two pipelines × three schemes: {runs:?}");
     for run in runs {
@@ -194,32 +203,26 @@ fn bench_render_reports_wrong_pixels_per_culling_scheme() {
 
 #[test]
 fn bench_render_takes_schemes_per_pipeline_and_a_frame_floor() {
-    let dir = scratch("cli-bench-plan");
-    let input = synth(&dir, 300, "fiblet");
-    let json = dir.join("bench.json").display().to_string();
-    let o = fiblet(&[
-        "bench",
-        "render",
-        &input,
-        "--size",
-        "64x64",
-        "--frames",
-        "5",
-        "--pipeline",
-        "mesh=none+two-pass,compute=none",
-        "--culling",
-        "paper",
-        "--max-seconds",
-        "0",
-        "--min-frames",
-        "2",
-        "--json",
-        &json,
-    ]);
-    if !gpu_ran(&o) {
+    let Some(report) = bench_report(
+        "cli-bench-plan",
+        300,
+        &[
+            "--size",
+            "64x64",
+            "--frames",
+            "5",
+            "--pipeline",
+            "mesh=none+two-pass,compute=none",
+            "--culling",
+            "paper",
+            "--max-seconds",
+            "0",
+            "--min-frames",
+            "2",
+        ],
+    ) else {
         return;
-    }
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    };
     let runs: Vec<(String, String, u64, bool)> = report["runs"]
         .as_array()
         .unwrap()
