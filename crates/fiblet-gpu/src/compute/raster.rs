@@ -141,8 +141,11 @@ pub struct ComputeRasterizer {
     /// through [`Self::render_camera`], from whose depth it is built.
     coverage: Coverage,
     previous: Option<Camera>,
-    /// Set by [`Self::forget_previous_frame`]: the next two-pass frame starts again from
-    /// "everything visible".
+    /// Set at first and by [`Self::forget_previous_frame`]: the next two-pass frame sets every
+    /// visibility bit first. Everything then counts as visible: pass 1 draws it all and pass 2
+    /// tests it all against that depth, clearing the bits of what it hides, so that the second
+    /// frame already culls. (All clear, pass 1 would draw nothing, pass 2 would find nothing
+    /// hidden behind an empty depth and set every bit: two frames decoding it all.)
     visbits_stale: std::cell::Cell<bool>,
     far_lod: bool,
 }
@@ -278,14 +281,6 @@ impl ComputeRasterizer {
             ],
             0,
         )?;
-        // Everything counts as visible before the first frame: pass 1 draws it all and pass 2
-        // tests it all against that depth, clearing the bits of what it hides, so that the
-        // second frame already culls. (All clear, pass 1 would draw nothing, pass 2 would find
-        // nothing hidden behind an empty depth and set every bit: two frames decoding it all.)
-        command::submit(ctx, |cmd| {
-            command::fill_buffer(ctx, cmd, visbits.raw, u32::MAX);
-            Ok(())
-        })?;
         let timestamps = Timestamps::new(ctx, 2)?;
         let coverage = Coverage::new(ctx, w, hgt)?;
         Ok(ComputeRasterizer {
@@ -311,7 +306,7 @@ impl ComputeRasterizer {
             timestamps,
             coverage,
             previous: None,
-            visbits_stale: std::cell::Cell::new(false),
+            visbits_stale: std::cell::Cell::new(true),
             far_lod: false,
         })
     }
