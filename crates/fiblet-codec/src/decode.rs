@@ -481,8 +481,13 @@ pub(crate) fn decode_block_prefix(
 
 #[inline(always)]
 pub(crate) fn to_mm<F: Real>(h: &StreamHeader, p: [F; 3]) -> [F; 3] {
-    let s = F::from_f32(h.box_transform.scale_mm);
-    let o = h.box_transform.origin_mm;
+    box_to_mm(&h.box_transform, p)
+}
+
+#[inline(always)]
+pub(crate) fn box_to_mm<F: Real>(bx: &crate::BoxTransform, p: [F; 3]) -> [F; 3] {
+    let s = F::from_f32(bx.scale_mm);
+    let o = bx.origin_mm;
     [
         F::from_f32(o[0]) + s * p[0],
         F::from_f32(o[1]) + s * p[1],

@@ -59,23 +59,27 @@ pub fn encode(
     })
 }
 
+/// Fibers whose report is built in one piece (in fiber and point order); the pieces are then
+/// merged in order, so the report does not depend on the thread count.
+pub(crate) const REPORT_GROUP_FIBERS: usize = 1024;
+
 /// Streaming encoder: fixed box, step policy and caps; feed chunks of fibers in id order.
 #[derive(Clone, Debug)]
 pub struct Encoder {
-    params: StreamParams,
-    tables: DecodeTables,
-    header: StreamHeader,
+    pub(crate) params: StreamParams,
+    pub(crate) tables: DecodeTables,
+    pub(crate) header: StreamHeader,
     next_fiber: u64,
     next_block: u64,
     search: Option<&'static SunflowerSearch>,
 }
 
-struct Ctx<'a> {
-    ratios: Vec<f64>,
-    search: Option<&'a SunflowerSearch>,
-    p: &'a StreamParams,
-    t: &'a DecodeTables,
-    h: &'a StreamHeader,
+pub(crate) struct Ctx<'a> {
+    pub(crate) ratios: Vec<f64>,
+    pub(crate) search: Option<&'a SunflowerSearch>,
+    pub(crate) p: &'a StreamParams,
+    pub(crate) t: &'a DecodeTables,
+    pub(crate) h: &'a StreamHeader,
 }
 
 impl Encoder {
@@ -156,72 +160,24 @@ impl Encoder {
         first_fiber_id: u64,
         measured: Option<&[FiberMeasure]>,
     ) -> Result<EncodedChunk, CodecError> {
-        check_offsets(points, offsets)?;
-        if first_fiber_id != self.next_fiber {
-            return Err(CodecError::Parameter(format!(
-                "chunk starts at fiber {first_fiber_id} but fiber {} is next: feed chunks in order",
-                self.next_fiber
-            )));
-        }
-        let nf = offsets.len() - 1;
-        if first_fiber_id + nf as u64 > u32::MAX as u64 + 1 {
-            return Err(CodecError::Limit(
-                "more than 2³² fibers: split the tractogram".into(),
-            ));
-        }
-        if let Some(i) = (0..nf).find(|&i| offsets[i + 1] - offsets[i] > u32::MAX as u64) {
-            return Err(CodecError::Limit(format!(
-                "streamline {} has more than 2³² points: split it",
-                first_fiber_id + i as u64
-            )));
-        }
         let owned;
-        let meas: &[FiberMeasure] = match measured {
-            Some(m) => m,
+        let meas = match measured {
+            Some(m) => {
+                self.check_chunk(points, offsets, first_fiber_id, m)?;
+                m
+            }
             None => {
-                owned = (0..nf)
-                    .into_par_iter()
-                    .map(|i| measure_fiber(&points[offsets[i] as usize..offsets[i + 1] as usize]))
-                    .collect::<Vec<_>>();
-                &owned
+                owned = self.measure_chunk(points, offsets, first_fiber_id)?;
+                &owned[..]
             }
         };
-        if self.params.irregular == Irregular::Refuse {
-            let mut worst: Option<(usize, f32)> = None;
-            for (i, f) in meas.iter().enumerate() {
-                if f.spread() > self.params.step_tolerance && worst.is_none_or(|w| f.spread() > w.1)
-                {
-                    worst = Some((i, f.spread()));
-                }
-            }
-            if let Some((i, spread)) = worst {
-                return Err(CodecError::StepNotConstant {
-                    fiber: first_fiber_id + i as u64,
-                    min_mm: meas[i].min_step_mm,
-                    max_mm: meas[i].max_step_mm,
-                    spread,
-                    tolerance: self.params.step_tolerance,
-                });
-            }
-        }
-        let ctx = Ctx {
-            ratios: self
-                .params
-                .caps_deg
-                .iter()
-                .map(|&c| cap_ratio(c as f64))
-                .collect(),
-            search: self.search,
-            p: &self.params,
-            t: &self.tables,
-            h: &self.header,
-        };
-        const GROUP: usize = 1024;
-        let groups: Vec<usize> = (0..nf).step_by(GROUP).collect();
+        let nf = offsets.len() - 1;
+        let ctx = self.ctx();
+        let groups: Vec<usize> = (0..nf).step_by(REPORT_GROUP_FIBERS).collect();
         let parts: Vec<(Vec<u32>, Vec<FiberEntry>, EncodeReport)> = groups
             .into_par_iter()
             .map(|g| {
-                let end = (g + GROUP).min(nf);
+                let end = (g + REPORT_GROUP_FIBERS).min(nf);
                 let mut blocks = Vec::new();
                 let mut entries = Vec::with_capacity(end - g);
                 let mut report = EncodeReport::default();
@@ -254,6 +210,105 @@ impl Encoder {
                 (blocks, entries, report)
             })
             .collect();
+        self.assemble(parts, first_fiber_id, points.len())
+    }
+
+    pub(crate) fn ctx(&self) -> Ctx<'_> {
+        Ctx {
+            ratios: self
+                .params
+                .caps_deg
+                .iter()
+                .map(|&c| cap_ratio(c as f64))
+                .collect(),
+            search: self.search,
+            p: &self.params,
+            t: &self.tables,
+            h: &self.header,
+        }
+    }
+
+    /// Checks a chunk and measures its fibers.
+    pub(crate) fn measure_chunk(
+        &self,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        first_fiber_id: u64,
+    ) -> Result<Vec<FiberMeasure>, CodecError> {
+        check_offsets(points, offsets)?;
+        let nf = offsets.len() - 1;
+        let meas = (0..nf)
+            .into_par_iter()
+            .map(|i| measure_fiber(&points[offsets[i] as usize..offsets[i + 1] as usize]))
+            .collect::<Vec<_>>();
+        self.check_chunk(points, offsets, first_fiber_id, &meas)?;
+        Ok(meas)
+    }
+
+    /// Refuses a chunk whose steps are not constant (unless the parameters allow it).
+    pub(crate) fn check_chunk(
+        &self,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        first_fiber_id: u64,
+        meas: &[FiberMeasure],
+    ) -> Result<(), CodecError> {
+        check_offsets(points, offsets)?;
+        if meas.len() + 1 != offsets.len() {
+            return Err(CodecError::Parameter(format!(
+                "{} fiber measures for {} fibers",
+                meas.len(),
+                offsets.len() - 1
+            )));
+        }
+        if first_fiber_id != self.next_fiber {
+            return Err(CodecError::Parameter(format!(
+                "chunk starts at fiber {first_fiber_id} but fiber {} is next: feed chunks in order",
+                self.next_fiber
+            )));
+        }
+        let nf = offsets.len() - 1;
+        if first_fiber_id + nf as u64 > u32::MAX as u64 + 1 {
+            return Err(CodecError::Limit(
+                "more than 2³² fibers: split the tractogram".into(),
+            ));
+        }
+        if let Some(i) = (0..nf).find(|&i| offsets[i + 1] - offsets[i] > u32::MAX as u64) {
+            return Err(CodecError::Limit(format!(
+                "streamline {} has more than 2³² points: split it",
+                first_fiber_id + i as u64
+            )));
+        }
+        if self.params.irregular == Irregular::Refuse {
+            let mut worst: Option<(usize, f32)> = None;
+            for (i, f) in meas.iter().enumerate() {
+                if f.spread() > self.params.step_tolerance && worst.is_none_or(|w| f.spread() > w.1)
+                {
+                    worst = Some((i, f.spread()));
+                }
+            }
+            if let Some((i, spread)) = worst {
+                return Err(CodecError::StepNotConstant {
+                    fiber: first_fiber_id + i as u64,
+                    min_mm: meas[i].min_step_mm,
+                    max_mm: meas[i].max_step_mm,
+                    spread,
+                    tolerance: self.params.step_tolerance,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Joins the parts of a chunk (blocks, entries with chunk-relative first blocks, reports)
+    /// in order, and moves the stream on.
+    pub(crate) fn assemble(
+        &mut self,
+        parts: Vec<(Vec<u32>, Vec<FiberEntry>, EncodeReport)>,
+        first_fiber_id: u64,
+        point_count: usize,
+    ) -> Result<EncodedChunk, CodecError> {
+        let nf: usize = parts.iter().map(|p| p.1.len()).sum();
         let words = self.header.block_words as usize;
         let mut blocks = Vec::new();
         let mut fibers = Vec::with_capacity(nf);
@@ -280,7 +335,7 @@ impl Encoder {
         self.next_block = base;
         self.header.fiber_count = self.next_fiber;
         self.header.block_count = self.next_block;
-        self.header.point_count += points.len() as u64;
+        self.header.point_count += point_count as u64;
         Ok(EncodedChunk {
             first_fiber: first_fiber_id,
             blocks,
@@ -361,7 +416,7 @@ fn cand_order(a: &Cand, b: &Cand) -> std::cmp::Ordering {
         .then(a.code.cmp(&b.code))
 }
 
-fn quantize(p: [f64; 3]) -> ([u16; 3], bool) {
+pub(crate) fn quantize(p: [f64; 3]) -> ([u16; 3], bool) {
     let mut out = [0u16; 3];
     let mut outside = false;
     for k in 0..3 {
@@ -382,7 +437,7 @@ fn quantize(p: [f64; 3]) -> ([u16; 3], bool) {
 /// The local direction (not normalised) the decoder at frame `g`, point `cur` must take to
 /// reach `target`: Gᵀ·(target − cur).
 #[inline(always)]
-fn local_target(g: &Mat<f32>, cur: [f32; 3], target: [f64; 3]) -> [f64; 3] {
+pub(crate) fn local_target(g: &Mat<f32>, cur: [f32; 3], target: [f64; 3]) -> [f64; 3] {
     let t = [
         target[0] - cur[0] as f64,
         target[1] - cur[1] as f64,
@@ -411,14 +466,14 @@ fn turn_deg(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
 
 /// What every fiber encoder decides before its first block: its step in box units (the fixed
 /// one, or its own mean), the flags its measure raises, where its blocks start and how many.
-struct FiberStart {
-    step: f32,
-    flags: u32,
-    first_block: u32,
-    blocks: usize,
+pub(crate) struct FiberStart {
+    pub(crate) step: f32,
+    pub(crate) flags: u32,
+    pub(crate) first_block: u32,
+    pub(crate) blocks: usize,
 }
 
-fn fiber_start(
+pub(crate) fn fiber_start(
     ctx: &Ctx,
     pts: &[[f32; 3]],
     meas: &FiberMeasure,
@@ -946,7 +1001,7 @@ fn encode_group_greedy(
 
 /// [`EncodeReport::record_error`] for each error in order (the same sum, maximum and
 /// histogram), with the bin divisions done first, side by side.
-fn record_errors(report: &mut EncodeReport, errors: &[f64], fiber: u64) {
+pub(crate) fn record_errors(report: &mut EncodeReport, errors: &[f64], fiber: u64) {
     let mut errors = errors;
     if report.error_histogram.is_empty() {
         // the first error sizes the histogram
@@ -1054,7 +1109,7 @@ fn candidates(
 
 /// The first (best-guess) code of [`candidates`], without the neighbours greedy does not use.
 #[inline(always)]
-fn nearest_code(
+pub(crate) fn nearest_code(
     ctx: &Ctx,
     cap: usize,
     g: &Mat<f32>,

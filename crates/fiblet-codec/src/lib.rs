@@ -29,6 +29,7 @@ mod decode_batch;
 mod encode;
 mod input;
 mod map;
+mod offload;
 mod plan;
 
 pub use decode::{
@@ -39,6 +40,9 @@ pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Enc
 pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};
 pub use map::{
     cap_map, cap_unmap, octa_decode, octa_encode, rotation_for_direction, rotation_table,
+};
+pub use offload::{
+    run_offload_on_cpu, BlockJob, OffloadChunk, OffloadResult, OffloadTables, STATUS_OUTSIDE,
 };
 pub use plan::{merge_measures, plan_stream};
 
