@@ -126,3 +126,10 @@ pub fn fill_buffer(ctx: &Context, cmd: vk::CommandBuffer, buffer: vk::Buffer, va
             .cmd_fill_buffer(cmd, buffer, 0, vk::WHOLE_SIZE, value)
     };
 }
+
+/// Dispatches `x × y × z` workgroups of the bound compute pipeline.
+pub fn dispatch(ctx: &Context, cmd: vk::CommandBuffer, x: u32, y: u32, z: u32) {
+    // SAFETY: `cmd` is recording with a compute pipeline bound and its descriptors pushed
+    // (callers bind and push first).
+    unsafe { ctx.device.cmd_dispatch(cmd, x, y, z) };
+}

@@ -40,6 +40,8 @@ pub struct DeviceInfo {
     pub bresenham_lines: bool,
     /// 64-bit integer atomics on storage buffers were found and enabled.
     pub buffer_int64_atomics: bool,
+    /// 64-bit floats in shaders (the GPU encoder's code choice) were found and enabled.
+    pub shader_float64: bool,
     /// Size of the largest device-local heap, in bytes.
     pub device_local_bytes: u64,
     pub max_mesh_output_vertices: u32,
@@ -319,6 +321,7 @@ impl Context {
                 .multi_draw_indirect(true)
                 .draw_indirect_first_instance(base_supported.draw_indirect_first_instance != 0)
                 .shader_int64(base_supported.shader_int64 != 0)
+                .shader_float64(base_supported.shader_float64 != 0)
                 .fragment_stores_and_atomics(base_supported.fragment_stores_and_atomics != 0)
                 .vertex_pipeline_stores_and_atomics(
                     base_supported.vertex_pipeline_stores_and_atomics != 0,
@@ -396,6 +399,7 @@ impl Context {
                 timestamp_valid_bits,
                 mesh_shader,
                 bresenham_lines,
+                shader_float64: base_supported.shader_float64 != 0,
                 buffer_int64_atomics,
                 device_local_bytes,
                 max_mesh_output_vertices: mesh_p.max_mesh_output_vertices,

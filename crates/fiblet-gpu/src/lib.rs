@@ -4,6 +4,8 @@
 //! the shared [`gbuffer::GBuffer`] with one of the pipelines in [`raster`], shade it with
 //! [`shade`], read back the fiber ids or the colours.
 //!
+//! [`encode`] runs the codec's paper-mode closed loop on the GPU, one block a thread.
+//!
 //! Layout: the thin `unsafe` layer over ash lives in `context`, `buffer`, `image`, `pipeline`,
 //! `command` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
 
@@ -14,6 +16,7 @@ pub mod compute;
 pub mod context;
 pub mod coverage;
 pub mod cpu_raster;
+pub mod encode;
 pub mod error;
 pub mod gbuffer;
 pub mod image;

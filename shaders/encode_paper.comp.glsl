@@ -1,0 +1,161 @@
+#version 450
+// The paper-mode closed-loop encoder, one block a thread (fiblet-codec's offload module prepares
+// the jobs and checks the results). Every step runs the sequential decoder's f32 arithmetic and
+// the CPU encoder's f64 code choice (`paper_uv`), operation for operation: every variable on the
+// way is `precise`, so no multiply and add are fused (the SPIR-V test checks it), and the codes,
+// the decoded points and their errors are those of `fiblet_codec::run_offload_on_cpu` wherever
+// f64 division and square root round correctly.
+
+layout(local_size_x = 64) in;
+
+// BlockJob::to_words: head[5], first point, count, step, p0[3], p1[3], frame[9], pad
+layout(std430, binding = 0) readonly buffer Jobs { uint jobs[]; };
+layout(std430, binding = 1) readonly buffer Points { float points[]; };
+layout(std430, binding = 2) readonly buffer Lut { float lut[]; };
+layout(std430, binding = 3) writeonly buffer Blocks { uint blocks[]; };
+layout(std430, binding = 4) writeonly buffer Status { uint status[]; };
+layout(std430, binding = 5) writeonly buffer Errors { double squared_error[]; };
+
+layout(push_constant) uniform Params {
+    double ratio;       // 1 − cos(cap)
+    uint block_count;
+    uint block_words;
+    float origin_x;
+    float origin_y;
+    float origin_z;
+    float scale;        // mm per box unit
+} pc;
+
+const uint JOB_WORDS = 24u;
+const uint STATUS_OUTSIDE = 0x80000000u;
+
+shared float table[256 * 9];
+
+// ⌊x⌋ clamped to 0..15, and 0 for NaN, as the CPU's truncating cast.
+uint cell(double x) {
+    return x >= 0.0lf ? uint(min(x, 15.0lf)) : 0u;
+}
+
+// fiblet_codec::map::paper_uv with γ = 1: (u, v, clamped) of the local direction l.
+uvec3 paper_uv(dvec3 l) {
+    precise double p2 = l.y * l.y + l.z * l.z;
+    precise double n2 = l.x * l.x + p2;
+    if (isnan(n2) || n2 <= 0.0lf || (p2 == 0.0lf && l.x > 0.0lf)) {
+        return uvec3(8u, 8u, 0u);
+    }
+    precise double n = sqrt(n2);
+    precise double t;
+    if (l.x > 0.0lf) {
+        t = p2 / (n * (n + l.x) * pc.ratio);
+    } else {
+        t = (1.0lf - l.x / n) / pc.ratio;
+    }
+    bool clamped = t > 1.0lf;
+    if (clamped) {
+        t = 1.0lf;
+    }
+    precise double xh = abs(1.0lf - t);
+    precise double s = sqrt(max(t * (2.0lf - t), 0.0lf));
+    if (p2 == 0.0lf) {
+        precise double qy = s / (xh + s);
+        precise double c = 0.5lf + 7.5lf * (1.0lf + qy);
+        uint u = cell(c);
+        return uvec3(u, u, clamped ? 1u : 0u);
+    }
+    precise double k = s / (xh * sqrt(p2) + s * (abs(l.y) + abs(l.z)));
+    precise double qy = k * l.y;
+    precise double qz = k * l.z;
+    precise double cu = 0.5lf + 7.5lf * (1.0lf + qy + qz);
+    precise double cv = 0.5lf + 7.5lf * (1.0lf + qy - qz);
+    return uvec3(cell(cu), cell(cv), clamped ? 1u : 0u);
+}
+
+void main() {
+    for (uint i = gl_LocalInvocationIndex; i < 256u * 9u; i += gl_WorkGroupSize.x) {
+        table[i] = lut[i];
+    }
+    barrier();
+    // the dispatch folds into rows of at most 65535 workgroups
+    uint b = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * gl_WorkGroupSize.x
+        + gl_LocalInvocationIndex;
+    if (b >= pc.block_count) {
+        return;
+    }
+    uint jb = b * JOB_WORDS;
+    uint first = jobs[jb + 5u];
+    uint count = jobs[jb + 6u];
+    float step = uintBitsToFloat(jobs[jb + 7u]);
+    vec3 p0 = vec3(uintBitsToFloat(jobs[jb + 8u]), uintBitsToFloat(jobs[jb + 9u]),
+                   uintBitsToFloat(jobs[jb + 10u]));
+    vec3 p1 = vec3(uintBitsToFloat(jobs[jb + 11u]), uintBitsToFloat(jobs[jb + 12u]),
+                   uintBitsToFloat(jobs[jb + 13u]));
+    precise float g[9];
+    for (uint k = 0u; k < 9u; k++) {
+        g[k] = uintBitsToFloat(jobs[jb + 14u + k]);
+    }
+    uint ob = b * pc.block_words;
+    for (uint k = 0u; k < 4u; k++) {
+        blocks[ob + k] = jobs[jb + k];
+    }
+    vec3 origin = vec3(pc.origin_x, pc.origin_y, pc.origin_z);
+    dvec3 origin_d = dvec3(origin);
+    double scale_d = double(pc.scale);
+
+    uint word = jobs[jb + 4u];
+    uint word_index = 4u;
+    bool outside = false;
+    uint clamped = 0u;
+    precise vec3 o = vec3(0.0);
+    for (uint j = 0u; j < count; j++) {
+        uint pi = 3u * (first + j);
+        vec3 p = vec3(points[pi], points[pi + 1u], points[pi + 2u]);
+        precise dvec3 target = (dvec3(p) - origin_d) / scale_d;
+        outside = outside || !(all(greaterThanEqual(target, dvec3(0.0lf)))
+                               && all(lessThanEqual(target, dvec3(1.0lf))));
+        precise vec3 decoded;
+        if (j == 0u) {
+            decoded = p0;
+        } else if (j == 1u) {
+            decoded = p1;
+        } else {
+            precise vec3 cur = p1 + o;
+            // Gᵀ·(target − cur) in f64
+            precise dvec3 d = target - dvec3(cur);
+            precise dvec3 l;
+            for (uint c = 0u; c < 3u; c++) {
+                l[c] = double(g[c]) * d.x + double(g[3u + c]) * d.y + double(g[6u + c]) * d.z;
+            }
+            uvec3 uv = paper_uv(l);
+            uint code = uv.x + 16u * uv.y;
+            clamped += uv.z;
+            uint byte_index = 16u + j;
+            if (byte_index / 4u != word_index) {
+                blocks[ob + word_index] = word;
+                word_index = byte_index / 4u;
+                word = 0u;
+            }
+            word |= code << (8u * (byte_index % 4u));
+            // G ← G·R[code], (A·B)[r][c] = (A[r][0]·B[0][c] + A[r][1]·B[1][c]) + A[r][2]·B[2][c]
+            uint t0 = code * 9u;
+            precise float ng[9];
+            for (uint r = 0u; r < 3u; r++) {
+                for (uint c = 0u; c < 3u; c++) {
+                    ng[3u * r + c] = g[3u * r] * table[t0 + c] + g[3u * r + 1u] * table[t0 + 3u + c]
+                        + g[3u * r + 2u] * table[t0 + 6u + c];
+                }
+            }
+            g = ng;
+            o = o + step * vec3(g[0], g[3], g[6]);
+            decoded = p1 + o;
+        }
+        precise vec3 mm = origin + pc.scale * decoded;
+        precise dvec3 e = dvec3(mm) - dvec3(p);
+        precise double e2 = e.x * e.x + e.y * e.y + e.z * e.z;
+        squared_error[first + j] = e2;
+    }
+    blocks[ob + word_index] = word;
+    for (uint k = word_index + 1u; k < pc.block_words; k++) {
+        blocks[ob + k] = 0u;
+    }
+    status[b] = clamped | (outside ? STATUS_OUTSIDE : 0u);
+}
