@@ -44,6 +44,13 @@ pub struct Args {
     /// Write the encoder's error report (JSON) here.
     #[arg(long, value_name = "F.json")]
     pub report: Option<PathBuf>,
+    /// Where a .fiblet output's closed loop runs: cpu, or gpu (paper mode only, on a Vulkan
+    /// device with 64-bit floats; the codec still measures, checks and reports).
+    #[arg(long, default_value = "cpu")]
+    pub encoder: String,
+    /// With --encoder gpu: the first Vulkan device whose name contains this.
+    #[arg(long)]
+    pub device: Option<String>,
 }
 
 fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {

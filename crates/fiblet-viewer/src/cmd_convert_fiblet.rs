@@ -8,10 +8,15 @@
 //! formats (whose readers hold the whole file anyway) and `--resample` go through `encode`.
 
 use std::path::Path;
+use std::sync::Arc;
 
-use fiblet_codec::{encode, BoxTransform, CodecError, EncodeParams, EncodeReport};
+use fiblet_codec::{
+    encode, BoxTransform, CodecError, EncodeParams, EncodeReport, EncodedChunk, Encoder,
+};
 use fiblet_format::fiblet_file::{write_fiblet, FibletMeta, FibletWriter, SpatialHeaderJson};
 use fiblet_format::{Format, FormatError, SpatialHeader, TractogramReader};
+use fiblet_gpu::encode::{encode_chunk, EncodeError, GpuEncoder};
+use fiblet_gpu::Context;
 use serde_json::json;
 
 use crate::cli_error::CliError;
@@ -43,14 +48,107 @@ fn codec_error(input: &Path, e: CodecError) -> CliError {
     }
 }
 
+/// Where the closed loop runs: the CPU encoder, or the GPU's with its device.
+enum Backend {
+    Cpu,
+    Gpu(Arc<Context>),
+}
+
+fn backend(args: &Args) -> Result<Backend, CliError> {
+    match args.encoder.as_str() {
+        "cpu" => Ok(Backend::Cpu),
+        "gpu" if args.mode != "paper" => Err(CliError::usage(
+            "--encoder gpu runs paper mode's closed loop: add --mode paper (best mode's beam \
+             search runs on the CPU)",
+        )),
+        "gpu" => Ok(Backend::Gpu(crate::cmd_render::open_device(
+            args.device.as_deref(),
+        )?)),
+        other => Err(CliError::usage(format!(
+            "--encoder {other:?}: expected cpu or gpu"
+        ))),
+    }
+}
+
+/// The chunk encoder of a stream: `encoder`'s own loop, or the GPU's.
+struct ChunkEncoder {
+    encoder: Encoder,
+    gpu: Option<GpuEncoder>,
+}
+
+impl ChunkEncoder {
+    fn new(
+        args: &Args,
+        backend: &Backend,
+        plan: fiblet_codec::StreamParams,
+    ) -> Result<Self, CliError> {
+        let encoder = Encoder::new(plan).map_err(|e| codec_error(&args.input, e))?;
+        let gpu = match backend {
+            Backend::Cpu => None,
+            Backend::Gpu(ctx) => {
+                let tables = encoder
+                    .offload_tables()
+                    .map_err(|e| codec_error(&args.input, e))?;
+                Some(GpuEncoder::new(ctx, tables).map_err(crate::cmd_render::gpu_error)?)
+            }
+        };
+        Ok(ChunkEncoder { encoder, gpu })
+    }
+
+    fn encode(
+        &mut self,
+        args: &Args,
+        points: &[[f32; 3]],
+        offsets: &[u64],
+        first: u64,
+    ) -> Result<EncodedChunk, CliError> {
+        match &self.gpu {
+            None => self
+                .encoder
+                .encode_fibers(points, offsets, first)
+                .map_err(|e| plan_error(args, e)),
+            Some(gpu) => match encode_chunk(&mut self.encoder, gpu, points, offsets, first) {
+                Ok((chunk, _)) => Ok(chunk),
+                Err(EncodeError::Codec(e)) => Err(plan_error(args, e)),
+                Err(EncodeError::Gpu(e)) => Err(crate::cmd_render::gpu_error(e)),
+            },
+        }
+    }
+}
+
+/// [`encode`] of the whole tractogram, its closed loop on `backend`.
+fn encode_all(
+    args: &Args,
+    backend: &Backend,
+    params: &EncodeParams,
+    points: &[[f32; 3]],
+    offsets: &[u64],
+) -> Result<fiblet_codec::Encoded, CliError> {
+    if let Backend::Cpu = backend {
+        return encode(points, offsets, params).map_err(|e| plan_error(args, e));
+    }
+    let m = fiblet_codec::measure(points, offsets).map_err(|e| plan_error(args, e))?;
+    let plan = fiblet_codec::plan_stream(params, &m, BoxTransform::around(points))
+        .map_err(|e| plan_error(args, e))?;
+    let mut enc = ChunkEncoder::new(args, backend, plan)?;
+    let chunk = enc.encode(args, points, offsets, 0)?;
+    Ok(fiblet_codec::Encoded {
+        header: enc.encoder.header().clone(),
+        blocks: chunk.blocks,
+        fibers: chunk.fibers,
+        report: chunk.report,
+    })
+}
+
 pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
     let params = codec_params(args)?;
+    let backend = backend(args)?;
     let streamable = matches!(
         Format::from_path(&args.input),
         Some(Format::Tck) | Some(Format::Trk)
     );
     if streamable && args.resample.is_none() {
-        return compress_streaming(args, &params);
+        return compress_streaming(args, &backend, &params);
     }
     let (mut t, warnings) = fiblet_format::read_with_warnings(&args.input).map_err(input_error)?;
     for w in &warnings {
@@ -74,7 +172,7 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         t.points = points;
         t.offsets = offsets;
     }
-    let enc = encode(&t.points, &t.offsets, &params).map_err(|e| plan_error(args, e))?;
+    let enc = encode_all(args, &backend, &params, &t.points, &t.offsets)?;
     let r = &enc.report;
     if enc.header.point_count != t.points.len() as u64 && !t.point_data.is_empty() {
         eprintln!(
@@ -140,7 +238,11 @@ fn meta_of(
 
 /// Two streamed passes over a `.tck`/`.trk`: measure every fiber (bounding box, steps, turns),
 /// plan the stream as `encode` would, then encode chunk by chunk straight into the file.
-fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError> {
+fn compress_streaming(
+    args: &Args,
+    backend: &Backend,
+    params: &EncodeParams,
+) -> Result<(), CliError> {
     let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
     let total = reader.progress().1;
     // two passes over the same bytes: the bar counts both
@@ -178,7 +280,7 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
     let plan = fiblet_codec::plan_stream(params, &measured, BoxTransform::around(&bounds))
         .map_err(|e| plan_error(args, e))?;
     drop(measured);
-    let mut encoder = fiblet_codec::Encoder::new(plan).map_err(|e| codec_error(&args.input, e))?;
+    let mut encoder = ChunkEncoder::new(args, backend, plan)?;
     let mut writer = FibletWriter::create(
         &args.output,
         meta_of(args, meta.spatial.as_ref(), &meta.header, &groups),
@@ -191,9 +293,7 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
     let mut first = 0u64;
     bar.set_message("encoding");
     while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
-        let enc = encoder
-            .encode_fibers(&chunk.points, &chunk.offsets, first)
-            .map_err(|e| plan_error(args, e))?;
+        let enc = encoder.encode(args, &chunk.points, &chunk.offsets, first)?;
         let kept: u64 = enc.fibers.iter().map(|f| f.point_count as u64).sum();
         if kept != chunk.points.len() as u64 && !chunk.point_data.is_empty() {
             return Err(CliError::bad_input(anyhow::anyhow!(
@@ -211,7 +311,7 @@ fn compress_streaming(args: &Args, params: &EncodeParams) -> Result<(), CliError
         bar.set_position(total + reader.progress().0);
     }
     writer
-        .finish(encoder.header(), &report)
+        .finish(encoder.encoder.header(), &report)
         .map_err(output_error)?;
     bar.finish_and_clear();
     warn_flagged(&report);

@@ -160,3 +160,59 @@ fn streamed_compression_equals_whole_file_encoding() {
         assert!((f.report.max_error_um - whole.report.max_error_um).abs() < 1e-9);
     }
 }
+
+/// `--encoder gpu` (paper mode) writes the CPU encoder's file byte for byte, streamed over
+/// several reader chunks (`.tck`) and whole (`.vtk`); best mode is refused as a usage error.
+#[test]
+fn gpu_encoder_writes_the_cpu_encoders_file() {
+    let d = scratch("gpu-encoder");
+    let tck = d.join("s.tck").display().to_string();
+    let o = fiblet(&[
+        "synth", "-o", &tck, "--fibers", "1500", "--step", "0.1", "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let vtk = d.join("s.vtk").display().to_string();
+    let o = fiblet(&["convert", &data("dipy/tracks300.trk"), &vtk, "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    for src in [&tck, &vtk] {
+        let mut files = Vec::new();
+        for encoder in ["cpu", "gpu"] {
+            let out = d.join(format!("{encoder}.fiblet")).display().to_string();
+            let o = fiblet(&[
+                "convert",
+                src,
+                &out,
+                "--mode",
+                "paper",
+                "--encoder",
+                encoder,
+                "--quiet",
+                "-f",
+            ]);
+            if o.status.code() == Some(3) {
+                assert!(
+                    std::env::var("CI").map_or(true, |v| v != "true"),
+                    "CI=true but no usable Vulkan device: {}",
+                    text(&o)
+                );
+                eprintln!("skipping: {}", text(&o));
+                return;
+            }
+            assert!(o.status.success(), "{encoder}: {}", text(&o));
+            files.push(std::fs::read(&out).unwrap());
+        }
+        assert!(
+            files[0] == files[1],
+            "{src}: the GPU encoder's file differs"
+        );
+    }
+    let o = fiblet(&[
+        "convert",
+        &tck,
+        &d.join("best.fiblet").display().to_string(),
+        "--encoder",
+        "gpu",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("--mode paper"), "{}", text(&o));
+}
