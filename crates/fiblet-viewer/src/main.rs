@@ -6,6 +6,7 @@
 
 mod cli_error;
 mod cmd_bench_codec;
+mod cmd_bench_encode;
 mod cmd_bench_render;
 mod cmd_compare;
 mod cmd_convert;
@@ -49,6 +50,8 @@ enum Command {
 enum BenchCommand {
     /// Bytes per point, error and throughput of every codec mode and setting.
     Codec(cmd_bench_codec::Args),
+    /// Paper-mode encode throughput of the CPU encoder and of the GPU's closed loop.
+    Encode(cmd_bench_encode::Args),
     /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
     Render(Box<cmd_bench_render::Args>),
 }
@@ -61,6 +64,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => cmd_synth::run(args),
         Command::Render(args) => cmd_render::run(args),
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
+        Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),
     }
 }
