@@ -297,10 +297,91 @@ fn disk_at(
     let r = if gamma == 1.0 {
         t.sqrt()
     } else {
-        t.powf(0.5 / gamma)
+        pow_unit(t, 0.5 / gamma)
     };
     let (u, v) = place(r);
     (u, v, clamped)
+}
+
+/// ln(m) = 2s·(1 + s²/3 + s⁴/5 + …) with s = (m − 1)/(m + 1): the coefficients 1/(2n + 1),
+/// highest first (|s| ≤ 0.1716 for m in [√½, √2), so s²¹ is below 1e-17).
+pub(crate) const LN_SERIES: [f64; 11] = [
+    1.0 / 21.0,
+    1.0 / 19.0,
+    1.0 / 17.0,
+    1.0 / 15.0,
+    1.0 / 13.0,
+    1.0 / 11.0,
+    1.0 / 9.0,
+    1.0 / 7.0,
+    1.0 / 5.0,
+    1.0 / 3.0,
+    1.0,
+];
+
+/// exp(r) = Σ rⁿ/n!, n ≤ 14, highest first (|r| ≤ ln2/2).
+pub(crate) const EXP_SERIES: [f64; 15] = [
+    1.0 / 87178291200.0,
+    1.0 / 6227020800.0,
+    1.0 / 479001600.0,
+    1.0 / 39916800.0,
+    1.0 / 3628800.0,
+    1.0 / 362880.0,
+    1.0 / 40320.0,
+    1.0 / 5040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    1.0 / 2.0,
+    1.0,
+    1.0,
+];
+
+/// ln 2 and 1 / ln 2 as f64.
+pub(crate) const LN2: f64 = std::f64::consts::LN_2;
+pub(crate) const INV_LN2: f64 = std::f64::consts::LOG2_E;
+
+/// tᵉ for t in [0, 1] and e > 0, to ~1e-15, from additions, multiplications, one division and
+/// `floor` only, in a fixed order: every processor that rounds those correctly gets the same
+/// bits, which lets the GPU encoder (`shaders/encode_best.comp.glsl`) choose best mode's codes
+/// exactly as this one does (a library `pow` differs between CPU and GPU in the last bits).
+/// Below 1e-300 it returns 0: such a radius is the disk's centre either way.
+#[inline(always)]
+pub(crate) fn pow_unit(t: f64, e: f64) -> f64 {
+    if t.is_nan() {
+        return t;
+    }
+    if t < 1e-300 {
+        return 0.0;
+    }
+    if t >= 1.0 {
+        return 1.0;
+    }
+    // t = m·2^k, m in [1, 2), then in [√½, √2)
+    let bits = t.to_bits();
+    let mut k = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    if m > std::f64::consts::SQRT_2 {
+        m *= 0.5;
+        k += 1;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut p = LN_SERIES[0];
+    for c in &LN_SERIES[1..] {
+        p = p * s2 + c;
+    }
+    let ln_t = k as f64 * LN2 + 2.0 * s * p;
+    let y = e * ln_t;
+    let n = (y * INV_LN2 + 0.5).floor();
+    let r = y - n * LN2;
+    let mut q = EXP_SERIES[0];
+    for c in &EXP_SERIES[1..] {
+        q = q * r + c;
+    }
+    // 2ⁿ, n in [−1000, 0]: a normal number, exact
+    q * f64::from_bits(((n as i64 + 1023) as u64) << 52)
 }
 
 /// Candidate codes near any disk point: a 32×32 grid over [−1,1]², each cell listing the codes
@@ -504,6 +585,38 @@ mod tests {
                 "{l:?} cap {cap} γ {gamma}: ({x}, {y}) vs ({x2}, {y2})"
             );
         }
+    }
+
+    /// The portable power agrees with the library's to 1e-15 relative (times 1 + |ln t|, the
+    /// exponent's own rounding) over the encoder's range.
+    #[test]
+    fn pow_unit_is_pow() {
+        let mut rng = 0x1234_5678_9abc_def1u64;
+        for i in 0..200_000 {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            let u = (rng >> 11) as f64 / (1u64 << 53) as f64;
+            // uniform in [0, 1) and log-uniform down to 1e-300
+            let t = if i % 2 == 0 {
+                u
+            } else {
+                10f64.powf(-300.0 * u)
+            };
+            for e in [1.0 / 3.0, 0.25, 0.5 / 1.2, 0.5 / 2.0, 0.9] {
+                let want = t.powf(e);
+                let got = pow_unit(t, e);
+                let tol = 1e-15 * (1.0 + t.ln().abs()) * want;
+                if t < 1e-300 {
+                    assert_eq!(got, 0.0);
+                } else {
+                    assert!((got - want).abs() <= tol, "{t}^{e}: {got} vs {want}");
+                }
+            }
+        }
+        assert_eq!(pow_unit(1.0, 1.0 / 3.0), 1.0);
+        assert_eq!(pow_unit(0.0, 1.0 / 3.0), 0.0);
+        assert!(pow_unit(f64::NAN, 0.5).is_nan());
     }
 
     #[test]
