@@ -345,11 +345,11 @@ impl Encoder {
     }
 }
 
-struct Scratch {
-    target: Vec<[f64; 3]>,
-    decoded: Vec<[f32; 3]>,
+pub(crate) struct Scratch {
+    pub(crate) target: Vec<[f64; 3]>,
+    pub(crate) decoded: Vec<[f32; 3]>,
     codes: Vec<u8>,
-    best_codes: Vec<u8>,
+    pub(crate) best_codes: Vec<u8>,
     beams: Vec<Beam>,
     next: Vec<Beam>,
     cands: Vec<Cand>,
@@ -390,7 +390,7 @@ struct Cand {
 }
 
 impl Scratch {
-    fn new(n: usize, k: usize) -> Scratch {
+    pub(crate) fn new(n: usize, k: usize) -> Scratch {
         Scratch {
             target: vec![[0.0; 3]; n],
             decoded: vec![[0.0; 3]; n],
@@ -540,13 +540,7 @@ fn encode_fiber(
         first_block,
         blocks: nb,
     } = fiber_start(ctx, pts, meas, blocks.len() / words);
-    let grid_mm = scale / 65535.0;
-    let margin_deg = {
-        let d = (step as f64 * scale).max(1e-9);
-        (2.0 * grid_mm / (d - 2.0 * grid_mm).max(d * 0.5))
-            .atan()
-            .to_degrees()
-    };
+    let margin_deg = anchor_margin_deg(step, scale);
     for bi in 0..nb {
         let start = bi * n;
         let count = (pts.len() - start).min(n);
@@ -572,21 +566,7 @@ fn encode_fiber(
         {
             flags |= fiber_flags::OUTSIDE_BOX;
         }
-        let cap = if ctx.p.per_fiblet_caps {
-            let mut need = 0.0f64;
-            for j in 2..count {
-                need = need.max(turn_deg(s.target[j - 2], s.target[j - 1], s.target[j]));
-            }
-            let need = need + margin_deg;
-            ctx.p
-                .caps_deg
-                .iter()
-                .position(|&c| c as f64 >= need)
-                .unwrap_or(ctx.p.caps_deg.len() - 1)
-        } else {
-            0
-        };
-        let ncaps = ctx.p.caps_deg.len();
+        let cap = initial_cap(ctx, &s.target[..count], margin_deg);
         // the largest block (N = 124) is 35 words: no allocation per block
         let mut words_buf = [0u32; 35];
         let words_out = &mut words_buf[..words];
@@ -599,70 +579,12 @@ fn encode_fiber(
         let mut chosen = cap;
         let mut greedy_decoded = false;
         if count >= 3 {
-            let g1 = anchor_frame(ctx.p.mode, p0, p1);
-            // `bound`: the run may stop as soon as it cannot score below it (it then reports an
-            // infinite score, and its clamp count is not used)
-            let run = |c: usize, s: &mut Scratch, bound: f64| -> (u32, f64) {
-                let lut = &ctx.t.luts[c];
-                if ctx.p.beam_width <= 1 {
-                    greedy(ctx, lut, c, step, g1, p1, count, s, bound)
-                } else {
-                    beam(ctx, lut, c, step, g1, p1, count, s, bound)
-                }
-            };
-            let lo = if ctx.p.per_fiblet_caps {
-                cap.saturating_sub(ctx.p.cap_search as usize)
-            } else {
-                cap
-            };
-            let mut best: Option<(f64, u32, usize)> = None;
-            // a run's clamp count matters only where it decides whether to try a wider cap:
-            // after the last run of the first loop when the search does not widen anyway, and
-            // after every widened run
-            let clamp_unused = |c: usize| {
-                c < cap || ctx.p.cap_search >= 1 || !ctx.p.per_fiblet_caps || cap + 1 >= ncaps
-            };
-            let try_cap = |c: usize,
-                           s: &mut Scratch,
-                           best: &mut Option<(f64, u32, usize)>,
-                           may_stop: bool| {
-                let bound = match best {
-                    Some(b) if may_stop => b.0,
-                    _ => f64::INFINITY,
-                };
-                let (clamped, score) = run(c, s, bound);
-                if best.is_none_or(|b| score < b.0) {
-                    *best = Some((score, clamped, c));
-                    s.best_codes[..count].copy_from_slice(&s.codes[..count]);
-                }
-                clamped
-            };
-            let mut last_clamped = 0;
-            let mut runs = 0;
-            for c in lo..=cap {
-                runs += 1;
-                last_clamped = try_cap(c, s, &mut best, clamp_unused(c));
-            }
-            // a clamped turn (closed-loop corrections can exceed the input's turns): widen
-            let mut c = cap;
-            let mut wider = 0;
-            while ctx.p.per_fiblet_caps
-                && (last_clamped > 0 || wider < ctx.p.cap_search)
-                && c + 1 < ncaps
-            {
-                wider += 1;
-                c += 1;
-                runs += 1;
-                last_clamped = try_cap(c, s, &mut best, false);
-            }
-            // greedy's positions are the decoder's (same operations): no second decode
-            greedy_decoded = ctx.p.beam_width <= 1 && runs == 1;
-            if let Some((_, clamped, c)) = best {
-                chosen = c;
-                if clamped > 0 {
-                    flags |= fiber_flags::CLAMPED;
-                    report.clamped_codes += clamped as u64;
-                }
+            let c = choose_codes(ctx, s, cap, step, p0, p1, count);
+            chosen = c.cap;
+            greedy_decoded = c.greedy_decoded;
+            if c.clamped > 0 {
+                flags |= fiber_flags::CLAMPED;
+                report.clamped_codes += c.clamped as u64;
             }
             for j in 2..count {
                 let b = 16 + j;
@@ -699,6 +621,115 @@ fn encode_fiber(
         blocks.extend_from_slice(words_out);
     }
     fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
+}
+
+/// The turn the 16-bit anchors can add to a fiber's own (degrees), at its step in box units.
+pub(crate) fn anchor_margin_deg(step: f32, scale_mm: f64) -> f64 {
+    let grid_mm = scale_mm / 65535.0;
+    let d = (step as f64 * scale_mm).max(1e-9);
+    (2.0 * grid_mm / (d - 2.0 * grid_mm).max(d * 0.5))
+        .atan()
+        .to_degrees()
+}
+
+/// The cap a block starts its search from: with per-fiblet caps the narrowest one above its
+/// sharpest turn plus the anchor margin, else the stream's only cap.
+pub(crate) fn initial_cap(ctx: &Ctx, target: &[[f64; 3]], margin_deg: f64) -> usize {
+    if !ctx.p.per_fiblet_caps {
+        return 0;
+    }
+    let mut need = 0.0f64;
+    for j in 2..target.len() {
+        need = need.max(turn_deg(target[j - 2], target[j - 1], target[j]));
+    }
+    let need = need + margin_deg;
+    ctx.p
+        .caps_deg
+        .iter()
+        .position(|&c| c as f64 >= need)
+        .unwrap_or(ctx.p.caps_deg.len() - 1)
+}
+
+/// What [`choose_codes`] decided for a block.
+pub(crate) struct Choice {
+    /// The cap index written in the block.
+    pub(crate) cap: usize,
+    /// Codes clamped to that cap.
+    pub(crate) clamped: u32,
+    /// `s.decoded` holds the decoder's points of the chosen codes (one greedy run).
+    pub(crate) greedy_decoded: bool,
+}
+
+/// The codes of a block of `count` ≥ 3 points (targets in `s.target`) into `s.best_codes`: one
+/// run (greedy or beam) per cap tried, from `cap` down `cap_search` caps, then wider while a
+/// code clamps (or `cap_search` more), the best score kept.
+pub(crate) fn choose_codes(
+    ctx: &Ctx,
+    s: &mut Scratch,
+    cap: usize,
+    step: f32,
+    p0: [f32; 3],
+    p1: [f32; 3],
+    count: usize,
+) -> Choice {
+    let ncaps = ctx.p.caps_deg.len();
+    let g1 = anchor_frame(ctx.p.mode, p0, p1);
+    // `bound`: the run may stop as soon as it cannot score below it (it then reports an
+    // infinite score, and its clamp count is not used)
+    let run = |c: usize, s: &mut Scratch, bound: f64| -> (u32, f64) {
+        let lut = &ctx.t.luts[c];
+        if ctx.p.beam_width <= 1 {
+            greedy(ctx, lut, c, step, g1, p1, count, s, bound)
+        } else {
+            beam(ctx, lut, c, step, g1, p1, count, s, bound)
+        }
+    };
+    let lo = if ctx.p.per_fiblet_caps {
+        cap.saturating_sub(ctx.p.cap_search as usize)
+    } else {
+        cap
+    };
+    let mut best: Option<(f64, u32, usize)> = None;
+    // a run's clamp count matters only where it decides whether to try a wider cap: after the
+    // last run of the first loop when the search does not widen anyway, and after every
+    // widened run
+    let clamp_unused =
+        |c: usize| c < cap || ctx.p.cap_search >= 1 || !ctx.p.per_fiblet_caps || cap + 1 >= ncaps;
+    let try_cap =
+        |c: usize, s: &mut Scratch, best: &mut Option<(f64, u32, usize)>, may_stop: bool| {
+            let bound = match best {
+                Some(b) if may_stop => b.0,
+                _ => f64::INFINITY,
+            };
+            let (clamped, score) = run(c, s, bound);
+            if best.is_none_or(|b| score < b.0) {
+                *best = Some((score, clamped, c));
+                s.best_codes[..count].copy_from_slice(&s.codes[..count]);
+            }
+            clamped
+        };
+    let mut last_clamped = 0;
+    let mut runs = 0;
+    for c in lo..=cap {
+        runs += 1;
+        last_clamped = try_cap(c, s, &mut best, clamp_unused(c));
+    }
+    // a clamped turn (closed-loop corrections can exceed the input's turns): widen
+    let mut c = cap;
+    let mut wider = 0;
+    while ctx.p.per_fiblet_caps && (last_clamped > 0 || wider < ctx.p.cap_search) && c + 1 < ncaps {
+        wider += 1;
+        c += 1;
+        runs += 1;
+        last_clamped = try_cap(c, s, &mut best, false);
+    }
+    let (_, clamped, cap) = best.unwrap_or((0.0, 0, cap));
+    Choice {
+        cap,
+        clamped,
+        // greedy's positions are the decoder's (same operations): no second decode
+        greedy_decoded: ctx.p.beam_width <= 1 && runs == 1,
+    }
 }
 
 /// One greedy chain (a block): frame, offset, and its slices of the fiber's buffers.
@@ -1134,7 +1165,7 @@ pub(crate) fn nearest_code(
 }
 
 /// Codes a best-mode beam extends each partial sequence with (the nearest in the disk).
-const BEST_CANDIDATES: usize = 7;
+pub(crate) const BEST_CANDIDATES: usize = 7;
 
 #[allow(clippy::too_many_arguments)]
 fn greedy(

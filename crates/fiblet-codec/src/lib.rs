@@ -42,7 +42,7 @@ pub use map::{
     cap_map, cap_unmap, octa_decode, octa_encode, rotation_for_direction, rotation_table,
 };
 pub use offload::{
-    run_offload_on_cpu, BlockJob, OffloadChunk, OffloadResult, OffloadTables, STATUS_OUTSIDE,
+    BlockJob, OffloadChunk, OffloadResult, OffloadTables, OFFLOAD_MAX_BEAM, STATUS_OUTSIDE,
 };
 pub use plan::{merge_measures, plan_stream};
 

@@ -388,14 +388,14 @@ pub(crate) fn pow_unit(t: f64, e: f64) -> f64 {
 /// nearest to its centre (enough to contain the nearest code of every point of the cell).
 #[derive(Clone, Debug)]
 pub(crate) struct SunflowerSearch {
-    cells: Vec<[u8; SEARCH_K]>,
+    pub(crate) cells: Vec<[u8; SEARCH_K]>,
     /// The disk points of each cell's candidates, in the cell's order (no indirection).
-    cell_x: Vec<[f64; SEARCH_K]>,
-    cell_y: Vec<[f64; SEARCH_K]>,
+    pub(crate) cell_x: Vec<[f64; SEARCH_K]>,
+    pub(crate) cell_y: Vec<[f64; SEARCH_K]>,
 }
 
 pub(crate) const SEARCH_K: usize = 16;
-const SEARCH_GRID: usize = 32;
+pub(crate) const SEARCH_GRID: usize = 32;
 
 impl SunflowerSearch {
     /// The table, built once per process (it depends on nothing but the code layout).

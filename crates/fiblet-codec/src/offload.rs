@@ -1,18 +1,22 @@
-//! Paper-mode encoding with its closed loop run by another processor (the GPU: `fiblet-gpu`'s
-//! `encode` module). Each block re-anchors, so blocks are independent: the codec measures the
-//! fibers and writes every block's anchors, metadata and first frame ([`Encoder::prepare_offload`]),
-//! the other processor runs the greedy closed loop of each block, one block a thread
-//! ([`OffloadTables`] holds what it needs, [`run_offload_on_cpu`] is the loop in Rust), and the
+//! Encoding with the code search run by another processor (the GPU: `fiblet-gpu`'s `encode`
+//! module). Each block re-anchors, so blocks are independent: the codec measures the fibers and
+//! writes every block's anchors, metadata, first frame and first cap
+//! ([`Encoder::prepare_offload`]), the other processor searches each block's codes, one block
+//! a thread (paper mode's greedy loop, or best mode's caps and beam search; [`OffloadTables`]
+//! holds what it needs, [`Encoder::run_offload_on_cpu`] is the same search in Rust), and the
 //! codec checks what came back and builds the chunk and its report ([`Encoder::finish_offload`]).
 //!
-//! The loop is the sequential decoder's f32 arithmetic (no fused multiply-add) and the code
-//! choice of [`crate::encode`] in f64; a processor that rounds f64 division and square root
-//! correctly produces the CPU encoder's bytes and report exactly. The reported error is that of
-//! the codes chosen in any case, since the f32 chain is the decoder's.
+//! The search is [`crate::encode`]'s, operation for operation: the sequential decoder's f32
+//! arithmetic (no fused multiply-add) and the code choice in f64 from additions,
+//! multiplications, divisions, square roots and `floor` only (best mode's compander power
+//! included, `map::pow_unit`). A processor that rounds those correctly produces the CPU
+//! encoder's bytes and report exactly; the reported error is that of the codes chosen in any
+//! case, since the f32 chain is the decoder's.
 
-use crate::decode::{anchor_frame, box_to_mm, matmul, Mat};
+use crate::decode::{anchor_frame, box_to_mm, decode_block_seq, parse_block, Mat};
 use crate::encode::{
-    fiber_start, local_target, quantize, record_errors, FiberStart, REPORT_GROUP_FIBERS,
+    anchor_margin_deg, choose_codes, fiber_start, initial_cap, quantize, record_errors, FiberStart,
+    Scratch, BEST_CANDIDATES, REPORT_GROUP_FIBERS,
 };
 use crate::input::FiberMeasure;
 use crate::{
@@ -37,13 +41,16 @@ pub struct BlockJob {
     pub p1: [f32; 3],
     /// The first frame, row-major (columns: direction, then the two normals).
     pub frame: [f32; 9],
+    /// The cap the search starts from (best mode: the narrowest above the block's sharpest
+    /// turn plus the anchor margin; paper mode: 0).
+    pub cap: u32,
 }
 
 impl BlockJob {
     /// 32-bit words of [`BlockJob::to_words`].
     pub const WORDS: usize = 24;
 
-    /// The job as the GPU reads it: head, first point, count, step, p0, p1, frame, one pad word.
+    /// The job as the GPU reads it: head, first point, count, step, p0, p1, frame, cap.
     pub fn to_words(&self) -> [u32; Self::WORDS] {
         let mut w = [0u32; Self::WORDS];
         w[..5].copy_from_slice(&self.head);
@@ -57,17 +64,40 @@ impl BlockJob {
         for k in 0..9 {
             w[14 + k] = self.frame[k].to_bits();
         }
+        w[23] = self.cap;
         w
     }
 }
 
-/// What the offloaded closed loop needs besides the jobs and the points.
+/// Widest beam an offloaded search takes (the GPU keeps the beams in registers and local memory).
+pub const OFFLOAD_MAX_BEAM: u16 = 8;
+
+/// What the offloaded search needs besides the jobs and the points.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OffloadTables {
-    /// Code → local rotation (row-major f32), the bitstream's table for the stream's one cap.
-    pub lut: Vec<[f32; 9]>,
-    /// 1 − cos(cap), the code choice's cap ratio.
-    pub ratio: f64,
+    pub mode: Mode,
+    /// Code → local rotation (row-major f32) of every cap, 256 entries a cap, cap after cap:
+    /// the bitstream's tables.
+    pub luts: Vec<[f32; 9]>,
+    /// 1 − cos(cap) of every cap, the code choice's cap ratios.
+    pub ratios: Vec<f64>,
+    /// Best mode: the disk radius is t^disk_exponent (0.5 / γ; 0.5, no compander, is √t).
+    pub disk_exponent: f64,
+    /// Best mode's search: partial sequences kept (1 = greedy), caps tried below the first one,
+    /// whether each block picks its cap.
+    pub beam_width: u16,
+    pub cap_search: u8,
+    pub per_fiblet_caps: bool,
+    /// Best mode's code search grid (32 × 32 cells over [−1, 1]²): each cell's 16 candidate
+    /// codes, sorted, and their disk points.
+    pub search_codes: Vec<[u8; 16]>,
+    pub search_x: Vec<[f64; 16]>,
+    pub search_y: Vec<[f64; 16]>,
+    /// Nearest codes a beam extends each sequence with.
+    pub candidates: u32,
+    /// The portable power's constants: the ln series (11), the exp series (15), ln 2, 1 / ln 2
+    /// and √2, as `map::pow_unit` uses them.
+    pub power_constants: Vec<f64>,
     /// Box: mm = origin + scale · unit (targets are (p − origin) / scale in f64).
     pub origin_mm: [f32; 3],
     pub scale_mm: f32,
@@ -105,24 +135,62 @@ pub struct OffloadResult {
 pub const STATUS_OUTSIDE: u32 = 1 << 31;
 
 impl Encoder {
-    /// What the offloaded loop needs; paper mode (greedy, one cap, no compander) only.
+    /// What the offloaded search needs: paper mode with the greedy loop, or best mode with a
+    /// beam of at most [`OFFLOAD_MAX_BEAM`].
     pub fn offload_tables(&self) -> Result<OffloadTables, CodecError> {
         let p = &self.params;
-        if p.mode != Mode::Paper || p.per_fiblet_caps || p.beam_width > 1 {
-            return Err(CodecError::Unsupported(
-                "the offloaded (GPU) encoder runs paper mode with the greedy loop: use \
-                 `--mode paper` without a beam, or the CPU encoder"
-                    .into(),
-            ));
+        match p.mode {
+            Mode::Paper if p.beam_width > 1 || p.per_fiblet_caps || p.caps_deg.len() != 1 => {
+                return Err(CodecError::Unsupported(
+                    "the offloaded (GPU) encoder runs paper mode with the greedy loop and one cap: \
+                     drop the beam, or use the CPU encoder"
+                        .into(),
+                ))
+            }
+            Mode::Paper if p.compander_gamma != 1.0 => {
+                return Err(CodecError::Unsupported(
+                    "the offloaded encoder runs paper mode without a compander".into(),
+                ))
+            }
+            Mode::Best if p.beam_width > OFFLOAD_MAX_BEAM => {
+                return Err(CodecError::Unsupported(format!(
+                    "the offloaded (GPU) encoder keeps at most {OFFLOAD_MAX_BEAM} beams, not {}: \
+                     use a narrower beam or the CPU encoder",
+                    p.beam_width
+                )))
+            }
+            _ => {}
         }
-        if p.compander_gamma != 1.0 || p.caps_deg.len() != 1 {
-            return Err(CodecError::Unsupported(
-                "the offloaded encoder takes one cap and no compander (paper mode)".into(),
-            ));
-        }
+        let search = crate::map::SunflowerSearch::shared();
+        let mut power_constants = crate::map::LN_SERIES.to_vec();
+        power_constants.extend_from_slice(&crate::map::EXP_SERIES);
+        power_constants.extend([
+            crate::map::LN2,
+            crate::map::INV_LN2,
+            std::f64::consts::SQRT_2,
+        ]);
         Ok(OffloadTables {
-            lut: self.tables.luts[0].to_vec(),
-            ratio: crate::map::cap_ratio(p.caps_deg[0] as f64),
+            mode: p.mode,
+            luts: self
+                .tables
+                .luts
+                .iter()
+                .flat_map(|l| l.iter().copied())
+                .collect(),
+            ratios: p
+                .caps_deg
+                .iter()
+                .map(|&c| crate::map::cap_ratio(c as f64))
+                .collect(),
+            disk_exponent: 0.5 / p.compander_gamma as f64,
+            beam_width: p.beam_width.max(1),
+            cap_search: p.cap_search,
+            per_fiblet_caps: p.per_fiblet_caps,
+            search_codes: search.cells.clone(),
+            search_x: search.cell_x.clone(),
+            search_y: search.cell_y.clone(),
+            candidates: BEST_CANDIDATES as u32,
+            power_constants,
             origin_mm: p.box_transform.origin_mm,
             scale_mm: p.box_transform.scale_mm,
             points_per_fiblet: p.points_per_fiblet,
@@ -221,14 +289,22 @@ impl Encoder {
                 chunk.point_count
             )));
         }
+        // best mode's search writes the cap it chose in the spare byte's low 7 bits
+        let (cap_bits, ncaps) = match self.params.mode {
+            Mode::Paper => (0, 1),
+            Mode::Best => (0x7f00, self.params.caps_deg.len() as u32),
+        };
         if let Some(b) = (0..nb).find(|&b| {
             let w = &result.blocks[b * words..(b + 1) * words];
             let h = &chunk.jobs[b].head;
-            w[..4] != h[..4] || w[4] & 0xffff != h[4]
+            w[..4] != h[..4] || w[4] & 0xffff & !cap_bits != h[4] || (w[4] & cap_bits) >> 8 >= ncaps
         }) {
             return Err(CodecError::Format {
                 offset: (b * words * 4) as u64,
-                what: format!("offloaded block {b} came back with other anchors or metadata"),
+                what: format!(
+                    "offloaded block {b} came back with other anchors or metadata, or a cap \
+                     beyond the table"
+                ),
             });
         }
         let n = self.params.points_per_fiblet;
@@ -303,13 +379,23 @@ fn fiber_jobs(
         blocks: nb,
         ..
     } = fiber_start(ctx, pts, meas, first_block);
-    let target = |p: [f32; 3]| [0, 1, 2].map(|k| (p[k] as f64 - bx.origin_mm[k] as f64) / scale);
+    let mode = ctx.p.mode;
+    let margin_deg = anchor_margin_deg(step, scale);
+    let target = |p: &[f32; 3]| [0, 1, 2].map(|k| (p[k] as f64 - bx.origin_mm[k] as f64) / scale);
+    let mut targets = Vec::with_capacity(if ctx.p.per_fiblet_caps { n } else { 0 });
     for bi in 0..nb {
         let start = bi * n;
         let count = (pts.len() - start).min(n);
-        let (q0, out0) = quantize(target(pts[start]));
+        let cap = if ctx.p.per_fiblet_caps {
+            targets.clear();
+            targets.extend(pts[start..start + count].iter().map(target));
+            initial_cap(ctx, &targets, margin_deg)
+        } else {
+            0
+        };
+        let (q0, out0) = quantize(target(&pts[start]));
         let (q1, out1) = if count >= 2 {
-            quantize(target(pts[start + 1]))
+            quantize(target(&pts[start + 1]))
         } else {
             (q0, false)
         };
@@ -321,7 +407,11 @@ fn fiber_jobs(
         let begin = bi == 0;
         let end = bi + 1 == nb;
         let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
-        let spare = (bi & 127) as u32 | ((count as u32 >> 6) & 1) << 7;
+        let low7 = match mode {
+            Mode::Paper => (bi & 127) as u32,
+            Mode::Best => 0,
+        };
+        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
         jobs.push(BlockJob {
             head: [
                 q0[0] as u32 | (q0[1] as u32) << 16,
@@ -335,7 +425,8 @@ fn fiber_jobs(
             step,
             p0,
             p1,
-            frame: anchor_frame(Mode::Paper, p0, p1),
+            frame: anchor_frame(mode, p0, p1),
+            cap: cap as u32,
         });
     }
     FiberEntry {
@@ -346,68 +437,59 @@ fn fiber_jobs(
     }
 }
 
-/// The offloaded loop in Rust, one block after another: what a GPU runs, for tests and for
-/// machines without one (the CPU encoder's interleaved path is faster).
-pub fn run_offload_on_cpu(
-    tables: &OffloadTables,
-    jobs: &[BlockJob],
-    points: &[[f32; 3]],
-) -> OffloadResult {
-    let words = tables.block_words as usize;
-    let mut out = OffloadResult {
-        blocks: vec![0; jobs.len() * words],
-        status: vec![0; jobs.len()],
-        squared_error_mm2: vec![0.0; points.len()],
-    };
-    let lut: Vec<Mat<f32>> = tables.lut.clone();
-    let origin = tables.origin_mm.map(|v| v as f64);
-    let scale = tables.scale_mm as f64;
-    let bx = crate::BoxTransform {
-        origin_mm: tables.origin_mm,
-        scale_mm: tables.scale_mm,
-    };
-    for (b, job) in jobs.iter().enumerate() {
-        let w = &mut out.blocks[b * words..(b + 1) * words];
-        w[..5].copy_from_slice(&job.head);
-        let first = job.first_point as usize;
-        let pts = &points[first..first + job.count as usize];
-        let target = |p: [f32; 3]| [0, 1, 2].map(|k| (p[k] as f64 - origin[k]) / scale);
-        let mut outside = false;
-        let mut clamped = 0u32;
-        let mut g = job.frame;
-        let mut o = [0.0f32; 3];
-        let p1 = job.p1;
-        for (j, p) in pts.iter().enumerate() {
-            let t = target(*p);
-            outside |= t.iter().any(|v| !(0.0..=1.0).contains(v));
-            let decoded = match j {
-                0 => job.p0,
-                1 => p1,
-                _ => {
-                    let cur = [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]];
-                    let (code, c) = offload_code(tables.ratio, &g, cur, t);
-                    clamped += c as u32;
+impl Encoder {
+    /// The offloaded search in Rust, one block after another: what a GPU runs, for tests and
+    /// for machines without one (the CPU encoder itself is faster).
+    pub fn run_offload_on_cpu(&self, jobs: &[BlockJob], points: &[[f32; 3]]) -> OffloadResult {
+        let ctx = self.ctx();
+        let n = self.params.points_per_fiblet;
+        let words = self.header.block_words as usize;
+        let mut out = OffloadResult {
+            blocks: vec![0; jobs.len() * words],
+            status: vec![0; jobs.len()],
+            squared_error_mm2: vec![0.0; points.len()],
+        };
+        let bx = self.params.box_transform;
+        let origin = bx.origin_mm.map(|v| v as f64);
+        let scale = bx.scale_mm as f64;
+        let mut s = Scratch::new(n as usize, self.params.beam_width as usize);
+        for (b, job) in jobs.iter().enumerate() {
+            let w = &mut out.blocks[b * words..(b + 1) * words];
+            w[..5].copy_from_slice(&job.head);
+            let first = job.first_point as usize;
+            let count = job.count as usize;
+            let pts = &points[first..first + count];
+            for (t, p) in s.target.iter_mut().zip(pts) {
+                *t = [0, 1, 2].map(|k| (p[k] as f64 - origin[k]) / scale);
+            }
+            let outside = s.target[..count]
+                .iter()
+                .any(|t| t.iter().any(|v| !(0.0..=1.0).contains(v)));
+            let mut cap = job.cap as usize;
+            let mut clamped = 0;
+            if count >= 3 {
+                let c = choose_codes(&ctx, &mut s, cap, job.step, job.p0, job.p1, count);
+                cap = c.cap;
+                clamped = c.clamped;
+                for j in 2..count {
                     let k = 16 + j;
-                    w[k / 4] |= (code as u32) << (8 * (k % 4));
-                    g = matmul(&g, &lut[code as usize]);
-                    let s = job.step;
-                    o = [o[0] + s * g[0], o[1] + s * g[3], o[2] + s * g[6]];
-                    [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]]
+                    w[k / 4] |= (s.best_codes[j] as u32) << (8 * (k % 4));
                 }
-            };
-            let d = box_to_mm(&bx, decoded);
-            out.squared_error_mm2[first + j] = (d[0] as f64 - p[0] as f64).powi(2)
-                + (d[1] as f64 - p[1] as f64).powi(2)
-                + (d[2] as f64 - p[2] as f64).powi(2);
+            }
+            if self.params.mode == Mode::Best {
+                w[4] |= (cap as u32) << 8;
+            }
+            let info = parse_block(w, n);
+            let lut: &[Mat<f32>] = &self.tables.luts[cap];
+            decode_block_seq(self.params.mode, lut, job.step, w, &info, &mut s.decoded);
+            for (j, p) in pts.iter().enumerate() {
+                let d = box_to_mm(&bx, s.decoded[j]);
+                out.squared_error_mm2[first + j] = (d[0] as f64 - p[0] as f64).powi(2)
+                    + (d[1] as f64 - p[1] as f64).powi(2)
+                    + (d[2] as f64 - p[2] as f64).powi(2);
+            }
+            out.status[b] = clamped | if outside { STATUS_OUTSIDE } else { 0 };
         }
-        out.status[b] = clamped | if outside { STATUS_OUTSIDE } else { 0 };
+        out
     }
-    out
-}
-
-/// The paper code of the step from `cur` towards `target`, as the CPU encoder picks it.
-fn offload_code(ratio: f64, g: &Mat<f32>, cur: [f32; 3], target: [f64; 3]) -> (u8, bool) {
-    let l = local_target(g, cur, target);
-    let (u, w, clamped) = crate::map::paper_uv(l, ratio, 1.0);
-    (u + 16 * w, clamped)
 }

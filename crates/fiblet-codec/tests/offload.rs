@@ -1,32 +1,36 @@
-//! The offloaded paper-mode encoder (jobs prepared by the codec, closed loop elsewhere, results
-//! checked and assembled by the codec) against the CPU encoder: the same blocks, fiber table and
-//! report, bit for bit, chunk by chunk; bad results are refused.
+//! The offloaded encoder (jobs prepared by the codec, code search elsewhere, results checked and
+//! assembled by the codec) against the CPU encoder, in paper mode and in best mode (caps per
+//! fiblet, cap search, beams): the same blocks, fiber table and report, bit for bit, chunk by
+//! chunk; bad results are refused.
 #![allow(clippy::unwrap_used)]
 mod common;
 use fiblet_codec::*;
 use proptest::prelude::*;
 
-/// The stream parameters `encode` would choose for this input in paper mode.
-fn paper_stream(pts: &[[f32; 3]], offs: &[u64], n: u16) -> StreamParams {
-    let mut params = EncodeParams::paper();
-    params.points_per_fiblet = n;
+/// The stream parameters `encode` would choose for this input.
+fn stream(pts: &[[f32; 3]], offs: &[u64], mut params: EncodeParams) -> StreamParams {
     params.irregular = Irregular::Encode;
     let m = measure(pts, offs).unwrap();
     plan_stream(&params, &m, BoxTransform::around(pts)).unwrap()
+}
+
+fn paper_stream(pts: &[[f32; 3]], offs: &[u64], n: u16) -> StreamParams {
+    let mut params = EncodeParams::paper();
+    params.points_per_fiblet = n;
+    stream(pts, offs, params)
 }
 
 /// Encodes `chunks` (fiber ranges) with both encoders and compares every chunk.
 fn compare(pts: &[[f32; 3]], offs: &[u64], sp: StreamParams, chunks: &[std::ops::Range<usize>]) {
     let mut cpu = Encoder::new(sp.clone()).unwrap();
     let mut off = Encoder::new(sp).unwrap();
-    let tables = off.offload_tables().unwrap();
     for r in chunks {
         let base = offs[r.start];
         let o: Vec<u64> = offs[r.start..=r.end].iter().map(|v| v - base).collect();
         let p = &pts[base as usize..offs[r.end] as usize];
         let want = cpu.encode_fibers(p, &o, r.start as u64).unwrap();
         let job = off.prepare_offload(p, &o, r.start as u64).unwrap();
-        let result = run_offload_on_cpu(&tables, &job.jobs, p);
+        let result = off.run_offload_on_cpu(&job.jobs, p);
         let got = off.finish_offload(job, &result).unwrap();
         assert_eq!(got.blocks, want.blocks, "blocks of chunk {r:?}");
         assert_eq!(got.fibers, want.fibers, "fiber table of chunk {r:?}");
@@ -35,27 +39,61 @@ fn compare(pts: &[[f32; 3]], offs: &[u64], sp: StreamParams, chunks: &[std::ops:
     assert_eq!(off.header(), cpu.header());
 }
 
+fn fibers(seed: u64, lens: &[usize], step: f32, turn: f32) -> (Vec<[f32; 3]>, Vec<u64>) {
+    let mut pts = Vec::new();
+    let mut offs = vec![0u64];
+    for (i, &n) in lens.iter().enumerate() {
+        let h = seed
+            .wrapping_add(i as u64)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let start = [
+            ((h >> 8) % 40) as f32,
+            ((h >> 16) % 40) as f32,
+            ((h >> 24) % 40) as f32,
+        ];
+        pts.extend(common::smooth_fiber(h, n, step, turn, start));
+        offs.push(pts.len() as u64);
+    }
+    (pts, offs)
+}
+
+fn lengths() -> impl Strategy<Value = Vec<usize>> {
+    proptest::collection::vec(prop_oneof![0usize..=3, 4usize..130], 1..30)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(32))]
 
     #[test]
-    fn offloaded_encode_equals_the_cpu_encoder(seed in any::<u64>(),
-                                               lens in proptest::collection::vec(
-                                                   prop_oneof![0usize..=3, 4usize..130], 1..30),
+    fn offloaded_encode_equals_the_cpu_encoder(seed in any::<u64>(), lens in lengths(),
                                                step in 0.05f32..1.5, turn in 0.0f32..60.0,
                                                n4 in 3u16..=31, split in 0usize..30) {
-        let mut pts = Vec::new();
-        let mut offs = vec![0u64];
-        for (i, &n) in lens.iter().enumerate() {
-            let h = seed.wrapping_add(i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            let start = [((h >> 8) % 40) as f32, ((h >> 16) % 40) as f32, ((h >> 24) % 40) as f32];
-            pts.extend(common::smooth_fiber(h, n, step, turn, start));
-            offs.push(pts.len() as u64);
-        }
+        let (pts, offs) = fibers(seed, &lens, step, turn);
         let nf = lens.len();
         let s = split.min(nf);
         let sp = paper_stream(&pts, &offs, n4 * 4);
         compare(&pts, &offs, sp, &[0..s, s..nf]);
+    }
+
+    #[test]
+    fn offloaded_best_mode_equals_the_cpu_encoder(seed in any::<u64>(), lens in lengths(),
+                                                  step in 0.05f32..1.5, turn in 0.0f32..60.0,
+                                                  n4 in 3u16..=31, beam in 1u16..=8,
+                                                  cap_search in 0u8..=2, per_fiblet in any::<bool>(),
+                                                  gamma in prop_oneof![Just(1.0f32), Just(1.5f32), 1.0f32..4.0],
+                                                  split in 0usize..30) {
+        let (pts, offs) = fibers(seed, &lens, step, turn);
+        let nf = lens.len();
+        let s = split.min(nf);
+        let params = EncodeParams {
+            points_per_fiblet: n4 * 4,
+            beam_width: beam,
+            cap_search,
+            per_fiblet_caps: per_fiblet,
+            compander_gamma: gamma,
+            ..EncodeParams::best()
+        };
+        compare(&pts, &offs, stream(&pts, &offs, params), &[0..s, s..nf]);
     }
 }
 
@@ -68,7 +106,7 @@ fn offloaded_encode_equals_the_cpu_encoder_on_many_fibers_and_flags() {
     // a box a little too small: the last points of some fibers fall outside
     sp.box_transform.scale_mm *= 0.97;
     sp.caps_deg = vec![20.0];
-    compare(&pts, &offs, sp.clone(), &[0..2600]);
+    compare(&pts, &offs, sp.clone(), &[0..1300, 1300..2600]);
     let cpu = Encoder::new(sp.clone())
         .unwrap()
         .encode_fibers(&pts, &offs, 0)
@@ -90,7 +128,7 @@ fn offloaded_results_are_checked() {
     let mut enc = Encoder::new(sp).unwrap();
     let tables = enc.offload_tables().unwrap();
     let job = enc.prepare_offload(&pts, &offs, 0).unwrap();
-    let good = run_offload_on_cpu(&tables, &job.jobs, &pts);
+    let good = enc.run_offload_on_cpu(&job.jobs, &pts);
 
     let mut short = good.clone();
     short.squared_error_mm2.pop();
@@ -111,15 +149,41 @@ fn offloaded_results_are_checked() {
     ));
 }
 
+/// Best mode's cap choice comes back in the spare byte: a cap beyond the table is refused.
 #[test]
-fn best_mode_is_not_offloaded() {
-    let (pts, offs) = common::tractogram(5, 10, 50..80, 0.5, 20.0);
-    let m = measure(&pts, &offs).unwrap();
-    let sp = plan_stream(&EncodeParams::best(), &m, BoxTransform::around(&pts)).unwrap();
-    let enc = Encoder::new(sp).unwrap();
+fn offloaded_best_mode_caps_are_checked() {
+    let (pts, offs) = common::tractogram(4, 30, 50..130, 0.5, 30.0);
+    let mut enc = Encoder::new(stream(&pts, &offs, EncodeParams::best())).unwrap();
+    let tables = enc.offload_tables().unwrap();
+    let job = enc.prepare_offload(&pts, &offs, 0).unwrap();
+    let mut bad = enc.run_offload_on_cpu(&job.jobs, &pts);
+    bad.blocks[tables.block_words as usize * 2 + 4] |= 0x7f00;
     assert!(matches!(
-        enc.offload_tables(),
-        Err(CodecError::Unsupported(_))
+        enc.finish_offload(job, &bad),
+        Err(CodecError::Format { .. })
     ));
-    assert!(enc.prepare_offload(&pts, &offs, 0).is_err());
+}
+
+#[test]
+fn wide_beams_and_paper_beams_are_not_offloaded() {
+    let (pts, offs) = common::tractogram(5, 10, 50..80, 0.5, 20.0);
+    let wide = stream(
+        &pts,
+        &offs,
+        EncodeParams {
+            beam_width: OFFLOAD_MAX_BEAM + 1,
+            ..EncodeParams::best()
+        },
+    );
+    // `plan_stream` keeps paper mode greedy; a stream made by hand may not be
+    let mut paper_beam = paper_stream(&pts, &offs, 60);
+    paper_beam.beam_width = 2;
+    for sp in [wide, paper_beam] {
+        let enc = Encoder::new(sp).unwrap();
+        assert!(matches!(
+            enc.offload_tables(),
+            Err(CodecError::Unsupported(_))
+        ));
+        assert!(enc.prepare_offload(&pts, &offs, 0).is_err());
+    }
 }

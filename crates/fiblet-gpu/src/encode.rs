@@ -1,4 +1,6 @@
-//! The paper-mode encoder on the GPU (`shaders/encode_paper.comp.glsl`, one block a thread).
+//! The encoder's code search on the GPU, one block a thread: paper mode's greedy loop
+//! (`shaders/encode_paper.comp.glsl`) or best mode's caps and beam search
+//! (`shaders/encode_best.comp.glsl`).
 //!
 //! The codec prepares each chunk's blocks ([`fiblet_codec::Encoder::prepare_offload`]: the
 //! fibers measured and checked, anchors, metadata and first frames written), the GPU runs every
@@ -13,7 +15,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use ash::vk;
-use fiblet_codec::{BlockJob, EncodedChunk, Encoder, OffloadResult, OffloadTables};
+use fiblet_codec::{BlockJob, EncodedChunk, Encoder, Mode, OffloadResult, OffloadTables};
 
 use crate::buffer::{Buffer, MemoryLocation};
 use crate::context::Context;
@@ -21,11 +23,13 @@ use crate::error::{GpuError, Result};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
 use crate::timestamps::Timestamps;
 
-/// The committed SPIR-V of the encoder.
+/// The committed SPIR-V of the encoders.
 pub const ENCODE_PAPER_COMP: &[u8] = include_bytes!("../../../shaders/spv/encode_paper.comp.spv");
+pub const ENCODE_BEST_COMP: &[u8] = include_bytes!("../../../shaders/spv/encode_best.comp.spv");
 
 const WORKGROUP: u32 = 64;
-const PUSH_BYTES: u32 = 32;
+const PAPER_PUSH_BYTES: u32 = 32;
+const BEST_PUSH_BYTES: u32 = 56;
 
 /// Where a chunk's time went.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -43,7 +47,9 @@ pub struct EncodeTiming {
 pub struct GpuEncoder {
     ctx: Arc<Context>,
     pipeline: Pipeline,
-    lut: Buffer,
+    /// The stream's tables in the bindings the shader reads them from (2, then 6.. for best).
+    tables_bound: Vec<(u32, Buffer)>,
+    push: Vec<u8>,
     tables: OffloadTables,
 }
 
@@ -56,28 +62,107 @@ impl GpuEncoder {
                 feature: "shaderFloat64 (the encoder's code choice runs in f64)".into(),
             });
         }
-        if tables.lut.len() != 256 {
+        let ncaps = tables.ratios.len();
+        if tables.luts.len() != 256 * ncaps || ncaps == 0 || ncaps > 128 {
             return Err(GpuError::Parameter(format!(
-                "a rotation table of {} entries (256 expected)",
-                tables.lut.len()
+                "rotation tables of {} entries for {ncaps} caps (256 a cap, 1 to 128 caps)",
+                tables.luts.len(),
             )));
         }
-        let bindings: Vec<Binding> = (0..6).map(Binding::storage_buffer).collect();
-        let pipeline = Pipeline::compute(ctx, ENCODE_PAPER_COMP, &bindings, PUSH_BYTES)?;
-        let lut: Vec<f32> = tables.lut.iter().flatten().copied().collect();
-        let lut = Buffer::with_data(
-            ctx,
-            "encoder rotation table",
-            vk::BufferUsageFlags::STORAGE_BUFFER,
-            MemoryLocation::CpuToGpu,
-            bytemuck::cast_slice(&lut),
-        )?;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let table = |name: &str, bytes: &[u8]| {
+            Buffer::with_data(ctx, name, storage, MemoryLocation::CpuToGpu, bytes)
+        };
+        let mut push = Vec::new();
+        let (spv, push_bytes, lut_entries) = match tables.mode {
+            Mode::Paper => {
+                push.extend_from_slice(&tables.ratios[0].to_le_bytes());
+                (ENCODE_PAPER_COMP, PAPER_PUSH_BYTES, 256)
+            }
+            Mode::Best => {
+                if tables.beam_width as u32 > 8 || tables.candidates > 8 {
+                    return Err(GpuError::Parameter(format!(
+                        "beam {} with {} candidates: the GPU search keeps at most 8 of each",
+                        tables.beam_width, tables.candidates
+                    )));
+                }
+                push.extend_from_slice(&tables.disk_exponent.to_le_bytes());
+                (ENCODE_BEST_COMP, BEST_PUSH_BYTES, tables.luts.len())
+            }
+        };
+        let lut: Vec<f32> = tables.luts[..lut_entries]
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let mut tables_bound = vec![(
+            2,
+            table("encoder rotation tables", bytemuck::cast_slice(&lut))?,
+        )];
+        if tables.mode == Mode::Best {
+            let x: Vec<f64> = tables.search_x.iter().flatten().copied().collect();
+            let y: Vec<f64> = tables.search_y.iter().flatten().copied().collect();
+            tables_bound.extend([
+                (
+                    6,
+                    table("encoder cap ratios", bytemuck::cast_slice(&tables.ratios))?,
+                ),
+                (
+                    7,
+                    table(
+                        "encoder search codes",
+                        bytemuck::cast_slice(&tables.search_codes),
+                    )?,
+                ),
+                (8, table("encoder search x", bytemuck::cast_slice(&x))?),
+                (9, table("encoder search y", bytemuck::cast_slice(&y))?),
+                (
+                    10,
+                    table(
+                        "encoder power series",
+                        bytemuck::cast_slice(&tables.power_constants),
+                    )?,
+                ),
+            ]);
+        }
+        let bindings: Vec<Binding> = (0..6)
+            .chain(tables_bound.iter().map(|t| t.0).filter(|&b| b >= 6))
+            .map(Binding::storage_buffer)
+            .collect();
+        let pipeline = Pipeline::compute(ctx, spv, &bindings, push_bytes)?;
         Ok(GpuEncoder {
             ctx: ctx.clone(),
             pipeline,
-            lut,
+            tables_bound,
+            push,
             tables,
         })
+    }
+
+    /// The push constants of a dispatch of `blocks` blocks.
+    fn push_constants(&self, blocks: u32) -> Vec<u8> {
+        let t = &self.tables;
+        let mut push = self.push.clone();
+        push.extend_from_slice(&blocks.to_le_bytes());
+        push.extend_from_slice(&(t.block_words as u32).to_le_bytes());
+        for v in t.origin_mm {
+            push.extend_from_slice(&v.to_le_bytes());
+        }
+        push.extend_from_slice(&t.scale_mm.to_le_bytes());
+        if t.mode == Mode::Best {
+            let flags = t.per_fiblet_caps as u32 | ((t.disk_exponent == 0.5) as u32) << 1;
+            for v in [
+                t.ratios.len() as u32,
+                t.beam_width as u32,
+                t.cap_search as u32,
+                flags,
+                t.candidates,
+                0,
+            ] {
+                push.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        push
     }
 
     /// Runs the closed loop of every job; `points` are the chunk's, as the jobs index them.
@@ -132,14 +217,7 @@ impl GpuEncoder {
         let error_buf = output("encoder errors", points.len() * 8)?;
         timing.upload_s = t.elapsed().as_secs_f64();
 
-        let mut push = Vec::with_capacity(PUSH_BYTES as usize);
-        push.extend_from_slice(&self.tables.ratio.to_le_bytes());
-        push.extend_from_slice(&(jobs.len() as u32).to_le_bytes());
-        push.extend_from_slice(&(words as u32).to_le_bytes());
-        for v in self.tables.origin_mm {
-            push.extend_from_slice(&v.to_le_bytes());
-        }
-        push.extend_from_slice(&self.tables.scale_mm.to_le_bytes());
+        let push = self.push_constants(jobs.len() as u32);
         let stamps = Timestamps::new(&self.ctx, 2)?;
         let groups = (jobs.len() as u32).div_ceil(WORKGROUP);
         let max_groups = 65535u32;
@@ -147,17 +225,19 @@ impl GpuEncoder {
             stamps.reset(cmd);
             stamps.write(cmd, vk::PipelineStageFlags2::TOP_OF_PIPE, 0);
             self.pipeline.bind(cmd);
-            self.pipeline.push_descriptors(
-                cmd,
-                &[
-                    Descriptor::Buffer(0, &job_buf),
-                    Descriptor::Buffer(1, &point_buf),
-                    Descriptor::Buffer(2, &self.lut),
-                    Descriptor::Buffer(3, &block_buf),
-                    Descriptor::Buffer(4, &status_buf),
-                    Descriptor::Buffer(5, &error_buf),
-                ],
+            let mut descriptors = vec![
+                Descriptor::Buffer(0, &job_buf),
+                Descriptor::Buffer(1, &point_buf),
+                Descriptor::Buffer(3, &block_buf),
+                Descriptor::Buffer(4, &status_buf),
+                Descriptor::Buffer(5, &error_buf),
+            ];
+            descriptors.extend(
+                self.tables_bound
+                    .iter()
+                    .map(|(b, buf)| Descriptor::Buffer(*b, buf)),
             );
+            self.pipeline.push_descriptors(cmd, &descriptors);
             self.pipeline.push_constants(cmd, &push);
             crate::command::dispatch(
                 &self.ctx,

@@ -7,10 +7,9 @@
 mod common;
 
 use fiblet_codec::{
-    fiber_flags, measure, plan_stream, run_offload_on_cpu, BoxTransform, EncodeParams, Encoder,
-    Irregular,
+    fiber_flags, measure, plan_stream, BoxTransform, EncodeParams, Encoder, Irregular,
 };
-use fiblet_gpu::encode::{encode_chunk, GpuEncoder, ENCODE_PAPER_COMP};
+use fiblet_gpu::encode::{encode_chunk, GpuEncoder, ENCODE_BEST_COMP, ENCODE_PAPER_COMP};
 use fiblet_gpu::testing;
 
 /// Arithmetic whose result the SPIR-V does not decorate NoContraction (a driver may fuse it).
@@ -42,55 +41,59 @@ fn contractible_results(spv: &[u8]) -> Vec<u32> {
 }
 
 #[test]
-fn encoder_shader_fuses_no_multiply_add() {
-    let free = contractible_results(ENCODE_PAPER_COMP);
-    assert!(
-        free.is_empty(),
-        "results without NoContraction (mark them precise): {free:?}"
-    );
+fn encoder_shaders_fuse_no_multiply_add() {
+    for (name, spv) in [("paper", ENCODE_PAPER_COMP), ("best", ENCODE_BEST_COMP)] {
+        let free = contractible_results(spv);
+        assert!(
+            free.is_empty(),
+            "{name}: results without NoContraction (mark them precise): {free:?}"
+        );
+    }
 }
 
-#[test]
-fn gpu_encoder_equals_the_cpu_encoder() {
-    let Some(ctx) = testing::context() else {
-        return;
-    };
+/// The device, when it has 64-bit floats (which CI's lavapipe must have).
+fn f64_context() -> Option<std::sync::Arc<fiblet_gpu::Context>> {
+    let ctx = testing::context()?;
     if !ctx.info.shader_float64 {
         assert!(
             std::env::var("CI").map_or(true, |v| v != "true"),
             "CI device lacks shaderFloat64"
         );
-        return;
+        return None;
     }
-    let t = common::tractogram(3000, 0.5);
-    let (pts, offs) = (&t.points, &t.offsets);
-    let mut params = EncodeParams::paper();
-    params.irregular = Irregular::Encode;
-    let m = measure(pts, offs).unwrap();
-    let mut sp = plan_stream(&params, &m, BoxTransform::around(pts)).unwrap();
-    // a box too small and a cap too narrow: outside points and clamped codes are compared too
-    sp.box_transform.scale_mm *= 0.98;
-    sp.caps_deg = vec![sp.caps_deg[0].min(6.0)];
+    Some(ctx)
+}
+
+/// Encodes `chunks` of the tractogram on the GPU and on the CPU: the shader's results equal
+/// `run_offload_on_cpu` bit for bit, and each finished chunk the CPU encoder's. Returns the
+/// clamped codes and the fibers with points outside the box.
+fn check_stream(
+    ctx: &std::sync::Arc<fiblet_gpu::Context>,
+    pts: &[[f32; 3]],
+    offs: &[u64],
+    sp: fiblet_codec::StreamParams,
+    chunks: &[std::ops::Range<usize>],
+) -> (u64, usize) {
     let mut cpu = Encoder::new(sp.clone()).unwrap();
     let mut gpu_stream = Encoder::new(sp).unwrap();
-    let gpu = GpuEncoder::new(&ctx, gpu_stream.offload_tables().unwrap()).unwrap();
     let tables = gpu_stream.offload_tables().unwrap();
-    let nf = offs.len() - 1;
+    let gpu = GpuEncoder::new(ctx, tables.clone()).unwrap();
     let (mut clamped, mut outside) = (0, 0);
-    for r in [0..1100, 1100..nf] {
+    for r in chunks {
         let base = offs[r.start];
         let o: Vec<u64> = offs[r.start..=r.end].iter().map(|v| v - base).collect();
         let p = &pts[base as usize..offs[r.end] as usize];
         let job = gpu_stream.prepare_offload(p, &o, r.start as u64).unwrap();
         let (got, _) = gpu.run(&job.jobs, p).unwrap();
-        let want = run_offload_on_cpu(&tables, &job.jobs, p);
+        let want = gpu_stream.run_offload_on_cpu(&job.jobs, p);
         let w = tables.block_words as usize;
         if let Some(b) = (0..job.jobs.len()).find(|&b| {
             got.blocks[b * w..(b + 1) * w] != want.blocks[b * w..(b + 1) * w]
                 || got.status[b] != want.status[b]
         }) {
             panic!(
-                "block {b} of chunk {r:?}: GPU {:x?} / {:#x}, CPU {:x?} / {:#x}",
+                "{:?} block {b} of chunk {r:?}: GPU {:x?} / {:#x}, CPU {:x?} / {:#x}",
+                tables.mode,
                 &got.blocks[b * w..(b + 1) * w],
                 got.status[b],
                 &want.blocks[b * w..(b + 1) * w],
@@ -109,21 +112,78 @@ fn gpu_encoder_equals_the_cpu_encoder() {
             .filter(|f| f.flags & fiber_flags::OUTSIDE_BOX != 0)
             .count();
     }
+    testing::assert_no_validation_messages(ctx);
+    (clamped, outside)
+}
+
+fn plan(pts: &[[f32; 3]], offs: &[u64], mut params: EncodeParams) -> fiblet_codec::StreamParams {
+    params.irregular = Irregular::Encode;
+    let m = measure(pts, offs).unwrap();
+    plan_stream(&params, &m, BoxTransform::around(pts)).unwrap()
+}
+
+#[test]
+fn gpu_encoder_equals_the_cpu_encoder() {
+    let Some(ctx) = f64_context() else {
+        return;
+    };
+    let t = common::tractogram(3000, 0.5);
+    let (pts, offs) = (&t.points, &t.offsets);
+    let mut sp = plan(pts, offs, EncodeParams::paper());
+    // a box too small and a cap too narrow: outside points and clamped codes are compared too
+    sp.box_transform.scale_mm *= 0.98;
+    sp.caps_deg = vec![sp.caps_deg[0].min(6.0)];
+    let nf = offs.len() - 1;
+    let (clamped, outside) = check_stream(&ctx, pts, offs, sp, &[0..1100, 1100..nf]);
     assert!(
         clamped > 0 && outside > 0,
         "{clamped} clamped, {outside} outside"
     );
-    testing::assert_no_validation_messages(&ctx);
+}
+
+/// Best mode on the GPU: per-fiblet caps with the cap search, greedy and beams of 2, 4 and 8,
+/// with and without the compander, and one cap for all.
+#[test]
+fn gpu_best_mode_equals_the_cpu_encoder() {
+    let Some(ctx) = f64_context() else {
+        return;
+    };
+    let t = common::tractogram(120, 0.5);
+    let (pts, offs) = (&t.points, &t.offsets);
+    let nf = offs.len() - 1;
+    let settings = [
+        EncodeParams::best(),
+        EncodeParams::best_fast(),
+        EncodeParams {
+            beam_width: 1,
+            cap_search: 2,
+            ..EncodeParams::best()
+        },
+        EncodeParams {
+            beam_width: 8,
+            compander_gamma: 1.0,
+            ..EncodeParams::best()
+        },
+        EncodeParams {
+            per_fiblet_caps: false,
+            beam_width: 3,
+            ..EncodeParams::best()
+        },
+    ];
+    let mut clamped = 0;
+    for params in settings {
+        let mut sp = plan(pts, offs, params);
+        sp.box_transform.scale_mm *= 0.98;
+        clamped += check_stream(&ctx, pts, offs, sp, &[0..50, 50..nf]).0;
+    }
+    assert!(clamped > 0, "the test must clamp codes");
 }
 
 #[test]
 fn gpu_encoder_chunks_in_one_call() {
-    let Some(ctx) = testing::context() else {
+    let Some(ctx) = f64_context() else {
         return;
     };
-    if !ctx.info.shader_float64 {
-        return;
-    }
     let t = common::tractogram(200, 0.5);
     let params = EncodeParams::paper();
     let m = measure(&t.points, &t.offsets).unwrap();

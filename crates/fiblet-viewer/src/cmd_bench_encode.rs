@@ -1,7 +1,7 @@
-//! `fiblet bench encode [IN...] [--repeat K] [--encoders cpu,gpu] [--json F]`: paper-mode
-//! encode throughput of the CPU encoder and of the GPU's closed loop on the same input, chunk
-//! by chunk as `convert` streams it, where the GPU path's time goes (codec preparation, upload,
-//! dispatch, download, codec check and report), and whether both made the same stream.
+//! `fiblet bench encode [IN...] [--modes paper,best] [--encoders cpu,gpu] [--json F]`: encode
+//! throughput of the CPU encoder and of the GPU's code search on the same input, in each mode,
+//! chunk by chunk as `convert` streams it, where the GPU path's time goes (codec preparation,
+//! upload, dispatch, download, codec check and report), and whether both made the same stream.
 //! A benchmark, not a test: numbers depend on the machine and its load.
 
 use std::path::PathBuf;
@@ -23,9 +23,17 @@ pub struct Args {
     /// Tile each input this many times, for an input large enough to time steadily.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
-    /// Tile each input at least as many times as it takes to hold this many points.
+    /// Tile each input at least as many times as it takes to hold this many points (paper
+    /// mode).
     #[arg(long, default_value_t = 0)]
     pub min_points: u64,
+    /// The same for best mode, whose CPU encoder is ~50× slower.
+    #[arg(long, default_value_t = 0)]
+    pub min_points_best: u64,
+    /// Codec modes, comma-separated: paper (greedy), best (the default settings: caps per
+    /// fiblet, cap search, beam 4), best-fast (beam 2, no cap search).
+    #[arg(long, default_value = "paper,best")]
+    pub modes: String,
     /// Points per chunk (chunks end at streamline boundaries), as `convert` streams.
     #[arg(long, default_value_t = 1 << 24)]
     pub chunk_points: usize,
@@ -53,6 +61,7 @@ pub struct Args {
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Row {
     pub input: String,
+    pub mode: String,
     pub encoder: String,
     pub device: String,
     pub threads: usize,
@@ -110,16 +119,12 @@ fn load(args: &Args) -> Result<Vec<Input>, CliError> {
     Ok(inputs)
 }
 
-/// Paper mode needs one constant step: an input without one is resampled to its mean step.
-fn paper_plan(input: &mut Input) -> Result<StreamParams, CliError> {
+/// The codec needs a constant step: an input without one is resampled to its mean step.
+fn resample_if_needed(input: &mut Input) -> Result<(), CliError> {
+    let m = measure(&input.points, &input.offsets).map_err(CliError::bad_input)?;
     let params = EncodeParams::paper();
-    let plan = |p: &[[f32; 3]], o: &[u64]| -> Result<StreamParams, CodecError> {
-        let m = measure(p, o)?;
-        plan_stream(&params, &m, BoxTransform::around(p))
-    };
-    match plan(&input.points, &input.offsets) {
+    match plan_stream(&params, &m, BoxTransform::around(&input.points)) {
         Err(CodecError::StepNotConstant { .. }) | Err(CodecError::MixedSteps { .. }) => {
-            let m = measure(&input.points, &input.offsets).map_err(CliError::bad_input)?;
             let (p, o, r) = resample(&input.points, &input.offsets, m.mean_step_mm)
                 .map_err(CliError::bad_input)?;
             eprintln!(
@@ -129,9 +134,20 @@ fn paper_plan(input: &mut Input) -> Result<StreamParams, CliError> {
             input.points = p;
             input.offsets = o;
             input.name += " (resampled)";
-            plan(&input.points, &input.offsets).map_err(CliError::bad_input)
+            Ok(())
         }
-        other => other.map_err(CliError::bad_input),
+        other => other.map(|_| ()).map_err(CliError::bad_input),
+    }
+}
+
+fn mode_params(mode: &str) -> Result<EncodeParams, CliError> {
+    match mode {
+        "paper" => Ok(EncodeParams::paper()),
+        "best" => Ok(EncodeParams::best()),
+        "best-fast" => Ok(EncodeParams::best_fast()),
+        other => Err(CliError::usage(format!(
+            "--modes: {other:?} is not paper, best or best-fast"
+        ))),
     }
 }
 
@@ -275,20 +291,52 @@ pub fn run(args: Args) -> Result<(), CliError> {
     } else {
         None
     };
-    let threads = rayon::current_num_threads();
     let mut rows = Vec::new();
-    for mut input in load(&args)? {
-        let plan = paper_plan(&mut input)?;
-        let n = input.points.len().max(1) as u64;
-        tile(
-            &mut input,
-            args.repeat.max(args.min_points.div_ceil(n) as usize),
-        );
-        let parts = split(&input, args.chunk_points.max(1));
+    let modes: Vec<&str> = args.modes.split(',').map(str::trim).collect();
+    for m in &modes {
+        mode_params(m)?;
+    }
+    for mut base in load(&args)? {
+        resample_if_needed(&mut base)?;
+        for &mode in &modes {
+            let mut input = Input {
+                name: base.name.clone(),
+                points: base.points.clone(),
+                offsets: base.offsets.clone(),
+            };
+            let n = input.points.len().max(1) as u64;
+            let min_points = if mode == "paper" {
+                args.min_points
+            } else {
+                args.min_points_best
+            };
+            tile(&mut input, args.repeat.max(min_points.div_ceil(n) as usize));
+            let m = measure(&input.points, &input.offsets).map_err(CliError::bad_input)?;
+            let plan = plan_stream(&mode_params(mode)?, &m, BoxTransform::around(&input.points))
+                .map_err(CliError::bad_input)?;
+            bench_mode(&args, &ctx, &encoders, &input, mode, &plan, &mut rows)?;
+        }
+    }
+    Ok(())
+}
+
+/// Every encoder on one input in one mode: a row each.
+fn bench_mode(
+    args: &Args,
+    ctx: &Option<std::sync::Arc<fiblet_gpu::Context>>,
+    encoders: &[&str],
+    input: &Input,
+    mode: &str,
+    plan: &StreamParams,
+    rows: &mut Vec<Row>,
+) -> Result<(), CliError> {
+    let threads = rayon::current_num_threads();
+    {
+        let parts = split(input, args.chunk_points.max(1));
         let words = fiblet_codec::block_words(plan.points_per_fiblet) as usize;
         let mut cpu_stream: Option<Vec<EncodedChunk>> = None;
-        for &e in &encoders {
-            let gpu = match (&ctx, e) {
+        for &e in encoders {
+            let gpu = match (ctx, e) {
                 (Some(ctx), "gpu") => {
                     let probe = Encoder::new(plan.clone()).map_err(CliError::bad_input)?;
                     let tables = probe.offload_tables().map_err(CliError::bad_input)?;
@@ -299,8 +347,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
             let mut best: Option<(Row, Vec<EncodedChunk>)> = None;
             for _ in 0..args.runs.max(1) {
                 let r = match &gpu {
-                    None => run_cpu(&plan, &parts)?,
-                    Some(g) => run_gpu(g, &plan, &parts)?,
+                    None => run_cpu(plan, &parts)?,
+                    Some(g) => run_gpu(g, plan, &parts)?,
                 };
                 if best.as_ref().is_none_or(|b| r.0.wall_s < b.0.wall_s) {
                     best = Some(r);
@@ -314,8 +362,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 report.merge(&c.report);
             }
             row.input = input.name.clone();
+            row.mode = mode.to_string();
             row.encoder = e.to_string();
-            row.device = match (&ctx, e) {
+            row.device = match (ctx, e) {
                 (Some(ctx), "gpu") => ctx.info.name.clone(),
                 _ => format!("CPU, {threads} threads"),
             };
@@ -364,9 +413,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 None => String::new(),
             };
             println!(
-                "{} | {} ({}) | {} points in {} chunks | {:.1} M points/s, {:.3} s{parts_text} | \
-                 mean {:.2} / max {:.2} µm{same_text}",
+                "{} | {} | {} ({}) | {} points in {} chunks | {:.1} M points/s, {:.3} s{parts_text} \
+                 | mean {:.2} / max {:.2} µm{same_text}",
                 row.input,
+                row.mode,
                 row.encoder,
                 row.device,
                 row.points,
@@ -378,7 +428,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             );
             rows.push(row);
             if let Some(path) = &args.json {
-                let text = serde_json::to_string_pretty(&rows).unwrap_or_default();
+                let text = serde_json::to_string_pretty(&*rows).unwrap_or_default();
                 std::fs::write(path, text + "\n").map_err(|e| {
                     CliError::environment(anyhow::anyhow!("{}: {e}", path.display()))
                 })?;

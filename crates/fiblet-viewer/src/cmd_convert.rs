@@ -44,8 +44,9 @@ pub struct Args {
     /// Write the encoder's error report (JSON) here.
     #[arg(long, value_name = "F.json")]
     pub report: Option<PathBuf>,
-    /// Where a .fiblet output's closed loop runs: cpu, or gpu (paper mode only, on a Vulkan
-    /// device with 64-bit floats; the codec still measures, checks and reports).
+    /// Where a .fiblet output's code search runs: cpu, or gpu (both modes, beams up to 8, on a
+    /// Vulkan device with 64-bit floats; the codec still measures, checks and reports, and the
+    /// file is the CPU encoder's).
     #[arg(long, default_value = "cpu")]
     pub encoder: String,
     /// With --encoder gpu: the first Vulkan device whose name contains this.

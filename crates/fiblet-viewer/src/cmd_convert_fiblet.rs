@@ -57,10 +57,6 @@ enum Backend {
 fn backend(args: &Args) -> Result<Backend, CliError> {
     match args.encoder.as_str() {
         "cpu" => Ok(Backend::Cpu),
-        "gpu" if args.mode != "paper" => Err(CliError::usage(
-            "--encoder gpu runs paper mode's closed loop: add --mode paper (best mode's beam \
-             search runs on the CPU)",
-        )),
         "gpu" => Ok(Backend::Gpu(crate::cmd_render::open_device(
             args.device.as_deref(),
         )?)),
@@ -86,9 +82,10 @@ impl ChunkEncoder {
         let gpu = match backend {
             Backend::Cpu => None,
             Backend::Gpu(ctx) => {
+                // what the GPU search cannot run (a beam wider than it keeps) is a usage error
                 let tables = encoder
                     .offload_tables()
-                    .map_err(|e| codec_error(&args.input, e))?;
+                    .map_err(|e| CliError::usage(format!("--encoder gpu: {e}")))?;
                 Some(GpuEncoder::new(ctx, tables).map_err(crate::cmd_render::gpu_error)?)
             }
         };

@@ -161,8 +161,9 @@ fn streamed_compression_equals_whole_file_encoding() {
     }
 }
 
-/// `--encoder gpu` (paper mode) writes the CPU encoder's file byte for byte, streamed over
-/// several reader chunks (`.tck`) and whole (`.vtk`); best mode is refused as a usage error.
+/// `--encoder gpu` writes the CPU encoder's file byte for byte, in both modes, streamed over
+/// several reader chunks (`.tck`) and whole (`.vtk`); a beam wider than the GPU keeps is a
+/// usage error.
 #[test]
 fn gpu_encoder_writes_the_cpu_encoders_file() {
     let d = scratch("gpu-encoder");
@@ -174,7 +175,7 @@ fn gpu_encoder_writes_the_cpu_encoders_file() {
     let vtk = d.join("s.vtk").display().to_string();
     let o = fiblet(&["convert", &data("dipy/tracks300.trk"), &vtk, "--quiet"]);
     assert!(o.status.success(), "{}", text(&o));
-    for src in [&tck, &vtk] {
+    for (src, mode) in [(&tck, "paper"), (&vtk, "paper"), (&vtk, "best")] {
         let mut files = Vec::new();
         for encoder in ["cpu", "gpu"] {
             let out = d.join(format!("{encoder}.fiblet")).display().to_string();
@@ -183,7 +184,7 @@ fn gpu_encoder_writes_the_cpu_encoders_file() {
                 src,
                 &out,
                 "--mode",
-                "paper",
+                mode,
                 "--encoder",
                 encoder,
                 "--quiet",
@@ -203,16 +204,18 @@ fn gpu_encoder_writes_the_cpu_encoders_file() {
         }
         assert!(
             files[0] == files[1],
-            "{src}: the GPU encoder's file differs"
+            "{src} {mode}: the GPU encoder's file differs"
         );
     }
     let o = fiblet(&[
         "convert",
-        &tck,
-        &d.join("best.fiblet").display().to_string(),
+        &vtk,
+        &d.join("wide.fiblet").display().to_string(),
         "--encoder",
         "gpu",
+        "--beam",
+        "9",
     ]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("--mode paper"), "{}", text(&o));
+    assert!(text(&o).contains("beam"), "{}", text(&o));
 }
