@@ -114,6 +114,28 @@ bool total_less(double a, double b) {
     return hx < hy || (hx == hy && x.x < y.x);
 }
 
+// map::estrin: Σ power[base + i]·xⁱ, i < n (n ≤ 16), in the same tree
+double estrin(uint base, uint n, double x) {
+    precise double x2 = x * x;
+    precise double x4 = x2 * x2;
+    precise double x8 = x4 * x4;
+    precise double b[8];
+    for (uint k = 0u; k < 8u; k++) {
+        double lo = 2u * k < n ? power[base + 2u * k] : 0.0lf;
+        if (2u * k + 1u < n) {
+            b[k] = lo + power[base + 2u * k + 1u] * x;
+        } else {
+            b[k] = lo;
+        }
+    }
+    precise double c0 = b[0] + b[1] * x2;
+    precise double c1 = b[2] + b[3] * x2;
+    precise double c2 = b[4] + b[5] * x2;
+    precise double c3 = b[6] + b[7] * x2;
+    precise double r = (c0 + c1 * x4) + (c2 + c3 * x4) * x8;
+    return r;
+}
+
 // map::pow_unit: tᵉ for t in [0, 1]
 double pow_unit(double t, double e) {
     if (isnan(t)) {
@@ -133,20 +155,11 @@ double pow_unit(double t, double e) {
         k += 1;
     }
     precise double s = (m - 1.0lf) / (m + 1.0lf);
-    precise double s2 = s * s;
-    precise double p = power[0];
-    for (uint i = 1u; i < 11u; i++) {
-        p = p * s2 + power[i];
-    }
-    precise double ln_t = double(k) * power[26] + 2.0lf * s * p;
+    precise double ln_t = double(k) * power[26] + 2.0lf * s * estrin(0u, 11u, s * s);
     precise double y = e * ln_t;
     precise double n = floor(y * power[27] + 0.5lf);
     precise double r = y - n * power[26];
-    precise double q = power[11];
-    for (uint i = 12u; i < 26u; i++) {
-        q = q * r + power[i];
-    }
-    precise double result = q * packDouble2x32(uvec2(0u, uint(int(n) + 1023) << 20));
+    precise double result = estrin(11u, 15u, r) * packDouble2x32(uvec2(0u, uint(int(n) + 1023) << 20));
     return result;
 }
 

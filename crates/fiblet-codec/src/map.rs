@@ -303,44 +303,68 @@ fn disk_at(
     (u, v, clamped)
 }
 
-/// ln(m) = 2s·(1 + s²/3 + s⁴/5 + …) with s = (m − 1)/(m + 1): the coefficients 1/(2n + 1),
-/// highest first (|s| ≤ 0.1716 for m in [√½, √2), so s²¹ is below 1e-17).
+/// ln(m) = 2s·Σ zⁱ/(2i + 1), z = s², s = (m − 1)/(m + 1): the coefficients, lowest first
+/// (|s| ≤ 0.1716 for m in [√½, √2), so z¹¹ is below 1e-16 of the sum).
 pub(crate) const LN_SERIES: [f64; 11] = [
-    1.0 / 21.0,
-    1.0 / 19.0,
-    1.0 / 17.0,
-    1.0 / 15.0,
-    1.0 / 13.0,
-    1.0 / 11.0,
-    1.0 / 9.0,
-    1.0 / 7.0,
-    1.0 / 5.0,
-    1.0 / 3.0,
     1.0,
+    1.0 / 3.0,
+    1.0 / 5.0,
+    1.0 / 7.0,
+    1.0 / 9.0,
+    1.0 / 11.0,
+    1.0 / 13.0,
+    1.0 / 15.0,
+    1.0 / 17.0,
+    1.0 / 19.0,
+    1.0 / 21.0,
 ];
 
-/// exp(r) = Σ rⁿ/n!, n ≤ 14, highest first (|r| ≤ ln2/2).
+/// exp(r) = Σ rⁱ/i!, i ≤ 14, lowest first (|r| ≤ ln2/2).
 pub(crate) const EXP_SERIES: [f64; 15] = [
-    1.0 / 87178291200.0,
-    1.0 / 6227020800.0,
-    1.0 / 479001600.0,
-    1.0 / 39916800.0,
-    1.0 / 3628800.0,
-    1.0 / 362880.0,
-    1.0 / 40320.0,
-    1.0 / 5040.0,
-    1.0 / 720.0,
-    1.0 / 120.0,
-    1.0 / 24.0,
-    1.0 / 6.0,
+    1.0,
+    1.0,
     1.0 / 2.0,
-    1.0,
-    1.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362880.0,
+    1.0 / 3628800.0,
+    1.0 / 39916800.0,
+    1.0 / 479001600.0,
+    1.0 / 6227020800.0,
+    1.0 / 87178291200.0,
 ];
 
 /// ln 2 and 1 / ln 2 as f64.
 pub(crate) const LN2: f64 = std::f64::consts::LN_2;
 pub(crate) const INV_LN2: f64 = std::f64::consts::LOG2_E;
+
+/// Σ c[i]·xⁱ by Estrin's scheme (pairs, then pairs of pairs…), in this fixed tree: a short
+/// dependency chain, and the same rounding on every processor that evaluates the same tree.
+#[inline(always)]
+fn estrin<const N: usize>(c: &[f64; N], x: f64) -> f64 {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let pair = |k: usize| {
+        let lo = c.get(2 * k).copied().unwrap_or(0.0);
+        match c.get(2 * k + 1) {
+            Some(&hi) => lo + hi * x,
+            None => lo,
+        }
+    };
+    let b = [0, 1, 2, 3, 4, 5, 6, 7].map(pair);
+    let c4 = [
+        b[0] + b[1] * x2,
+        b[2] + b[3] * x2,
+        b[4] + b[5] * x2,
+        b[6] + b[7] * x2,
+    ];
+    (c4[0] + c4[1] * x4) + (c4[2] + c4[3] * x4) * x8
+}
 
 /// tᵉ for t in [0, 1] and e > 0, to ~1e-15, from additions, multiplications, one division and
 /// `floor` only, in a fixed order: every processor that rounds those correctly gets the same
@@ -367,21 +391,16 @@ pub(crate) fn pow_unit(t: f64, e: f64) -> f64 {
         k += 1;
     }
     let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
-    let mut p = LN_SERIES[0];
-    for c in &LN_SERIES[1..] {
-        p = p * s2 + c;
-    }
-    let ln_t = k as f64 * LN2 + 2.0 * s * p;
+    let ln_t = k as f64 * LN2 + 2.0 * s * estrin(&LN_SERIES, s * s);
     let y = e * ln_t;
-    let n = (y * INV_LN2 + 0.5).floor();
+    // ⌊v⌋ by truncation (v in [−1000, 1]; `floor` is a library call without SSE4.1); −0 for
+    // floor(−0) would give the same r and n
+    let v = y * INV_LN2 + 0.5;
+    let tv = v as i64 as f64;
+    let n = if tv > v { tv - 1.0 } else { tv };
     let r = y - n * LN2;
-    let mut q = EXP_SERIES[0];
-    for c in &EXP_SERIES[1..] {
-        q = q * r + c;
-    }
     // 2ⁿ, n in [−1000, 0]: a normal number, exact
-    q * f64::from_bits(((n as i64 + 1023) as u64) << 52)
+    estrin(&EXP_SERIES, r) * f64::from_bits(((n as i64 + 1023) as u64) << 52)
 }
 
 /// Candidate codes near any disk point: a 32×32 grid over [−1,1]², each cell listing the codes
