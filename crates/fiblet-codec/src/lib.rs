@@ -20,6 +20,11 @@
 //!   fibers are encoded one after another ([`Encoder::encode_fibers`]).
 //! * [`decode_sequential`], [`decode_parallel_prefix`] (the GPU's operation order for a given
 //!   subgroup width) and [`decode_f64`] (reference) decode; [`decode_block`] decodes one block.
+//! * [`Encoder::prepare_offload`] / [`Encoder::finish_offload`] let another processor (the GPU,
+//!   `fiblet-gpu`'s `encode` module) run the code search of each block, one block a thread: the
+//!   codec measures, checks and reports as [`Encoder::encode_fibers`] does, and the stream is
+//!   the same bit for bit where that processor rounds f64 division and square root correctly
+//!   ([`Encoder::run_offload_on_cpu`] is the search in Rust).
 //! * Decoders are safe on untrusted input: a malformed block or table gives an error, never a
 //!   panic, and no allocation is sized by an unchecked count.
 #![forbid(unsafe_code)]
