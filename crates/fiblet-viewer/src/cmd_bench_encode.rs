@@ -34,8 +34,9 @@ pub struct Args {
     /// fiblet, cap search, beam 4), best-fast (beam 2, no cap search).
     #[arg(long, default_value = "paper,best")]
     pub modes: String,
-    /// Points per chunk (chunks end at streamline boundaries), as `convert` streams.
-    #[arg(long, default_value_t = 1 << 24)]
+    /// Points per chunk (chunks end at streamline boundaries), as `convert` streams; 4 M
+    /// points keep the GPU's inputs within a 256 MB host-visible device heap.
+    #[arg(long, default_value_t = 1 << 22)]
     pub chunk_points: usize,
     /// Encoders to time, comma-separated: cpu, gpu.
     #[arg(long, default_value = "cpu,gpu")]
