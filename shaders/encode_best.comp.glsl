@@ -1,4 +1,5 @@
 #version 450
+#extension GL_GOOGLE_include_directive : require
 // Best mode's code search, one block a thread (fiblet-codec's offload module prepares the jobs,
 // with each block's first cap, and checks the results): fiblet_codec's `choose_codes` (caps
 // from the first one down `cap_search`, then wider while a code clamps), each cap a greedy run
@@ -16,13 +17,7 @@ layout(local_size_x = 64) in;
 #define GRID 32
 #define CELL_CODES 16
 
-// BlockJob::to_words: head[5], first point, count, step, p0[3], p1[3], frame[9], cap
-layout(std430, binding = 0) readonly buffer Jobs { uint jobs[]; };
-layout(std430, binding = 1) readonly buffer Points { float points[]; };
 layout(std430, binding = 2) readonly buffer Luts { float luts[]; };
-layout(std430, binding = 3) writeonly buffer Blocks { uint blocks[]; };
-layout(std430, binding = 4) writeonly buffer Status { uint status[]; };
-layout(std430, binding = 5) writeonly buffer Errors { double squared_error[]; };
 layout(std430, binding = 6) readonly buffer Ratios { double ratios[]; };
 layout(std430, binding = 7) readonly buffer SearchCodes { uint search_codes[]; };
 layout(std430, binding = 8) readonly buffer SearchX { double search_x[]; };
@@ -45,8 +40,8 @@ layout(push_constant) uniform Params {
     uint candidates;        // nearest codes a beam extends each sequence with
 } pc;
 
-const uint JOB_WORDS = 24u;
-const uint STATUS_OUTSIDE = 0x80000000u;
+#include "encode_common.glsl"
+
 const uint PER_FIBLET_CAPS = 1u;
 const uint NO_COMPANDER = 2u;
 
@@ -55,8 +50,6 @@ uint first_point;
 uint count;
 float step;
 vec3 p1;
-dvec3 origin_d;
-double scale_d;
 double infinity;
 
 uint codes[MAX_POINTS];
@@ -78,9 +71,7 @@ vec3 cand_o[MAX_BEAM];
 uint history[(MAX_POINTS - 2) * MAX_BEAM / 2];
 
 dvec3 target_at(uint j) {
-    uint i = 3u * (first_point + j);
-    precise dvec3 t = (dvec3(points[i], points[i + 1u], points[i + 2u]) - origin_d) / scale_d;
-    return t;
+    return target_of(point_at(first_point + j));
 }
 
 // f64::max: the other one when one is NaN
@@ -449,28 +440,17 @@ uint try_cap(uint cap, float g1[9], bool may_stop) {
 }
 
 void main() {
-    uint b = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * gl_WorkGroupSize.x
-        + gl_LocalInvocationIndex;
+    uint b = block_index();
     if (b >= pc.block_count) {
         return;
     }
     infinity = packDouble2x32(uvec2(0u, 0x7ff00000u));
-    uint jb = b * JOB_WORDS;
-    first_point = jobs[jb + 5u];
-    count = jobs[jb + 6u];
-    step = uintBitsToFloat(jobs[jb + 7u]);
-    vec3 p0 = vec3(uintBitsToFloat(jobs[jb + 8u]), uintBitsToFloat(jobs[jb + 9u]),
-                   uintBitsToFloat(jobs[jb + 10u]));
-    p1 = vec3(uintBitsToFloat(jobs[jb + 11u]), uintBitsToFloat(jobs[jb + 12u]),
-              uintBitsToFloat(jobs[jb + 13u]));
-    float g1[9];
-    for (uint k = 0u; k < 9u; k++) {
-        g1[k] = uintBitsToFloat(jobs[jb + 14u + k]);
-    }
-    uint cap = jobs[jb + 23u];
-    vec3 origin = vec3(pc.origin_x, pc.origin_y, pc.origin_z);
-    origin_d = dvec3(origin);
-    scale_d = double(pc.scale);
+    Job job = load_job(b);
+    first_point = job.first_point;
+    count = job.count;
+    step = job.step;
+    p1 = job.p1;
+    uint cap = job.cap;
 
     uint chosen = cap;
     uint clamped = 0u;
@@ -481,61 +461,41 @@ void main() {
         uint last_clamped = 0u;
         for (uint c = lo; c <= cap; c++) {
             bool clamp_unused = c < cap || pc.cap_search >= 1u || !per_fiblet || cap + 1u >= pc.ncaps;
-            last_clamped = try_cap(c, g1, clamp_unused);
+            last_clamped = try_cap(c, job.frame, clamp_unused);
         }
         uint c = cap;
         uint wider = 0u;
         while (per_fiblet && (last_clamped > 0u || wider < pc.cap_search) && c + 1u < pc.ncaps) {
             wider++;
             c++;
-            last_clamped = try_cap(c, g1, false);
+            last_clamped = try_cap(c, job.frame, false);
         }
         chosen = best_cap;
         clamped = best_clamped;
     }
 
     // the sequential decode of the codes kept, and its errors
-    uint ob = b * pc.block_words;
-    for (uint k = 0u; k < 4u; k++) {
-        blocks[ob + k] = jobs[jb + k];
-    }
-    uint word = jobs[jb + 4u] | chosen << 8u;
-    uint word_index = 4u;
+    begin_block_words(b, jobs[b * JOB_WORDS + 4u] | chosen << 8u);
     bool outside = false;
-    float g[9] = g1;
+    float g[9] = job.frame;
     precise vec3 o = vec3(0.0);
     for (uint j = 0u; j < count; j++) {
-        uint pi = 3u * (first_point + j);
-        vec3 p = vec3(points[pi], points[pi + 1u], points[pi + 2u]);
-        dvec3 t = target_at(j);
-        outside = outside || !(all(greaterThanEqual(t, dvec3(0.0lf)))
-                               && all(lessThanEqual(t, dvec3(1.0lf))));
+        vec3 p = point_at(first_point + j);
+        outside = outside || outside_box(target_of(p));
         precise vec3 decoded;
         if (j == 0u) {
-            decoded = p0;
+            decoded = job.p0;
         } else if (j == 1u) {
             decoded = p1;
         } else {
             uint code = best_codes[j];
-            uint byte_index = 16u + j;
-            if (byte_index / 4u != word_index) {
-                blocks[ob + word_index] = word;
-                word_index = byte_index / 4u;
-                word = 0u;
-            }
-            word |= code << (8u * (byte_index % 4u));
+            put_code(j, code);
             matmul_into(g, (chosen * 256u + code) * 9u);
             o = o + step * vec3(g[0], g[3], g[6]);
             decoded = p1 + o;
         }
-        precise vec3 mm = origin + pc.scale * decoded;
-        precise dvec3 e = dvec3(mm) - dvec3(p);
-        precise double e2 = e.x * e.x + e.y * e.y + e.z * e.z;
-        squared_error[first_point + j] = e2;
+        squared_error[first_point + j] = squared_error_mm2(decoded, p);
     }
-    blocks[ob + word_index] = word;
-    for (uint k = word_index + 1u; k < pc.block_words; k++) {
-        blocks[ob + k] = 0u;
-    }
+    end_block_words();
     status[b] = clamped | (outside ? STATUS_OUTSIDE : 0u);
 }

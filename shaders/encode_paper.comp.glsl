@@ -1,4 +1,5 @@
 #version 450
+#extension GL_GOOGLE_include_directive : require
 // The paper-mode closed-loop encoder, one block a thread (fiblet-codec's offload module prepares
 // the jobs and checks the results). Every step runs the sequential decoder's f32 arithmetic and
 // the CPU encoder's f64 code choice (`paper_uv`), operation for operation: every variable on the
@@ -8,13 +9,7 @@
 
 layout(local_size_x = 64) in;
 
-// BlockJob::to_words: head[5], first point, count, step, p0[3], p1[3], frame[9], pad
-layout(std430, binding = 0) readonly buffer Jobs { uint jobs[]; };
-layout(std430, binding = 1) readonly buffer Points { float points[]; };
 layout(std430, binding = 2) readonly buffer Lut { float lut[]; };
-layout(std430, binding = 3) writeonly buffer Blocks { uint blocks[]; };
-layout(std430, binding = 4) writeonly buffer Status { uint status[]; };
-layout(std430, binding = 5) writeonly buffer Errors { double squared_error[]; };
 
 layout(push_constant) uniform Params {
     double ratio;       // 1 − cos(cap)
@@ -26,8 +21,7 @@ layout(push_constant) uniform Params {
     float scale;        // mm per box unit
 } pc;
 
-const uint JOB_WORDS = 24u;
-const uint STATUS_OUTSIDE = 0x80000000u;
+#include "encode_common.glsl"
 
 shared float table[256 * 9];
 
@@ -75,46 +69,24 @@ void main() {
         table[i] = lut[i];
     }
     barrier();
-    // the dispatch folds into rows of at most 65535 workgroups
-    uint b = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * gl_WorkGroupSize.x
-        + gl_LocalInvocationIndex;
+    uint b = block_index();
     if (b >= pc.block_count) {
         return;
     }
-    uint jb = b * JOB_WORDS;
-    uint first = jobs[jb + 5u];
-    uint count = jobs[jb + 6u];
-    float step = uintBitsToFloat(jobs[jb + 7u]);
-    vec3 p0 = vec3(uintBitsToFloat(jobs[jb + 8u]), uintBitsToFloat(jobs[jb + 9u]),
-                   uintBitsToFloat(jobs[jb + 10u]));
-    vec3 p1 = vec3(uintBitsToFloat(jobs[jb + 11u]), uintBitsToFloat(jobs[jb + 12u]),
-                   uintBitsToFloat(jobs[jb + 13u]));
-    precise float g[9];
-    for (uint k = 0u; k < 9u; k++) {
-        g[k] = uintBitsToFloat(jobs[jb + 14u + k]);
-    }
-    uint ob = b * pc.block_words;
-    for (uint k = 0u; k < 4u; k++) {
-        blocks[ob + k] = jobs[jb + k];
-    }
-    vec3 origin = vec3(pc.origin_x, pc.origin_y, pc.origin_z);
-    dvec3 origin_d = dvec3(origin);
-    double scale_d = double(pc.scale);
-
-    uint word = jobs[jb + 4u];
-    uint word_index = 4u;
+    Job job = load_job(b);
+    vec3 p1 = job.p1;
+    precise float g[9] = job.frame;
+    begin_block_words(b, jobs[b * JOB_WORDS + 4u]);
     bool outside = false;
     uint clamped = 0u;
     precise vec3 o = vec3(0.0);
-    for (uint j = 0u; j < count; j++) {
-        uint pi = 3u * (first + j);
-        vec3 p = vec3(points[pi], points[pi + 1u], points[pi + 2u]);
-        precise dvec3 target = (dvec3(p) - origin_d) / scale_d;
-        outside = outside || !(all(greaterThanEqual(target, dvec3(0.0lf)))
-                               && all(lessThanEqual(target, dvec3(1.0lf))));
+    for (uint j = 0u; j < job.count; j++) {
+        vec3 p = point_at(job.first_point + j);
+        dvec3 target = target_of(p);
+        outside = outside || outside_box(target);
         precise vec3 decoded;
         if (j == 0u) {
-            decoded = p0;
+            decoded = job.p0;
         } else if (j == 1u) {
             decoded = p1;
         } else {
@@ -128,13 +100,7 @@ void main() {
             uvec3 uv = paper_uv(l);
             uint code = uv.x + 16u * uv.y;
             clamped += uv.z;
-            uint byte_index = 16u + j;
-            if (byte_index / 4u != word_index) {
-                blocks[ob + word_index] = word;
-                word_index = byte_index / 4u;
-                word = 0u;
-            }
-            word |= code << (8u * (byte_index % 4u));
+            put_code(j, code);
             // G ← G·R[code], (A·B)[r][c] = (A[r][0]·B[0][c] + A[r][1]·B[1][c]) + A[r][2]·B[2][c]
             uint t0 = code * 9u;
             precise float ng[9];
@@ -145,17 +111,11 @@ void main() {
                 }
             }
             g = ng;
-            o = o + step * vec3(g[0], g[3], g[6]);
+            o = o + job.step * vec3(g[0], g[3], g[6]);
             decoded = p1 + o;
         }
-        precise vec3 mm = origin + pc.scale * decoded;
-        precise dvec3 e = dvec3(mm) - dvec3(p);
-        precise double e2 = e.x * e.x + e.y * e.y + e.z * e.z;
-        squared_error[first + j] = e2;
+        squared_error[job.first_point + j] = squared_error_mm2(decoded, p);
     }
-    blocks[ob + word_index] = word;
-    for (uint k = word_index + 1u; k < pc.block_words; k++) {
-        blocks[ob + k] = 0u;
-    }
+    end_block_words();
     status[b] = clamped | (outside ? STATUS_OUTSIDE : 0u);
 }

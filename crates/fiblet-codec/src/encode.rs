@@ -570,10 +570,6 @@ fn encode_fiber(
         // the largest block (N = 124) is 35 words: no allocation per block
         let mut words_buf = [0u32; 35];
         let words_out = &mut words_buf[..words];
-        words_out[0] = q0[0] as u32 | (q0[1] as u32) << 16;
-        words_out[1] = q0[2] as u32 | (q1[0] as u32) << 16;
-        words_out[2] = q1[1] as u32 | (q1[2] as u32) << 16;
-        words_out[3] = fiber as u32;
         let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let p1 = q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let mut chosen = cap;
@@ -591,15 +587,13 @@ fn encode_fiber(
                 words_out[b / 4] |= (s.best_codes[j] as u32) << (8 * (b % 4));
             }
         }
-        let begin = bi == 0;
-        let end = bi + 1 == nb;
-        let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
         let low7 = match ctx.p.mode {
             Mode::Paper => (bi & 127) as u32,
             Mode::Best => chosen as u32,
         };
-        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
-        words_out[4] |= meta | spare << 8;
+        let head = block_head(q0, q1, fiber, (bi, nb), count, low7);
+        words_out[..4].copy_from_slice(&head[..4]);
+        words_out[4] |= head[4];
         let info = parse_block(words_out, ctx.p.points_per_fiblet);
         let lut = &ctx.t.luts[chosen];
         // the reported error is that of the sequential decoder on the very words written
@@ -621,6 +615,28 @@ fn encode_fiber(
         blocks.extend_from_slice(words_out);
     }
     fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
+}
+
+/// Words 0–3 of block `bi` of `nb` (anchors, fiber id) and the low 16 bits of word 4: the
+/// metadata byte (count, begin and end flags) and the spare byte (`low7`: the block's index in
+/// paper mode, its cap in best mode; bit 7 the count's seventh bit).
+pub(crate) fn block_head(
+    q0: [u16; 3],
+    q1: [u16; 3],
+    fiber: u64,
+    (bi, nb): (usize, usize),
+    count: usize,
+    low7: u32,
+) -> [u32; 5] {
+    let meta = (count as u32 & 63) | ((bi == 0) as u32) << 7 | ((bi + 1 == nb) as u32) << 6;
+    let spare = low7 | ((count as u32 >> 6) & 1) << 7;
+    [
+        q0[0] as u32 | (q0[1] as u32) << 16,
+        q0[2] as u32 | (q1[0] as u32) << 16,
+        q1[1] as u32 | (q1[2] as u32) << 16,
+        fiber as u32,
+        meta | spare << 8,
+    ]
 }
 
 /// The turn the 16-bit anchors can add to a fiber's own (degrees), at its step in box units.
@@ -903,10 +919,6 @@ fn encode_fiber_greedy(
         let count = (pts.len() - start).min(n);
         let mut words_out = [0u32; 35];
         let words_out = &mut words_out[..words];
-        words_out[0] = b.q0[0] as u32 | (b.q0[1] as u32) << 16;
-        words_out[1] = b.q0[2] as u32 | (b.q1[0] as u32) << 16;
-        words_out[2] = b.q1[1] as u32 | (b.q1[2] as u32) << 16;
-        words_out[3] = fiber as u32;
         if count >= 3 && b.clamped > 0 {
             flags |= fiber_flags::CLAMPED;
             sink.clamped += b.clamped as u64;
@@ -915,15 +927,13 @@ fn encode_fiber_greedy(
             let k = 16 + j;
             words_out[k / 4] |= (s.fcodes[start + j] as u32) << (8 * (k % 4));
         }
-        let begin = bi == 0;
-        let end = bi + 1 == nb;
-        let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
         let low7 = match ctx.p.mode {
             Mode::Paper => (bi & 127) as u32,
             Mode::Best => 0,
         };
-        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
-        words_out[4] |= meta | spare << 8;
+        let head = block_head(b.q0, b.q1, fiber, (bi, nb), count, low7);
+        words_out[..4].copy_from_slice(&head[..4]);
+        words_out[4] |= head[4];
         // the greedy chain's positions are the sequential decoder's (same operations)
         sink.block_errors(
             ctx.h,

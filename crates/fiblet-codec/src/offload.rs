@@ -15,8 +15,8 @@
 
 use crate::decode::{anchor_frame, box_to_mm, decode_block_seq, parse_block, Mat};
 use crate::encode::{
-    anchor_margin_deg, choose_codes, fiber_start, initial_cap, quantize, record_errors, FiberStart,
-    Scratch, BEST_CANDIDATES, REPORT_GROUP_FIBERS,
+    anchor_margin_deg, block_head, choose_codes, fiber_start, initial_cap, quantize, record_errors,
+    FiberStart, Scratch, BEST_CANDIDATES, REPORT_GROUP_FIBERS,
 };
 use crate::input::FiberMeasure;
 use crate::{
@@ -404,22 +404,13 @@ fn fiber_jobs(
         }
         let p0 = q0.map(|v| v as f32 * ANCHOR_SCALE);
         let p1 = q1.map(|v| v as f32 * ANCHOR_SCALE);
-        let begin = bi == 0;
-        let end = bi + 1 == nb;
-        let meta = (count as u32 & 63) | (begin as u32) << 7 | (end as u32) << 6;
+        // best mode's search writes the block's cap in the spare byte
         let low7 = match mode {
             Mode::Paper => (bi & 127) as u32,
             Mode::Best => 0,
         };
-        let spare = low7 | ((count as u32 >> 6) & 1) << 7;
         jobs.push(BlockJob {
-            head: [
-                q0[0] as u32 | (q0[1] as u32) << 16,
-                q0[2] as u32 | (q1[0] as u32) << 16,
-                q1[1] as u32 | (q1[2] as u32) << 16,
-                fiber as u32,
-                meta | spare << 8,
-            ],
+            head: block_head(q0, q1, fiber, (bi, nb), count, low7),
             first_point: (from + start) as u32,
             count: count as u32,
             step,

@@ -66,24 +66,6 @@ fn lengths() -> impl Strategy<Value = Vec<usize>> {
     )
 }
 
-fn tractogram(seed: u64, lens: &[usize], step: f32, turn: f32) -> (Vec<[f32; 3]>, Vec<u64>) {
-    let mut pts = Vec::new();
-    let mut offs = vec![0u64];
-    for (i, &n) in lens.iter().enumerate() {
-        let h = seed
-            .wrapping_add(i as u64)
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let start = [
-            ((h >> 8) % 40) as f32,
-            ((h >> 16) % 40) as f32,
-            ((h >> 24) % 40) as f32,
-        ];
-        pts.extend(common::smooth_fiber(h, n, step, turn, start));
-        offs.push(pts.len() as u64);
-    }
-    (pts, offs)
-}
-
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 
@@ -91,7 +73,7 @@ proptest! {
     fn batched_decode_is_bit_identical(seed in any::<u64>(), lens in lengths(),
                                        step in 0.05f32..1.5, turn in 0.0f32..40.0,
                                        n4 in 3u16..=31, best in any::<bool>(), beam in 1u16..=2) {
-        let (pts, offs) = tractogram(seed, &lens, step, turn);
+        let (pts, offs) = common::tractogram_of_lengths(seed, &lens, step, turn);
         let mut params = if best { EncodeParams::best() } else { EncodeParams::paper() };
         params.points_per_fiblet = n4 * 4;
         params.irregular = Irregular::Encode;

@@ -39,24 +39,6 @@ fn compare(pts: &[[f32; 3]], offs: &[u64], sp: StreamParams, chunks: &[std::ops:
     assert_eq!(off.header(), cpu.header());
 }
 
-fn fibers(seed: u64, lens: &[usize], step: f32, turn: f32) -> (Vec<[f32; 3]>, Vec<u64>) {
-    let mut pts = Vec::new();
-    let mut offs = vec![0u64];
-    for (i, &n) in lens.iter().enumerate() {
-        let h = seed
-            .wrapping_add(i as u64)
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let start = [
-            ((h >> 8) % 40) as f32,
-            ((h >> 16) % 40) as f32,
-            ((h >> 24) % 40) as f32,
-        ];
-        pts.extend(common::smooth_fiber(h, n, step, turn, start));
-        offs.push(pts.len() as u64);
-    }
-    (pts, offs)
-}
-
 fn lengths() -> impl Strategy<Value = Vec<usize>> {
     proptest::collection::vec(prop_oneof![0usize..=3, 4usize..130], 1..30)
 }
@@ -68,7 +50,7 @@ proptest! {
     fn offloaded_encode_equals_the_cpu_encoder(seed in any::<u64>(), lens in lengths(),
                                                step in 0.05f32..1.5, turn in 0.0f32..60.0,
                                                n4 in 3u16..=31, split in 0usize..30) {
-        let (pts, offs) = fibers(seed, &lens, step, turn);
+        let (pts, offs) = common::tractogram_of_lengths(seed, &lens, step, turn);
         let nf = lens.len();
         let s = split.min(nf);
         let sp = paper_stream(&pts, &offs, n4 * 4);
@@ -82,7 +64,7 @@ proptest! {
                                                   cap_search in 0u8..=2, per_fiblet in any::<bool>(),
                                                   gamma in prop_oneof![Just(1.0f32), Just(1.5f32), 1.0f32..4.0],
                                                   split in 0usize..30) {
-        let (pts, offs) = fibers(seed, &lens, step, turn);
+        let (pts, offs) = common::tractogram_of_lengths(seed, &lens, step, turn);
         let nf = lens.len();
         let s = split.min(nf);
         let params = EncodeParams {

@@ -43,6 +43,30 @@ pub fn smooth_fiber(
     out
 }
 
+/// One smooth fiber of each length in `lens`, from `seed`.
+pub fn tractogram_of_lengths(
+    seed: u64,
+    lens: &[usize],
+    step: f32,
+    turn: f32,
+) -> (Vec<[f32; 3]>, Vec<u64>) {
+    let mut pts = Vec::new();
+    let mut offs = vec![0u64];
+    for (i, &n) in lens.iter().enumerate() {
+        let h = seed
+            .wrapping_add(i as u64)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let start = [
+            ((h >> 8) % 40) as f32,
+            ((h >> 16) % 40) as f32,
+            ((h >> 24) % 40) as f32,
+        ];
+        pts.extend(smooth_fiber(h, n, step, turn, start));
+        offs.push(pts.len() as u64);
+    }
+    (pts, offs)
+}
+
 pub fn tractogram(
     seed: u64,
     fibers: usize,
