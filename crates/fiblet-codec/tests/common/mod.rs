@@ -74,20 +74,13 @@ pub fn tractogram(
     step: f32,
     turn: f32,
 ) -> (Vec<[f32; 3]>, Vec<u64>) {
-    let mut pts = Vec::new();
-    let mut offs = vec![0u64];
-    for i in 0..fibers {
-        let h = seed.wrapping_add(i as u64).wrapping_mul(0x9E3779B97F4A7C15);
-        let n = len.start + (h >> 33) as usize % (len.end - len.start).max(1);
-        let start = [
-            ((h >> 8) % 40) as f32,
-            ((h >> 16) % 40) as f32,
-            ((h >> 24) % 40) as f32,
-        ];
-        pts.extend(smooth_fiber(h, n, step, turn, start));
-        offs.push(pts.len() as u64);
-    }
-    (pts, offs)
+    let lens: Vec<usize> = (0..fibers)
+        .map(|i| {
+            let h = seed.wrapping_add(i as u64).wrapping_mul(0x9E3779B97F4A7C15);
+            len.start + (h >> 33) as usize % (len.end - len.start).max(1)
+        })
+        .collect();
+    tractogram_of_lengths(seed, &lens, step, turn)
 }
 
 pub fn errors_um(a: &[[f32; 3]], b: &[[f32; 3]]) -> (f64, f64) {
