@@ -9,7 +9,7 @@
 #   device run, carry [".gpu"]:  . .gpu/env.sh && FIBLET=.gpu/fiblet bench/encode.sh
 #
 # Knobs: DATA=.gpu/data (every *.tck there), POINTS=60000000, BEST_POINTS=8000000,
-# MODES=paper,best,best-fast, RUNS=3 (fastest reported), CHUNK=4194304 points a chunk (192 MB of points would not fit a 256 MB host-visible device heap),
+# MODES=paper,best,best-fast,best-wide, RUNS=3 (fastest reported), CHUNK=4194304 points a chunk (192 MB of points would not fit a 256 MB host-visible device heap),
 # SYNTH_FIBERS=400000 (0.5 mm; 0 to skip), THREADS2=1 (empty to skip).
 set -euo pipefail
 bin=$(realpath "${FIBLET:-target/release/fiblet}")
@@ -18,7 +18,7 @@ data=${DATA:-.gpu/data}
 mkdir -p "$out"
 files=("$data"/*.tck)
 common=(--min-points "${POINTS:-60000000}" --min-points-best "${BEST_POINTS:-8000000}"
-  --modes "${MODES:-paper,best,best-fast}" --runs "${RUNS:-3}" --chunk-points "${CHUNK:-4194304}")
+  --modes "${MODES:-paper,best,best-fast,best-wide}" --runs "${RUNS:-3}" --chunk-points "${CHUNK:-4194304}")
 "$bin" bench encode "${files[@]}" "${common[@]}" --json "$out/encode.json" 2>&1 | tee "$out/encode.txt"
 if [ "${SYNTH_FIBERS:-400000}" != 0 ]; then
   "$bin" bench encode --synth-fibers "${SYNTH_FIBERS:-400000}" "${common[@]}" \

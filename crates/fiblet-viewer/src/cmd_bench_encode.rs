@@ -31,7 +31,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub min_points_best: u64,
     /// Codec modes, comma-separated: paper (greedy), best (the default settings: caps per
-    /// fiblet, cap search, beam 4), best-fast (beam 2, no cap search).
+    /// fiblet, cap search, beam 4), best-fast (beam 2, no cap search), best-wide (beam 8, two
+    /// caps searched each way: the widest search the GPU keeps).
     #[arg(long, default_value = "paper,best")]
     pub modes: String,
     /// Points per chunk (chunks end at streamline boundaries), as `convert` streams; 4 M
@@ -146,8 +147,13 @@ fn mode_params(mode: &str) -> Result<EncodeParams, CliError> {
         "paper" => Ok(EncodeParams::paper()),
         "best" => Ok(EncodeParams::best()),
         "best-fast" => Ok(EncodeParams::best_fast()),
+        "best-wide" => Ok(EncodeParams {
+            beam_width: 8,
+            cap_search: 2,
+            ..EncodeParams::best()
+        }),
         other => Err(CliError::usage(format!(
-            "--modes: {other:?} is not paper, best or best-fast"
+            "--modes: {other:?} is not paper, best, best-fast or best-wide"
         ))),
     }
 }
