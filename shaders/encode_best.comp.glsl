@@ -22,7 +22,7 @@ layout(std430, binding = 6) readonly buffer Ratios { double ratios[]; };
 layout(std430, binding = 7) readonly buffer SearchCodes { uint search_codes[]; };
 layout(std430, binding = 8) readonly buffer SearchX { double search_x[]; };
 layout(std430, binding = 9) readonly buffer SearchY { double search_y[]; };
-// ln series (11), exp series (15), ln 2, 1 / ln 2, √2
+// map::PowTable: 1/cⱼ, ln cⱼ, 2^(j/64), the ln and exp series, ln2/64, 64/ln2
 layout(std430, binding = 10) readonly buffer Power { double power[]; };
 
 layout(push_constant) uniform Params {
@@ -105,29 +105,27 @@ bool total_less(double a, double b) {
     return hx < hy || (hx == hy && x.x < y.x);
 }
 
-// map::estrin: Σ power[base + i]·xⁱ, i < n (n ≤ 16), in the same tree
-double estrin(uint base, uint n, double x) {
+// map::PowTable's layout
+const uint POW_INV_C = 0u;
+const uint POW_LN_C = 64u;
+const uint POW_EXP2 = 128u;
+const uint POW_LN_SERIES = 192u;
+const uint POW_EXP_SERIES = 199u;
+const uint POW_LN2_64 = 206u;
+const uint POW_INV_LN2_64 = 207u;
+
+// map::estrin7: Σ power[base + i]·xⁱ, i < 7, in the same tree
+double estrin7(uint base, double x) {
     precise double x2 = x * x;
     precise double x4 = x2 * x2;
-    precise double x8 = x4 * x4;
-    precise double b[8];
-    for (uint k = 0u; k < 8u; k++) {
-        double lo = 2u * k < n ? power[base + 2u * k] : 0.0lf;
-        if (2u * k + 1u < n) {
-            b[k] = lo + power[base + 2u * k + 1u] * x;
-        } else {
-            b[k] = lo;
-        }
-    }
-    precise double c0 = b[0] + b[1] * x2;
-    precise double c1 = b[2] + b[3] * x2;
-    precise double c2 = b[4] + b[5] * x2;
-    precise double c3 = b[6] + b[7] * x2;
-    precise double r = (c0 + c1 * x4) + (c2 + c3 * x4) * x8;
+    precise double b0 = power[base] + power[base + 1u] * x;
+    precise double b1 = power[base + 2u] + power[base + 3u] * x;
+    precise double b2 = power[base + 4u] + power[base + 5u] * x;
+    precise double r = (b0 + b1 * x2) + (b2 + power[base + 6u] * x2) * x4;
     return r;
 }
 
-// map::pow_unit: tᵉ for t in [0, 1]
+// map::pow_unit: tᵉ for t in [0, 1], e in (0, 1]
 double pow_unit(double t, double e) {
     if (isnan(t)) {
         return t;
@@ -141,16 +139,23 @@ double pow_unit(double t, double e) {
     uvec2 bits = unpackDouble2x32(t);
     int k = int((bits.y >> 20) & 0x7ffu) - 1023;
     precise double m = packDouble2x32(uvec2(bits.x, (bits.y & 0x000fffffu) | 0x3ff00000u));
-    if (m > power[28]) {
-        m = m * 0.5lf;
-        k += 1;
-    }
-    precise double s = (m - 1.0lf) / (m + 1.0lf);
-    precise double ln_t = double(k) * power[26] + 2.0lf * s * estrin(0u, 11u, s * s);
+    uint j = (bits.y >> 14) & 63u;
+    precise double u = m * power[POW_INV_C + j] - 1.0lf;
+    precise double ln_t = double(k) * (power[POW_LN2_64] * 64.0lf)
+        + (power[POW_LN_C + j] + u * estrin7(POW_LN_SERIES, u));
     precise double y = e * ln_t;
-    precise double n = floor(y * power[27] + 0.5lf);
-    precise double r = y - n * power[26];
-    precise double result = estrin(11u, 15u, r) * packDouble2x32(uvec2(0u, uint(int(n) + 1023) << 20));
+    // ⌊v⌋ as the CPU's truncation then adjustment (v in [−64000, 1])
+    precise double v = y * power[POW_INV_LN2_64] + 0.5lf;
+    precise double q = double(int(v));
+    if (q > v) {
+        q = q - 1.0lf;
+    }
+    precise double r = y - q * power[POW_LN2_64];
+    int qi = int(q);
+    int n = qi >> 6;
+    uint i = uint(qi & 63);
+    precise double result = estrin7(POW_EXP_SERIES, r) * power[POW_EXP2 + i]
+        * packDouble2x32(uvec2(0u, uint(n + 1023) << 20));
     return result;
 }
 

@@ -303,74 +303,86 @@ fn disk_at(
     (u, v, clamped)
 }
 
-/// ln(m) = 2s·Σ zⁱ/(2i + 1), z = s², s = (m − 1)/(m + 1): the coefficients, lowest first
-/// (|s| ≤ 0.1716 for m in [√½, √2), so z¹¹ is below 1e-16 of the sum).
-pub(crate) const LN_SERIES: [f64; 11] = [
-    1.0,
-    1.0 / 3.0,
-    1.0 / 5.0,
-    1.0 / 7.0,
-    1.0 / 9.0,
-    1.0 / 11.0,
-    1.0 / 13.0,
-    1.0 / 15.0,
-    1.0 / 17.0,
-    1.0 / 19.0,
-    1.0 / 21.0,
-];
-
-/// exp(r) = Σ rⁱ/i!, i ≤ 14, lowest first (|r| ≤ ln2/2).
-pub(crate) const EXP_SERIES: [f64; 15] = [
-    1.0,
-    1.0,
-    1.0 / 2.0,
-    1.0 / 6.0,
-    1.0 / 24.0,
-    1.0 / 120.0,
-    1.0 / 720.0,
-    1.0 / 5040.0,
-    1.0 / 40320.0,
-    1.0 / 362880.0,
-    1.0 / 3628800.0,
-    1.0 / 39916800.0,
-    1.0 / 479001600.0,
-    1.0 / 6227020800.0,
-    1.0 / 87178291200.0,
-];
-
-/// ln 2 and 1 / ln 2 as f64.
-pub(crate) const LN2: f64 = std::f64::consts::LN_2;
-pub(crate) const INV_LN2: f64 = std::f64::consts::LOG2_E;
-
-/// Σ c[i]·xⁱ by Estrin's scheme (pairs, then pairs of pairs…), in this fixed tree: a short
-/// dependency chain, and the same rounding on every processor that evaluates the same tree.
-#[inline(always)]
-fn estrin<const N: usize>(c: &[f64; N], x: f64) -> f64 {
-    let x2 = x * x;
-    let x4 = x2 * x2;
-    let x8 = x4 * x4;
-    let pair = |k: usize| {
-        let lo = c.get(2 * k).copied().unwrap_or(0.0);
-        match c.get(2 * k + 1) {
-            Some(&hi) => lo + hi * x,
-            None => lo,
-        }
-    };
-    let b = [0, 1, 2, 3, 4, 5, 6, 7].map(pair);
-    let c4 = [
-        b[0] + b[1] * x2,
-        b[2] + b[3] * x2,
-        b[4] + b[5] * x2,
-        b[6] + b[7] * x2,
-    ];
-    (c4[0] + c4[1] * x4) + (c4[2] + c4[3] * x4) * x8
+/// The data of [`pow_unit`], in the layout the GPU encoder reads it (`power[]` in
+/// `shaders/encode_best.comp.glsl`): 1/cⱼ and ln cⱼ for the 64 centres cⱼ = 1 + (j + ½)/64 of
+/// the mantissa's intervals, 2^(j/64), the ln(1 + u) and exp(r) series (lowest first), then
+/// ln 2 / 64 and 64 / ln 2. Computed once from the library's f64 functions; both processors
+/// read these very values.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct PowTable {
+    pub(crate) values: Vec<f64>,
 }
 
-/// tᵉ for t in [0, 1] and e > 0, to ~1e-15, from additions, multiplications, one division and
-/// `floor` only, in a fixed order: every processor that rounds those correctly gets the same
-/// bits, which lets the GPU encoder (`shaders/encode_best.comp.glsl`) choose best mode's codes
-/// exactly as this one does (a library `pow` differs between CPU and GPU in the last bits).
-/// Below 1e-300 it returns 0: such a radius is the disk's centre either way.
+pub(crate) const POW_INV_C: usize = 0;
+pub(crate) const POW_LN_C: usize = 64;
+pub(crate) const POW_EXP2: usize = 128;
+pub(crate) const POW_LN_SERIES: usize = 192;
+pub(crate) const POW_EXP_SERIES: usize = 199;
+pub(crate) const POW_LN2_64: usize = 206;
+pub(crate) const POW_INV_LN2_64: usize = 207;
+pub(crate) const POW_TABLE_LEN: usize = 208;
+
+impl PowTable {
+    pub(crate) fn shared() -> &'static PowTable {
+        static TABLE: std::sync::OnceLock<PowTable> = std::sync::OnceLock::new();
+        TABLE.get_or_init(|| {
+            let mut v = vec![0.0f64; POW_TABLE_LEN];
+            for j in 0..64 {
+                let c = 1.0 + (j as f64 + 0.5) / 64.0;
+                v[POW_INV_C + j] = 1.0 / c;
+                v[POW_LN_C + j] = c.ln();
+                v[POW_EXP2 + j] = (j as f64 / 64.0).exp2();
+            }
+            // ln(1 + u) = u·Σ (−u)ⁱ/(i + 1), |u| < 1/128: u⁸/8 is below 1e-17
+            for i in 0..7 {
+                let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+                v[POW_LN_SERIES + i] = sign / (i + 1) as f64;
+            }
+            // exp(r) = Σ rⁱ/i!, |r| ≤ ln2/128: r⁷/7! is below 1e-19
+            let mut f = 1.0f64;
+            for i in 0..7 {
+                if i > 0 {
+                    f *= i as f64;
+                }
+                v[POW_EXP_SERIES + i] = 1.0 / f;
+            }
+            v[POW_LN2_64] = std::f64::consts::LN_2 / 64.0;
+            v[POW_INV_LN2_64] = std::f64::consts::LOG2_E * 64.0;
+            PowTable { values: v }
+        })
+    }
+}
+
+/// Σ c[i]·xⁱ for 7 coefficients by Estrin's scheme, in this fixed tree: a short dependency
+/// chain, and the same rounding on every processor that evaluates the same tree.
+#[inline(always)]
+fn estrin7(c: &[f64], x: f64) -> f64 {
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let b0 = c[0] + c[1] * x;
+    let b1 = c[2] + c[3] * x;
+    let b2 = c[4] + c[5] * x;
+    (b0 + b1 * x2) + (b2 + c[6] * x2) * x4
+}
+
+/// ⌊v⌋ for |v| < 2⁶³ by truncation (`floor` is a library call without SSE4.1); −0 comes out
+/// as +0, which changes nothing where it is used.
+#[inline(always)]
+fn floor_small(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t > v {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// tᵉ for t in [0, 1] and e in (0, 1], to ~1e-15, from additions, multiplications, a table and
+/// truncation only, in a fixed order: every processor that rounds those correctly gets the
+/// same bits, which lets the GPU encoder (`shaders/encode_best.comp.glsl`) choose best mode's
+/// codes exactly as this one does (a library `pow` differs between CPU and GPU in the last
+/// bits). ln t from the table's nearest interval centre and a short series, eᵉ·ˡⁿ ᵗ as
+/// 2ⁿ·2^(j/64)·exp(r). Below 1e-300 it returns 0: such a radius is the disk's centre either way.
 #[inline(always)]
 pub(crate) fn pow_unit(t: f64, e: f64) -> f64 {
     if t.is_nan() {
@@ -382,25 +394,23 @@ pub(crate) fn pow_unit(t: f64, e: f64) -> f64 {
     if t >= 1.0 {
         return 1.0;
     }
-    // t = m·2^k, m in [1, 2), then in [√½, √2)
+    let v = &PowTable::shared().values;
+    // t = m·2^k, m in [1, 2), j its interval of width 1/64
     let bits = t.to_bits();
-    let mut k = ((bits >> 52) & 0x7ff) as i64 - 1023;
-    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
-    if m > std::f64::consts::SQRT_2 {
-        m *= 0.5;
-        k += 1;
-    }
-    let s = (m - 1.0) / (m + 1.0);
-    let ln_t = k as f64 * LN2 + 2.0 * s * estrin(&LN_SERIES, s * s);
+    let k = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let j = ((bits >> 46) & 63) as usize;
+    let u = m * v[POW_INV_C + j] - 1.0;
+    let ln_t =
+        k as f64 * (v[POW_LN2_64] * 64.0) + (v[POW_LN_C + j] + u * estrin7(&v[POW_LN_SERIES..], u));
     let y = e * ln_t;
-    // ⌊v⌋ by truncation (v in [−1000, 1]; `floor` is a library call without SSE4.1); −0 for
-    // floor(−0) would give the same r and n
-    let v = y * INV_LN2 + 0.5;
-    let tv = v as i64 as f64;
-    let n = if tv > v { tv - 1.0 } else { tv };
-    let r = y - n * LN2;
+    // y = (64n + i)·ln2/64 + r
+    let q = floor_small(y * v[POW_INV_LN2_64] + 0.5);
+    let r = y - q * v[POW_LN2_64];
+    let qi = q as i64;
+    let (n, i) = (qi >> 6, (qi & 63) as usize);
     // 2ⁿ, n in [−1000, 0]: a normal number, exact
-    estrin(&EXP_SERIES, r) * f64::from_bits(((n as i64 + 1023) as u64) << 52)
+    estrin7(&v[POW_EXP_SERIES..], r) * v[POW_EXP2 + i] * f64::from_bits(((n + 1023) as u64) << 52)
 }
 
 /// Candidate codes near any disk point: a 32×32 grid over [−1,1]², each cell listing the codes

@@ -95,8 +95,8 @@ pub struct OffloadTables {
     pub search_y: Vec<[f64; 16]>,
     /// Nearest codes a beam extends each sequence with.
     pub candidates: u32,
-    /// The portable power's constants: the ln series (11), the exp series (15), ln 2, 1 / ln 2
-    /// and √2, as `map::pow_unit` uses them.
+    /// The portable power's table (`map::PowTable`: 1/cⱼ, ln cⱼ, 2^(j/64), the two series,
+    /// ln 2 / 64 and 64 / ln 2), as `map::pow_unit` reads it.
     pub power_constants: Vec<f64>,
     /// Box: mm = origin + scale · unit (targets are (p − origin) / scale in f64).
     pub origin_mm: [f32; 3],
@@ -162,13 +162,6 @@ impl Encoder {
             _ => {}
         }
         let search = crate::map::SunflowerSearch::shared();
-        let mut power_constants = crate::map::LN_SERIES.to_vec();
-        power_constants.extend_from_slice(&crate::map::EXP_SERIES);
-        power_constants.extend([
-            crate::map::LN2,
-            crate::map::INV_LN2,
-            std::f64::consts::SQRT_2,
-        ]);
         Ok(OffloadTables {
             mode: p.mode,
             luts: self
@@ -190,7 +183,7 @@ impl Encoder {
             search_x: search.cell_x.clone(),
             search_y: search.cell_y.clone(),
             candidates: BEST_CANDIDATES as u32,
-            power_constants,
+            power_constants: crate::map::PowTable::shared().values.clone(),
             origin_mm: p.box_transform.origin_mm,
             scale_mm: p.box_transform.scale_mm,
             points_per_fiblet: p.points_per_fiblet,
