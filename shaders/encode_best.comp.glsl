@@ -6,7 +6,7 @@
 // or a beam search over the 7 nearest sunflower codes, then the sequential decode of the codes
 // kept. Operation for operation the CPU encoder's: f32 chains without fused multiply-adds
 // (every variable on the way is `precise`; the SPIR-V test checks it), f64 code choice from
-// +, −, ×, ÷, √ and floor only (the compander power is `map::pow_unit`'s series, its constants
+// +, −, ×, ÷, √, truncation and tables only (the compander power is `map::pow_unit`, its table
 // read from the codec), costs ordered as Rust's `total_cmp`.
 
 layout(local_size_x = 64) in;

@@ -499,6 +499,20 @@ pub(crate) fn fiber_start(
     }
 }
 
+/// Counts a finished fiber's points, blocks and flags in the report (its errors are recorded
+/// apart).
+pub(crate) fn count_fiber(
+    report: &mut EncodeReport,
+    fiber: u64,
+    points: usize,
+    blocks: usize,
+    flags: u32,
+) {
+    report.points += points as u64;
+    report.blocks += blocks as u64;
+    report.flag(fiber, flags);
+}
+
 /// Records a finished fiber in the report and makes its table entry.
 fn fiber_end(
     report: &mut EncodeReport,
@@ -509,9 +523,7 @@ fn fiber_end(
     step: f32,
     flags: u32,
 ) -> FiberEntry {
-    report.points += points as u64;
-    report.blocks += blocks as u64;
-    report.flag(fiber, flags);
+    count_fiber(report, fiber, points, blocks, flags);
     FiberEntry {
         first_block,
         point_count: points as u32,
@@ -1028,9 +1040,7 @@ fn encode_group_greedy(
             let pc = e.point_count as usize;
             record_errors(&mut report, &d.errors[pos..pos + pc], fiber);
             pos += pc;
-            report.points += pc as u64;
-            report.blocks += e.block_count(n) as u64;
-            report.flag(fiber, e.flags);
+            count_fiber(&mut report, fiber, pc, e.block_count(n) as usize, e.flags);
             e.first_block += base;
             entries.push(e);
         }

@@ -8,15 +8,15 @@
 //!
 //! The search is [`crate::encode`]'s, operation for operation: the sequential decoder's f32
 //! arithmetic (no fused multiply-add) and the code choice in f64 from additions,
-//! multiplications, divisions, square roots and `floor` only (best mode's compander power
-//! included, `map::pow_unit`). A processor that rounds those correctly produces the CPU
+//! multiplications, divisions, square roots, truncations and tables only (best mode's compander
+//! power included, `map::pow_unit`). A processor that rounds those correctly produces the CPU
 //! encoder's bytes and report exactly; the reported error is that of the codes chosen in any
 //! case, since the f32 chain is the decoder's.
 
 use crate::decode::{anchor_frame, box_to_mm, decode_block_seq, parse_block, Mat};
 use crate::encode::{
-    anchor_margin_deg, block_head, choose_codes, fiber_start, initial_cap, quantize, record_errors,
-    FiberStart, Scratch, BEST_CANDIDATES, REPORT_GROUP_FIBERS,
+    anchor_margin_deg, block_head, choose_codes, count_fiber, fiber_start, initial_cap, quantize,
+    record_errors, FiberStart, Scratch, BEST_CANDIDATES, REPORT_GROUP_FIBERS,
 };
 use crate::input::FiberMeasure;
 use crate::{
@@ -138,29 +138,8 @@ impl Encoder {
     /// What the offloaded search needs: paper mode with the greedy loop, or best mode with a
     /// beam of at most [`OFFLOAD_MAX_BEAM`].
     pub fn offload_tables(&self) -> Result<OffloadTables, CodecError> {
+        self.check_offloadable()?;
         let p = &self.params;
-        match p.mode {
-            Mode::Paper if p.beam_width > 1 || p.per_fiblet_caps || p.caps_deg.len() != 1 => {
-                return Err(CodecError::Unsupported(
-                    "the offloaded (GPU) encoder runs paper mode with the greedy loop and one cap: \
-                     drop the beam, or use the CPU encoder"
-                        .into(),
-                ))
-            }
-            Mode::Paper if p.compander_gamma != 1.0 => {
-                return Err(CodecError::Unsupported(
-                    "the offloaded encoder runs paper mode without a compander".into(),
-                ))
-            }
-            Mode::Best if p.beam_width > OFFLOAD_MAX_BEAM => {
-                return Err(CodecError::Unsupported(format!(
-                    "the offloaded (GPU) encoder keeps at most {OFFLOAD_MAX_BEAM} beams, not {}: \
-                     use a narrower beam or the CPU encoder",
-                    p.beam_width
-                )))
-            }
-            _ => {}
-        }
         let search = crate::map::SunflowerSearch::shared();
         Ok(OffloadTables {
             mode: p.mode,
@@ -191,6 +170,30 @@ impl Encoder {
         })
     }
 
+    /// The offloaded search runs paper mode's greedy loop (one cap, no compander) and best
+    /// mode with beams of at most [`OFFLOAD_MAX_BEAM`].
+    fn check_offloadable(&self) -> Result<(), CodecError> {
+        let p = &self.params;
+        match p.mode {
+            Mode::Paper if p.beam_width > 1 || p.per_fiblet_caps || p.caps_deg.len() != 1 => {
+                Err(CodecError::Unsupported(
+                    "the offloaded (GPU) encoder runs paper mode with the greedy loop and one cap: \
+                     drop the beam, or use the CPU encoder"
+                        .into(),
+                ))
+            }
+            Mode::Paper if p.compander_gamma != 1.0 => Err(CodecError::Unsupported(
+                "the offloaded encoder runs paper mode without a compander".into(),
+            )),
+            Mode::Best if p.beam_width > OFFLOAD_MAX_BEAM => Err(CodecError::Unsupported(format!(
+                "the offloaded (GPU) encoder keeps at most {OFFLOAD_MAX_BEAM} beams, not {}: \
+                 use a narrower beam or the CPU encoder",
+                p.beam_width
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     /// Measures and checks the chunk as [`Encoder::encode_fibers`] does, then writes each
     /// block's job. The encoder does not move on until [`Encoder::finish_offload`].
     pub fn prepare_offload(
@@ -199,7 +202,7 @@ impl Encoder {
         offsets: &[u64],
         first_fiber_id: u64,
     ) -> Result<OffloadChunk, CodecError> {
-        self.offload_tables()?;
+        self.check_offloadable()?;
         let meas = self.measure_chunk(points, offsets, first_fiber_id)?;
         let n = self.params.points_per_fiblet as usize;
         let nf = offsets.len() - 1;
@@ -339,9 +342,7 @@ impl Encoder {
                             .map(|e2| e2.sqrt() * 1000.0),
                     );
                     record_errors(&mut report, &errors, fiber);
-                    report.points += pc as u64;
-                    report.blocks += e.block_count(n) as u64;
-                    report.flag(fiber, e.flags);
+                    count_fiber(&mut report, fiber, pc, e.block_count(n) as usize, e.flags);
                     e.first_block -= b0 as u32;
                     out.push(e);
                 }

@@ -119,7 +119,7 @@ impl GpuEncoder {
                 (
                     10,
                     table(
-                        "encoder power series",
+                        "encoder power table",
                         bytemuck::cast_slice(&tables.power_constants),
                     )?,
                 ),
