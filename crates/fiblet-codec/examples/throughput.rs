@@ -2,7 +2,8 @@
 //! so that a faster build can be checked bit for bit against an older one:
 //! `cargo run --release -p fiblet-codec --example throughput -- [--reps R] [--dec-reps D]
 //! [--best-reps B] [--threads T] [--cpu] [--skip-best] [--only SETTING] [--seq-only] FILE.tck...`
-//! (`--dec-reps`: decode repetitions, default R; decodes are short, so more repetitions find a
+//! (`dec` is `decode_sequential`, `reused` the same decode into buffers kept from one run to
+//! the next, as a chunked reader does; `--dec-reps`: decode repetitions, default R; decodes are short, so more repetitions find a
 //! quiet moment on a loaded machine; `--best-reps`: repetitions of the best-mode encodes,
 //! default 1; `--threads`: rayon threads, default 1; `--cpu`: encodes in points per second of
 //! CPU time, all threads, from /proc, instead of wall time, for a shared machine). A benchmark, not a
@@ -209,19 +210,34 @@ fn main() {
             let (td, dec) = time(dec_reps, || {
                 decode_sequential(&enc.header, &enc.blocks, &enc.fibers).unwrap()
             });
+            // the same decode into buffers kept from one run to the next (a chunked reader)
+            let (mut reused, mut reused_offsets) = (Vec::new(), Vec::new());
+            let (tr, _) = time(dec_reps + 1, || {
+                decode_sequential_into(
+                    &enc.header,
+                    &enc.blocks,
+                    &enc.fibers,
+                    0..enc.fibers.len(),
+                    &mut reused,
+                    &mut reused_offsets,
+                )
+                .unwrap()
+            });
+            assert!(reused == dec.0, "the reused buffer's decode differs");
             let pick = |t: (f64, f64)| if cpu { t.1 } else { t.0 };
             // the kernel updates a running thread's CPU time only at ticks (ms): too coarse for
             // a decode, which is timed by the wall clock (best of `--dec-reps`)
-            let (te, td) = (pick(te), td.0);
+            let (te, td, tr) = (pick(te), td.0, tr.0);
             if seq_only {
                 println!(
-                    "{name:<26} {sname:<12} pts {:>8} B/pt {:.3} mean {:>6.2} max {:>6.2} µm enc {:>8.2} Mp/s dec {:>8.2} Mp/s | enc {:016x} seq {:016x}",
+                    "{name:<26} {sname:<12} pts {:>8} B/pt {:.3} mean {:>6.2} max {:>6.2} µm enc {:>8.2} Mp/s dec {:>8.2} Mp/s reused {:>8.2} Mp/s | enc {:016x} seq {:016x}",
                     pts.len(),
                     enc.report.bytes_per_point(),
                     enc.report.mean_error_um(),
                     enc.report.max_error_um,
                     n / te / 1e6,
                     n / td / 1e6,
+                    n / tr / 1e6,
                     hash_encoded(&enc),
                     hash_points32(&dec.0)
                 );
@@ -238,10 +254,11 @@ fn main() {
                 decode_f64(&enc.header, &enc.blocks, &enc.fibers).unwrap()
             });
             println!(
-                "{name:<26} {sname:<10} pts {:>8} enc {:>8.2} Mp/s dec {:>8.2} Mp/s pfx32 {:>7.2} Mp/s | enc {:016x} seq {:016x} p32 {:016x} p8 {:016x} f64 {:016x}",
+                "{name:<26} {sname:<10} pts {:>8} enc {:>8.2} Mp/s dec {:>8.2} Mp/s reused {:>8.2} Mp/s pfx32 {:>7.2} Mp/s | enc {:016x} seq {:016x} p32 {:016x} p8 {:016x} f64 {:016x}",
                 pts.len(),
                 n / te / 1e6,
                 n / td / 1e6,
+                n / tr / 1e6,
                 n / t32 / 1e6,
                 hash_encoded(&enc),
                 hash_points32(&dec.0),

@@ -508,6 +508,21 @@ pub(crate) fn check_table(
     blocks: &[u32],
     fibers: &[FiberEntry],
 ) -> Result<Vec<u64>, CodecError> {
+    let mut offsets = Vec::new();
+    check_table_range(h, blocks, fibers, 0..fibers.len(), &mut offsets)?;
+    Ok(offsets)
+}
+
+/// [`check_table`] for the fibers of `range` only (a chunk of a larger stream): their blocks
+/// are consecutive and inside the array (from block 0 when the range starts at fiber 0), their
+/// steps valid; `offsets` gets their point offsets, from 0.
+pub(crate) fn check_table_range(
+    h: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+    range: std::ops::Range<usize>,
+    offsets: &mut Vec<u64>,
+) -> Result<(), CodecError> {
     h.validate()?;
     let words = h.block_words as usize;
     if !blocks.len().is_multiple_of(words) {
@@ -520,26 +535,33 @@ pub(crate) fn check_table(
         });
     }
     let nblocks = (blocks.len() / words) as u64;
-    let mut offsets = Vec::with_capacity(fibers.len() + 1);
+    offsets.clear();
+    offsets.reserve(range.len() + 1);
     offsets.push(0u64);
-    let mut next_block = 0u64;
-    for (i, f) in fibers.iter().enumerate() {
+    // where the next fiber's blocks must start (unknown before a chunk's first fiber with blocks)
+    let mut next_block = (range.start == 0).then_some(0u64);
+    for i in range {
+        let f = &fibers[i];
         let nb = f.block_count(h.points_per_fiblet) as u64;
-        if f.first_block as u64 != next_block && nb > 0 {
+        let first = f.first_block as u64;
+        if nb > 0 && next_block.is_some_and(|n| n != first) {
             return Err(CodecError::Format {
                 offset: 0,
                 what: format!(
-                    "fiber {i} starts at block {} but block {next_block} is next; blocks must be in fiber order",
-                    f.first_block
+                    "fiber {i} starts at block {first} but block {} is next; blocks must be in fiber order",
+                    next_block.unwrap_or(0)
                 ),
             });
         }
-        next_block += nb;
-        if next_block > nblocks {
+        if nb > 0 {
+            next_block = Some(first + nb);
+        }
+        if nb > 0 && first + nb > nblocks {
             return Err(CodecError::Format {
                 offset: 0,
                 what: format!(
-                    "fiber {i} needs blocks up to {next_block}, the array holds {nblocks}"
+                    "fiber {i} needs blocks up to {}, the array holds {nblocks}",
+                    first + nb
                 ),
             });
         }
@@ -552,7 +574,7 @@ pub(crate) fn check_table(
         let last = offsets[offsets.len() - 1];
         offsets.push(last + f.point_count as u64);
     }
-    Ok(offsets)
+    Ok(())
 }
 
 pub(crate) const GROUP: usize = 2048;
@@ -727,7 +749,33 @@ pub fn decode_sequential(
     blocks: &[u32],
     fibers: &[FiberEntry],
 ) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
-    crate::decode_batch::decode_sequential_batched(header, blocks, fibers)
+    let (mut points, mut offsets) = (Vec::new(), Vec::new());
+    decode_sequential_into(
+        header,
+        blocks,
+        fibers,
+        0..fibers.len(),
+        &mut points,
+        &mut offsets,
+    )?;
+    Ok((points, offsets))
+}
+
+/// [`decode_sequential`] of the fibers in `range` (a chunk of a stream larger than memory,
+/// or a selection), into buffers the caller reuses: `points` gets exactly their points in mm
+/// (its allocation is kept; a buffer that already holds as many points is overwritten
+/// without being cleared first), `offsets` their offsets from 0 (`range.len() + 1`). Only the
+/// fibers of `range` and their blocks are checked, so decoding a stream chunk by chunk costs
+/// no more than decoding it whole. `blocks` and `fibers` are the whole stream's.
+pub fn decode_sequential_into(
+    header: &StreamHeader,
+    blocks: &[u32],
+    fibers: &[FiberEntry],
+    range: std::ops::Range<usize>,
+    points: &mut Vec<[f32; 3]>,
+    offsets: &mut Vec<u64>,
+) -> Result<(), CodecError> {
+    crate::decode_batch::decode_range_into(header, blocks, fibers, range, points, offsets)
 }
 
 /// Decodes in the parallel-prefix order of a GPU subgroup of `subgroup_width` lanes

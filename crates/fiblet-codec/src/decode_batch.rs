@@ -15,13 +15,15 @@
 //! output grows window by window (zeroed while the window is in cache, then written once).
 
 use crate::decode::{
-    check_block, check_table, dequant, parse_block, split_per_group, BlockInfo, DecodeTables,
+    check_block, check_table_range, parse_block, split_per_group, BlockInfo, DecodeTables,
     SplatLut, GROUP, V4,
 };
 use crate::{
-    check_points_per_fiblet, CodecError, FiberEntry, Mode, StreamHeader, PAPER_FRAME_VECTOR,
+    check_points_per_fiblet, CodecError, FiberEntry, Mode, StreamHeader, ANCHOR_SCALE,
+    PAPER_FRAME_VECTOR,
 };
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Blocks per batch: their anchor frames are one SSE vector; they decode as two pairs.
 pub(crate) const W: usize = 4;
@@ -52,16 +54,28 @@ struct Ctx<'a> {
     scale: f32,
 }
 
-/// [`crate::decode_sequential`]: checks the stream, then decodes it batched.
-pub(crate) fn decode_sequential_batched(
+/// [`crate::decode_sequential_into`]: checks the fibers of `range`, then decodes them batched
+/// into `points` (reusing its allocation) and their offsets into `offsets`.
+pub(crate) fn decode_range_into(
     h: &StreamHeader,
     blocks: &[u32],
     fibers: &[FiberEntry],
-) -> Result<(Vec<[f32; 3]>, Vec<u64>), CodecError> {
+    range: Range<usize>,
+    points: &mut Vec<[f32; 3]>,
+    offsets: &mut Vec<u64>,
+) -> Result<(), CodecError> {
     check_points_per_fiblet(h.points_per_fiblet)?;
+    if range.start > range.end || range.end > fibers.len() {
+        return Err(CodecError::Parameter(format!(
+            "fiber range {}..{} is not inside the table of {} fibers",
+            range.start,
+            range.end,
+            fibers.len()
+        )));
+    }
     let tables = DecodeTables::new(h)?;
     let luts: Vec<&SplatLut> = tables.splats.iter().map(|r| &**r).collect();
-    let offsets = check_table(h, blocks, fibers)?;
+    check_table_range(h, blocks, fibers, range.clone(), offsets)?;
     let total = offsets[offsets.len() - 1] as usize;
     let ctx = Ctx {
         h,
@@ -72,20 +86,28 @@ pub(crate) fn decode_sequential_batched(
         origin: h.box_transform.origin_mm,
         scale: h.box_transform.scale_mm,
     };
-    if fibers.len() <= GROUP || rayon::current_num_threads() <= 1 {
-        // one thread: the output grows window by window (zeroed while the window is in cache)
-        let mut points = Vec::with_capacity(total);
-        decode_fibers(&ctx, 0, fibers.len(), &mut points)?;
-        return Ok((points, offsets));
+    // a buffer that already holds enough points is overwritten (no zeroing); a new one grows
+    // window by window (zeroed while the window is in cache) on one thread
+    let reuse = points.len() >= total;
+    points.truncate(total);
+    if range.len() <= GROUP || rayon::current_num_threads() <= 1 {
+        if reuse {
+            decode_fibers(&ctx, range.start, range.end, &mut points.as_mut_slice())?;
+        } else {
+            points.clear();
+            decode_fibers(&ctx, range.start, range.end, points)?;
+        }
+        return Ok(());
     }
     // several threads: one output slice per group of fibers (the split depends on the data only)
-    let mut points = vec![[0.0f32; 3]; total];
-    let parts = split_per_group(&mut points, &offsets);
+    points.resize(total, [0.0; 3]);
+    let parts = split_per_group(points, offsets);
     parts.into_par_iter().try_for_each(|(g, out)| {
-        let end = (g + GROUP).min(fibers.len());
-        decode_fibers(&ctx, g, end, &mut &mut *out)
+        let first = range.start + g;
+        let end = (first + GROUP).min(range.end);
+        decode_fibers(&ctx, first, end, &mut &mut *out)
     })?;
-    Ok((points, offsets))
+    Ok(())
 }
 
 /// Where a decode writes its points: `window(start, len)` gives points `start..start + len`
@@ -151,8 +173,17 @@ fn decode_fibers(
 }
 
 fn run_window(ctx: &Ctx, jobs: &mut [Job], out: &mut [f32]) {
-    // longest first: a batch's lanes have (nearly) equal counts
-    jobs.sort_unstable_by_key(|j| std::cmp::Reverse(j.info.count));
+    // longest first: a batch's lanes have (nearly) equal counts. Most blocks are full: one
+    // pass moves them to the front, and only the shorter ones are sorted.
+    let n = ctx.h.points_per_fiblet as usize;
+    let mut full = 0;
+    for i in 0..jobs.len() {
+        if jobs[i].info.count == n {
+            jobs.swap(i, full);
+            full += 1;
+        }
+    }
+    jobs[full..].sort_unstable_by_key(|j| std::cmp::Reverse(j.info.count));
     for batch in jobs.chunks(W) {
         run_batch(ctx, batch, out);
     }
@@ -163,6 +194,13 @@ type V = [f32; W];
 #[inline(always)]
 fn vmap(f: impl Fn(usize) -> f32) -> V {
     std::array::from_fn(f)
+}
+
+/// Three lane vectors, `[f(0), f(1), f(2)]`, always inlined (`array::map` of a closure was
+/// not, and its result, stored as scalars and read back as vectors, stalled the loads).
+#[inline(always)]
+fn v3(f: impl Fn(usize) -> V) -> [V; 3] {
+    [f(0), f(1), f(2)]
 }
 
 #[inline(always)]
@@ -192,14 +230,14 @@ fn vinvlen(x: &V) -> V {
 
 #[inline(always)]
 fn vscale(a: &[V; 3], s: &V) -> [V; 3] {
-    [0, 1, 2].map(|k| vmap(|l| a[k][l] * s[l]))
+    v3(|k| vmap(|l| a[k][l] * s[l]))
 }
 
 /// [`crate::decode::anchor_frame`] on every lane, branches turned into per-lane selects (both
 /// sides computed, each with the scalar code's operations).
 #[inline(always)]
 fn anchor_frames(mode: Mode, p0: &[V; 3], p1: &[V; 3]) -> [V; 9] {
-    let d = [0, 1, 2].map(|k| vmap(|l| p1[k][l] - p0[k][l]));
+    let d = v3(|k| vmap(|l| p1[k][l] - p0[k][l]));
     let l2 = vdot(&d, &d);
     let pos: [bool; W] = std::array::from_fn(|l| l2[l] > 0.0);
     let ad = vscale(&d, &vinvlen(&l2));
@@ -218,7 +256,7 @@ fn anchor_frames(mode: Mode, p0: &[V; 3], p1: &[V; 3]) -> [V; 9] {
             let bl2 = vdot(&b2, &b2);
             let eps = 1e-12f64 as f32;
             let ok: [bool; W] = std::array::from_fn(|l| bl1[l] > eps);
-            let b = [0, 1, 2].map(|k| vsel(&ok, &b1[k], &b2[k]));
+            let b = v3(|k| vsel(&ok, &b1[k], &b2[k]));
             let bl = vsel(&ok, &bl1, &bl2);
             let b = vscale(&b, &vinvlen(&bl));
             let e = vcross(&a, &b);
@@ -227,7 +265,7 @@ fn anchor_frames(mode: Mode, p0: &[V; 3], p1: &[V; 3]) -> [V; 9] {
         }
         Mode::Best => {
             let neg: [bool; W] = std::array::from_fn(|l| a[0][l] < 0.0);
-            let b = [0, 1, 2].map(|k| vsel(&neg, &vmap(|l| 0.0 - a[k][l]), &a[k]));
+            let b = v3(|k| vsel(&neg, &vmap(|l| 0.0 - a[k][l]), &a[k]));
             let h = vmap(|l| 1.0 / (1.0 + b[0][l]));
             let yz = vmap(|l| b[1][l] * b[2][l] * h[l]);
             let m = [
@@ -274,12 +312,11 @@ impl std::ops::Mul for V4 {
 }
 
 /// One block's decoder state: the frame as three column vectors (the fourth lane is unused),
-/// the running offset, and what stays fixed over the block.
+/// the running offset, and the block's step.
 #[derive(Clone, Copy, Default)]
 struct Chain {
     g: [V4; 3],
     o: V4,
-    p1: V4,
     st: V4,
 }
 
@@ -287,9 +324,11 @@ struct Chain {
 type Codes = [[u8; MAX_POINTS + 4]; W];
 
 /// One step of one block: `g = g · M[code]` column by column, in [`crate::decode::matmul`]'s
-/// order, `o += step · g[.][0]`; returns the point, `origin + scale · (p1 + o)`.
+/// order, `o += step · g[.][0]`; returns `o` (the point in mm, `origin + scale · (p1 + o)`,
+/// is made by [`to_mm_pass`] once the block's steps are done: the loop then holds fewer
+/// registers and runs fewer operations a point).
 #[inline(always)]
-fn step(ch: &mut Chain, m: &[V4; 9], origin: V4, scale: V4) -> V4 {
+fn step(ch: &mut Chain, m: &[V4; 9]) -> V4 {
     let [g0, g1, g2] = ch.g;
     ch.g = [
         (g0 * m[0] + g1 * m[3]) + g2 * m[6],
@@ -297,7 +336,25 @@ fn step(ch: &mut Chain, m: &[V4; 9], origin: V4, scale: V4) -> V4 {
         (g0 * m[2] + g1 * m[5]) + g2 * m[8],
     ];
     ch.o = ch.o + ch.st * ch.g[0];
-    origin + scale * (ch.p1 + ch.o)
+    ch.o
+}
+
+/// A block's offsets `o` (flat, three floats a point) turned into points in mm in place:
+/// `origin + scale · (p1 + o)` per component, the decoder's operations in its order. The
+/// pattern of `p1` and `origin` repeats every 12 floats (4 points), which vectorises.
+#[inline(always)]
+fn to_mm_pass(out: &mut [f32], p1: [f32; 3], origin: [f32; 3], scale: f32) {
+    let p12: [f32; 12] = std::array::from_fn(|i| p1[i % 3]);
+    let o12: [f32; 12] = std::array::from_fn(|i| origin[i % 3]);
+    let mut chunks = out.chunks_exact_mut(12);
+    for c in &mut chunks {
+        for i in 0..12 {
+            c[i] = o12[i] + scale * (p12[i] + c[i]);
+        }
+    }
+    for (i, v) in chunks.into_remainder().iter_mut().enumerate() {
+        *v = o12[i] + scale * (p12[i] + *v);
+    }
 }
 
 /// Steps `from..to` of the blocks of `lanes`, interleaved (independent dependency chains in one
@@ -313,8 +370,6 @@ fn advance<const K: usize>(
     dst: &mut [&mut [f32]; W],
     from: usize,
     to: usize,
-    origin: V4,
-    scale: V4,
 ) {
     if from >= to {
         return;
@@ -328,12 +383,7 @@ fn advance<const K: usize>(
     // (the bound, clamped to the arrays, lets the compiler drop the index checks)
     for j in from + 2..(to + 2).min(MAX_POINTS + 4) {
         for k in 0..K {
-            let p = step(
-                &mut ch[k],
-                &lut[k][codes[lanes[k]][j] as usize],
-                origin,
-                scale,
-            );
+            let p = step(&mut ch[k], &lut[k][codes[lanes[k]][j] as usize]);
             let o = std::mem::take(&mut d[k]);
             o[..4].copy_from_slice(&p.0);
             d[k] = &mut o[3..];
@@ -348,17 +398,26 @@ fn advance<const K: usize>(
 /// Decodes up to `W` blocks (sorted by count, longest first) into `out`.
 fn run_batch(ctx: &Ctx, batch: &[Job], out: &mut [f32]) {
     let words = ctx.h.block_words as usize;
-    let mut p0 = [[0.0f32; W]; 3];
-    let mut p1 = [[0.0f32; W]; 3];
+    // the anchors dequantised as `dequant` does, in lanes (absent lanes at 0), built in
+    // registers: vectors loaded from scalar stores stall
+    let q = |l: usize, k: usize, second: bool| {
+        batch
+            .get(l)
+            .map_or(0, |j| if second { j.info.q1[k] } else { j.info.q0[k] }) as f32
+    };
+    let p0 = v3(|k| vmap(|l| q(l, k, false) * ANCHOR_SCALE));
+    let p1 = v3(|k| vmap(|l| q(l, k, true) * ANCHOR_SCALE));
     let mut steps = [0usize; W];
-    let mm = |p: [f32; 3]| [0, 1, 2].map(|k| ctx.origin[k] + ctx.scale * p[k]);
+    let mm = |p: [f32; 3]| {
+        [
+            ctx.origin[0] + ctx.scale * p[0],
+            ctx.origin[1] + ctx.scale * p[1],
+            ctx.origin[2] + ctx.scale * p[2],
+        ]
+    };
     for (l, jb) in batch.iter().enumerate() {
-        let a = dequant::<f32>(jb.info.q0);
-        let b = dequant::<f32>(jb.info.q1);
-        for k in 0..3 {
-            p0[k][l] = a[k];
-            p1[k][l] = b[k];
-        }
+        let a = [p0[0][l], p0[1][l], p0[2][l]];
+        let b = [p1[0][l], p1[1][l], p1[2][l]];
         steps[l] = jb.info.count.saturating_sub(2);
         let at = 3 * jb.pos;
         out[at..at + 3].copy_from_slice(&mm(a));
@@ -369,13 +428,14 @@ fn run_batch(ctx: &Ctx, batch: &[Job], out: &mut [f32]) {
     if steps[0] == 0 {
         return;
     }
-    let origin = V4([ctx.origin[0], ctx.origin[1], ctx.origin[2], 0.0]);
-    let scale = V4([ctx.scale; 4]);
     let g = anchor_frames(ctx.h.mode, &p0, &p1);
     let mut c: [Chain; W] = std::array::from_fn(|l| Chain {
-        g: [0, 1, 2].map(|k| V4([g[k][l], g[3 + k][l], g[6 + k][l], 0.0])),
+        g: [
+            V4([g[0][l], g[3][l], g[6][l], 0.0]),
+            V4([g[1][l], g[4][l], g[7][l], 0.0]),
+            V4([g[2][l], g[5][l], g[8][l], 0.0]),
+        ],
         o: V4([0.0; 4]),
-        p1: V4([p1[0][l], p1[1][l], p1[2][l], 0.0]),
         st: V4([batch.get(l).map_or(0.0, |j| j.step); 4]),
     });
     let luts: [&SplatLut; W] = std::array::from_fn(|l| ctx.luts[batch.get(l).map_or(0, |j| j.cap)]);
@@ -390,7 +450,7 @@ fn run_batch(ctx: &Ctx, batch: &[Job], out: &mut [f32]) {
     let mut dst: [&mut [f32]; W] = Default::default();
     let mut order: [usize; W] = std::array::from_fn(|l| l);
     order[..batch.len()].sort_unstable_by_key(|&l| batch[l].pos);
-    let mut rest = out;
+    let mut rest = &mut *out;
     let mut base = 0usize;
     for &l in &order[..batch.len()] {
         let start = 3 * (batch[l].pos + 2);
@@ -409,14 +469,27 @@ fn run_batch(ctx: &Ctx, batch: &[Job], out: &mut [f32]) {
     let last = steps.map(|s| s.saturating_sub(1));
     let (c, dst) = (&mut c, &mut dst);
     for (a, b) in [(0, 1), (2, 3)] {
-        advance([a, b], c, &luts, &codes, dst, 0, last[b], origin, scale);
-        advance([a], c, &luts, &codes, dst, last[b], last[a], origin, scale);
+        advance([a, b], c, &luts, &codes, dst, 0, last[b]);
+        advance([a], c, &luts, &codes, dst, last[b], last[a]);
     }
     for l in 0..W {
         if steps[l] > 0 {
             let m = &luts[l][codes[l][last[l] + 2] as usize];
-            let p = step(&mut c[l], m, origin, scale);
+            let p = step(&mut c[l], m);
             dst[l][..3].copy_from_slice(&p.0[..3]);
         }
+    }
+    for (l, jb) in batch.iter().enumerate() {
+        if steps[l] == 0 {
+            continue;
+        }
+        let start = 3 * (jb.pos + 2);
+        let p1 = [p1[0][l], p1[1][l], p1[2][l]];
+        to_mm_pass(
+            &mut out[start..start + 3 * steps[l]],
+            p1,
+            ctx.origin,
+            ctx.scale,
+        );
     }
 }

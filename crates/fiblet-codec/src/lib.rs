@@ -39,7 +39,7 @@ mod plan;
 
 pub use decode::{
     anchor_bounds_mm, decode_block, decode_f64, decode_parallel_prefix, decode_sequential,
-    propagate_frame, DecodeTables,
+    decode_sequential_into, propagate_frame, DecodeTables,
 };
 pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Encoder};
 pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};

@@ -22,8 +22,10 @@
 //! encoder's error report. The footer sits at the end so that the blocks stream straight to disk
 //! while they are encoded; only the fiber table is held in memory until `finish`.
 
+use std::borrow::Cow;
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use fiblet_codec::{EncodeReport, EncodedChunk, FiberEntry, StreamHeader, FIBER_ENTRY_BYTES};
@@ -584,17 +586,31 @@ impl FibletFile {
 
     /// Per-point and per-streamline arrays carried through from the source.
     pub fn data_arrays(&self) -> (Vec<DataArray>, Vec<DataArray>) {
+        self.data_arrays_range(0..self.header.point_count, 0..self.header.fiber_count)
+    }
+
+    /// Rows `points` of the per-point arrays and rows `streamlines` of the per-streamline
+    /// arrays (a chunk's share; ranges are clamped to the arrays, whose sizes `open` checked
+    /// against the header's counts).
+    pub fn data_arrays_range(
+        &self,
+        points: Range<u64>,
+        streamlines: Range<u64>,
+    ) -> (Vec<DataArray>, Vec<DataArray>) {
         let mut point = Vec::new();
         let mut streamline = Vec::new();
         for s in &self.sections {
-            let (list, name) = if let Some(n) = s.name.strip_prefix("point:") {
-                (&mut point, n)
+            let (list, name, rows) = if let Some(n) = s.name.strip_prefix("point:") {
+                (&mut point, n, &points)
             } else if let Some(n) = s.name.strip_prefix("streamline:") {
-                (&mut streamline, n)
+                (&mut streamline, n, &streamlines)
             } else {
                 continue;
             };
-            let data = self.bytes[s.offset as usize..(s.offset + s.len) as usize]
+            let row_bytes = 4 * s.columns as u64;
+            let a = (s.offset + rows.start * row_bytes).min(s.offset + s.len);
+            let b = (s.offset + rows.end * row_bytes).clamp(a, s.offset + s.len);
+            let data = self.bytes[a as usize..b as usize]
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
                 .collect();
@@ -607,12 +623,42 @@ impl FibletFile {
         (point, streamline)
     }
 
+    /// The block array as words, borrowed from the map where it is 4-byte aligned (a mapped
+    /// file on a little-endian machine always is: the section starts on a 16-byte boundary),
+    /// else copied.
+    pub fn block_words(&self) -> Cow<'_, [u32]> {
+        if cfg!(target_endian = "little") {
+            if let Ok(w) = bytemuck::try_cast_slice::<u8, u32>(self.block_bytes()) {
+                return Cow::Borrowed(w);
+            }
+        }
+        Cow::Owned(self.blocks())
+    }
+
+    /// Per-point and per-streamline arrays' names and columns, in file order.
+    pub fn data_array_columns(&self) -> (ArrayColumns, ArrayColumns) {
+        let (mut point, mut streamline) = (Vec::new(), Vec::new());
+        for s in &self.sections {
+            if let Some(n) = s.name.strip_prefix("point:") {
+                point.push((n.to_string(), s.columns));
+            } else if let Some(n) = s.name.strip_prefix("streamline:") {
+                streamline.push((n.to_string(), s.columns));
+            }
+        }
+        (point, streamline)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.
     pub fn to_tractogram(&self) -> Result<Tractogram, FormatError> {
         let (points, offsets) =
-            fiblet_codec::decode_sequential(&self.header, &self.blocks(), &self.fibers()).map_err(
-                |e| FormatError::format(&self.path, Location::Byte(0), format!("decoding: {e}")),
-            )?;
+            fiblet_codec::decode_sequential(&self.header, &self.block_words(), &self.fibers())
+                .map_err(|e| {
+                    FormatError::format(&self.path, Location::Byte(0), format!("decoding: {e}"))
+                })?;
         let (point_data, streamline_data) = self.data_arrays();
         let mut t = Tractogram::new();
         t.points = points;
@@ -625,5 +671,113 @@ impl FibletFile {
         t.check()
             .map_err(|e| FormatError::format(&self.path, Location::Byte(0), e))?;
         Ok(t)
+    }
+}
+
+/// (name, columns) of each carried array, as [`crate::Meta`] lists them.
+pub type ArrayColumns = Vec<(String, usize)>;
+
+/// A `.fiblet` decoded chunk by chunk: whole fibers adding up to about `chunk_points` points
+/// a chunk, each decoded from the mapped block array into a fresh chunk with its share of the
+/// carried arrays, so that converting a file larger than memory holds one chunk (plus the
+/// 16-byte-a-fiber table).
+pub struct FibletChunks {
+    file: FibletFile,
+    fibers: Vec<FiberEntry>,
+    /// The block array where the map cannot be borrowed as words (see `block_words`).
+    owned_blocks: Option<Vec<u32>>,
+    chunk_points: u64,
+    next_fiber: usize,
+    next_point: u64,
+}
+
+impl FibletChunks {
+    pub fn new(file: FibletFile, chunk_points: usize) -> Result<FibletChunks, FormatError> {
+        let fibers = file.fibers();
+        let total: u64 = fibers.iter().map(|f| f.point_count as u64).sum();
+        if total != file.header.point_count {
+            return Err(FormatError::format(
+                &file.path,
+                Location::Byte(0),
+                format!(
+                    "the fiber table holds {total} points, the header claims {}",
+                    file.header.point_count
+                ),
+            ));
+        }
+        let owned_blocks = match file.block_words() {
+            Cow::Borrowed(_) => None,
+            Cow::Owned(v) => Some(v),
+        };
+        Ok(FibletChunks {
+            file,
+            fibers,
+            owned_blocks,
+            chunk_points: chunk_points.max(1) as u64,
+            next_fiber: 0,
+            next_point: 0,
+        })
+    }
+
+    pub fn file(&self) -> &FibletFile {
+        &self.file
+    }
+
+    /// (fibers decoded, fibers in the file).
+    pub fn progress(&self) -> (u64, u64) {
+        (self.next_fiber as u64, self.fibers.len() as u64)
+    }
+
+    /// The next chunk (offsets from 0), or `None` after the last fiber.
+    pub fn next_chunk(&mut self) -> Result<Option<Tractogram>, FormatError> {
+        let n = self.fibers.len();
+        if self.next_fiber >= n {
+            return Ok(None);
+        }
+        let a = self.next_fiber;
+        let mut b = a;
+        let mut points = 0u64;
+        while b < n && points < self.chunk_points {
+            points += self.fibers[b].point_count as u64;
+            b += 1;
+        }
+        let borrowed;
+        let words: &[u32] = match &self.owned_blocks {
+            Some(v) => v,
+            None => {
+                borrowed = self.file.block_words();
+                &borrowed
+            }
+        };
+        let mut t = Tractogram::new();
+        fiblet_codec::decode_sequential_into(
+            &self.file.header,
+            words,
+            &self.fibers,
+            a..b,
+            &mut t.points,
+            &mut t.offsets,
+        )
+        .map_err(|e| {
+            FormatError::format(
+                &self.file.path,
+                Location::Streamline {
+                    index: a as u64,
+                    byte: None,
+                },
+                format!("decoding fibers {a}..{b}: {e}"),
+            )
+        })?;
+        let p = self.next_point;
+        let (point_data, streamline_data) = self
+            .file
+            .data_arrays_range(p..p + points, a as u64..b as u64);
+        t.point_data = point_data;
+        t.streamline_data = streamline_data;
+        t.spatial = self.file.meta.spatial.as_ref().map(SpatialHeader::from);
+        t.header = self.file.meta.header.clone();
+        self.next_fiber = b;
+        self.next_point += points;
+        Ok(Some(t))
     }
 }

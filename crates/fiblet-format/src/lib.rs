@@ -341,6 +341,10 @@ pub struct TractogramReader {
 enum ReaderImpl {
     Tck(tck::TckReader),
     Trk(trk::TrkReader),
+    Fiblet {
+        chunks: fiblet_file::FibletChunks,
+        len: u64,
+    },
     Whole {
         t: Tractogram,
         next: usize,
@@ -353,7 +357,8 @@ pub const CHUNK_POINTS: usize = 1 << 20;
 
 impl TractogramReader {
     /// Opens a file for chunked reading. `.tck` and `.trk` are read incrementally from the
-    /// file in bounded memory; `.vtk` and `.trx` are read whole and then handed out in chunks.
+    /// file in bounded memory, `.fiblet` is mapped and decoded chunk by chunk (its fiber table
+    /// in memory); `.vtk`, `.trx` and `.fft` are read whole and then handed out in chunks.
     pub fn open(path: &Path) -> Result<TractogramReader, FormatError> {
         let format = format_of(path)?;
         Self::open_with(path, format, true)
@@ -373,6 +378,20 @@ impl TractogramReader {
             Format::Trk => {
                 let (r, m) = trk::TrkReader::open(path, streaming, &mut warnings)?;
                 (m, ReaderImpl::Trk(r))
+            }
+            Format::Fiblet if streaming => {
+                let file = fiblet_file::FibletFile::open(path)?;
+                let (point_data, streamline_data) = file.data_array_columns();
+                let meta = Meta {
+                    format,
+                    spatial: file.meta.spatial.as_ref().map(SpatialHeader::from),
+                    header: file.meta.header.clone(),
+                    point_data,
+                    streamline_data,
+                };
+                let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+                let chunks = fiblet_file::FibletChunks::new(file, CHUNK_POINTS)?;
+                (meta, ReaderImpl::Fiblet { chunks, len })
             }
             Format::Vtk | Format::Trx | Format::Fiblet | Format::Fft => {
                 let (t, w) = read_with_warnings(path)?;
@@ -402,6 +421,7 @@ impl TractogramReader {
     pub fn groups(&self) -> &[(String, Vec<u32>)] {
         match &self.inner {
             ReaderImpl::Whole { t, .. } => &t.groups,
+            ReaderImpl::Fiblet { chunks, .. } => &chunks.file().meta.groups,
             _ => &[],
         }
     }
@@ -411,6 +431,10 @@ impl TractogramReader {
         match &self.inner {
             ReaderImpl::Tck(r) => r.progress(),
             ReaderImpl::Trk(r) => r.progress(),
+            ReaderImpl::Fiblet { chunks, len } => {
+                let (done, n) = chunks.progress();
+                (*len * done / n.max(1), *len)
+            }
             ReaderImpl::Whole { t, next, len } => {
                 let n = t.n_streamlines().max(1) as u64;
                 (*len * (*next as u64) / n, *len)
@@ -424,6 +448,7 @@ impl TractogramReader {
         match &mut self.inner {
             ReaderImpl::Tck(r) => r.next_chunk(&mut self.warnings),
             ReaderImpl::Trk(r) => r.next_chunk(&mut self.warnings),
+            ReaderImpl::Fiblet { chunks, .. } => chunks.next_chunk(),
             ReaderImpl::Whole { t, next, .. } => {
                 let n = t.n_streamlines();
                 if *next >= n {

@@ -111,3 +111,87 @@ fn an_unfinished_writer_leaves_no_file() {
     assert!(!path.exists());
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
+
+/// Decoding chunk by chunk (`FibletChunks`, what `TractogramReader` streams) gives the whole
+/// decode's points, offsets and both kinds of arrays, whatever the chunk size.
+#[test]
+fn chunked_reading_equals_the_whole_decode() {
+    let dir = tempfile::tempdir().unwrap();
+    let (pts, offsets) = helix(9, 130);
+    let enc = encode(&pts, &offsets, &EncodeParams::default()).unwrap();
+    let fa = DataArray {
+        name: "fa".into(),
+        columns: 1,
+        data: (0..enc.header.point_count).map(|i| i as f32).collect(),
+    };
+    let weight = DataArray {
+        name: "weight".into(),
+        columns: 2,
+        data: (0..2 * enc.header.fiber_count)
+            .map(|i| 0.5 + i as f32)
+            .collect(),
+    };
+    let path = dir.path().join("c.fiblet");
+    let meta = FibletMeta {
+        source_format: "tck".into(),
+        header: vec![("step_size".into(), "0.5".into())],
+        groups: vec![("odd".into(), vec![1, 3, 5])],
+        ..Default::default()
+    };
+    write_fiblet(
+        &path,
+        &enc,
+        meta,
+        std::slice::from_ref(&fa),
+        std::slice::from_ref(&weight),
+    )
+    .unwrap();
+    let whole = FibletFile::open(&path).unwrap().to_tractogram().unwrap();
+    for chunk_points in [1usize, 200, 500, 1 << 20] {
+        let mut chunks = fiblet_format::fiblet_file::FibletChunks::new(
+            FibletFile::open(&path).unwrap(),
+            chunk_points,
+        )
+        .unwrap();
+        let mut got = fiblet_format::Tractogram::new();
+        got.point_data = vec![DataArray {
+            data: vec![],
+            ..fa.clone()
+        }];
+        got.streamline_data = vec![DataArray {
+            data: vec![],
+            ..weight.clone()
+        }];
+        let mut n_chunks = 0;
+        while let Some(c) = chunks.next_chunk().unwrap() {
+            n_chunks += 1;
+            assert_eq!(c.header_value("step_size"), Some("0.5"));
+            let base = got.points.len() as u64;
+            got.points.extend_from_slice(&c.points);
+            got.offsets.extend(c.offsets[1..].iter().map(|o| o + base));
+            for (g, a) in got.point_data.iter_mut().zip(&c.point_data) {
+                g.data.extend_from_slice(&a.data);
+            }
+            for (g, a) in got.streamline_data.iter_mut().zip(&c.streamline_data) {
+                g.data.extend_from_slice(&a.data);
+            }
+        }
+        assert_eq!(
+            n_chunks,
+            9usize.div_ceil(chunk_points.div_ceil(130)),
+            "chunk of {chunk_points}"
+        );
+        assert_eq!(got.points, whole.points, "chunk of {chunk_points}");
+        assert_eq!(got.offsets, whole.offsets);
+        assert_eq!(got.point_data, whole.point_data);
+        assert_eq!(got.streamline_data, whole.streamline_data);
+        assert_eq!(got.streamline_data[0], weight);
+    }
+    let mut r = fiblet_format::TractogramReader::open(&path).unwrap();
+    assert_eq!(r.meta().point_data, vec![("fa".to_string(), 1)]);
+    assert_eq!(r.meta().streamline_data, vec![("weight".to_string(), 2)]);
+    let c = r.next_chunk().unwrap().unwrap();
+    assert_eq!(c.points, whole.points);
+    assert!(r.next_chunk().unwrap().is_none());
+    assert_eq!(r.groups(), &[("odd".to_string(), vec![1, 3, 5])]);
+}
