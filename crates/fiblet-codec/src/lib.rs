@@ -19,7 +19,9 @@
 //! * [`Encoder`] streams: the box, step policy and caps are fixed up front, then chunks of
 //!   fibers are encoded one after another ([`Encoder::encode_fibers`]).
 //! * [`decode_sequential`], [`decode_parallel_prefix`] (the GPU's operation order for a given
-//!   subgroup width) and [`decode_f64`] (reference) decode; [`decode_block`] decodes one block.
+//!   subgroup width) and [`decode_f64`] (reference) decode; [`decode_block`] decodes one block;
+//!   [`decode_sequential_into`] decodes a range of fibers into buffers the caller reuses (a
+//!   stream larger than memory, chunk by chunk, checking only the chunk's fibers).
 //! * [`Encoder::prepare_offload`] / [`Encoder::finish_offload`] let another processor (the GPU,
 //!   `fiblet-gpu`'s `encode` module) run the code search of each block, one block a thread: the
 //!   codec measures, checks and reports as [`Encoder::encode_fibers`] does, and the stream is

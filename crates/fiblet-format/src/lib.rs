@@ -17,7 +17,9 @@
 //! The `.fiblet` container ([`fiblet_file`]) holds a fiblet-codec stream with its block array
 //! laid out as the GPU reads it: [`fiblet_file::FibletWriter`] streams encoded chunks to disk,
 //! [`fiblet_file::FibletFile::open`] maps a file and checks every section's checksum, and
-//! [`read`] decodes one back to a [`Tractogram`] like any other format. [`fft`] reads `.fft`,
+//! [`read`] decodes one back to a [`Tractogram`] like any other format, while
+//! [`TractogramReader`] decodes it chunk by chunk ([`fiblet_file::FibletChunks`], the block
+//! array read in place from the map) for files larger than memory. [`fft`] reads `.fft`,
 //! the file of the paper's reference implementation (read only).
 //!
 //! Outputs are written to a temporary file in the target folder and renamed on success.
