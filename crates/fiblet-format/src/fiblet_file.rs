@@ -24,7 +24,7 @@
 
 use std::borrow::Cow;
 use std::fs::File;
-use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -42,6 +42,86 @@ const FIXED_HEADER_BYTES: u64 = 48;
 const ALIGN: u64 = 16;
 /// The footer is JSON describing sections; anything this large is not one of ours.
 const MAX_FOOTER_BYTES: u64 = 256 << 20;
+
+/// The first bytes of a zstd frame (0xFD2FB528, little-endian): a `.fiblet.zst` archive.
+const ZSTD_MAGIC: [u8; 4] = [0x28, 0xB5, 0x2F, 0xFD];
+
+/// zstd level of `.fiblet.zst` archives unless set ([`FibletWriter::set_archive_level`]): on
+/// the peer files it keeps all but 0.3–2 % of level 19's gain at about 20× its speed.
+pub const ARCHIVE_LEVEL: i32 = 9;
+
+/// Whether `path` names an archive (`.zst`): [`FibletWriter`] then compresses the container
+/// with zstd at rest; [`FibletFile::open`] reads either.
+pub fn is_archive_path(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("zst"))
+}
+
+/// Counts the bytes read, to say where a damaged archive stops making sense.
+struct Counting<R> {
+    inner: R,
+    read: u64,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read += n as u64;
+        Ok(n)
+    }
+}
+
+/// Keeps the first write error, so that a full disk is told apart from a damaged archive.
+struct NoteWriteError<W> {
+    inner: W,
+    error: Option<std::io::Error>,
+}
+
+impl<W: Write> Write for NoteWriteError<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.inner.write(buf).inspect_err(|e| {
+            self.error
+                .get_or_insert_with(|| std::io::Error::new(e.kind(), e.to_string()));
+        })
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Unpacks the zstd archive `file` (of `path`) into an unnamed temporary file.
+fn unpack_archive(path: &Path, file: File) -> Result<File, FormatError> {
+    let tmp = std::env::temp_dir();
+    let plain = tempfile::tempfile().map_err(|e| FormatError::io(&tmp, e))?;
+    let mut src = Counting {
+        inner: BufReader::with_capacity(1 << 20, file),
+        read: 0,
+    };
+    let mut dst = NoteWriteError {
+        inner: BufWriter::with_capacity(1 << 20, plain),
+        error: None,
+    };
+    let unpacked = zstd::stream::copy_decode(&mut src, &mut dst).and_then(|_| dst.flush());
+    if let Some(e) = dst.error.take() {
+        return Err(FormatError::io(&tmp, e));
+    }
+    if let Err(e) = unpacked {
+        return Err(FormatError::format(
+            path,
+            Location::Byte(src.read),
+            format!("zstd archive damaged or truncated: {e}"),
+        ));
+    }
+    let mut plain = dst
+        .inner
+        .into_inner()
+        .map_err(|e| FormatError::io(&tmp, e.into_error()))?;
+    plain
+        .seek(SeekFrom::Start(0))
+        .map_err(|e| FormatError::io(&tmp, e))?;
+    Ok(plain)
+}
 
 /// One region of the file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -148,6 +228,8 @@ pub struct FibletWriter {
     point_data: Vec<DataArray>,
     streamline_data: Vec<DataArray>,
     meta: FibletMeta,
+    /// zstd level when `path` is an archive (`.zst`).
+    archive_level: Option<i32>,
 }
 
 impl FibletWriter {
@@ -192,7 +274,27 @@ impl FibletWriter {
             point_data: empty(point_data),
             streamline_data: empty(streamline_data),
             meta,
+            archive_level: is_archive_path(path).then_some(ARCHIVE_LEVEL),
         })
+    }
+
+    /// The zstd level (1–22) of an archive output (a `.zst` path; [`ARCHIVE_LEVEL`] unless
+    /// set). Higher levels compress a little more, much more slowly.
+    pub fn set_archive_level(&mut self, level: i32) -> Result<(), FormatError> {
+        if self.archive_level.is_none() {
+            return Err(FormatError::parameter(
+                &self.path,
+                "a zstd level applies to an archive: name the output .fiblet.zst",
+            ));
+        }
+        if !(1..=22).contains(&level) {
+            return Err(FormatError::parameter(
+                &self.path,
+                format!("zstd level {level}: use 1 to 22"),
+            ));
+        }
+        self.archive_level = Some(level);
+        Ok(())
     }
 
     /// Appends an encoded chunk (chunks must come in fiber order) and its data arrays, which
@@ -335,11 +437,49 @@ impl FibletWriter {
         file.write_all(&fixed).map_err(io)?;
         file.sync_all().map_err(io)?;
         drop(file);
+        if let Some(level) = self.archive_level {
+            return pack_archive(&path, &self.tmp, level);
+        }
         self.tmp
             .persist(&path)
             .map_err(|e| FormatError::io(&path, e.error))?;
         Ok(())
     }
+}
+
+/// Compresses the finished container `plain` into a temporary file beside `path`, then renames
+/// that onto `path` (`plain` is removed when its handle drops). zstd runs on every core, in
+/// its multi-threaded mode even on one, whose output does not depend on the worker count.
+fn pack_archive(
+    path: &Path,
+    plain: &tempfile::NamedTempFile,
+    level: i32,
+) -> Result<(), FormatError> {
+    let io = |e| FormatError::io(path, e);
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let packed = tempfile::Builder::new()
+        .prefix(".fiblet-")
+        .suffix(".zst.tmp")
+        .tempfile_in(dir)
+        .map_err(io)?;
+    let mut src = BufReader::with_capacity(1 << 20, plain.reopen().map_err(io)?);
+    let out = BufWriter::with_capacity(1 << 20, packed.reopen().map_err(io)?);
+    let mut enc = zstd::stream::write::Encoder::new(out, level).map_err(io)?;
+    enc.include_checksum(true).map_err(io)?;
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    enc.multithread(workers as u32).map_err(io)?;
+    std::io::copy(&mut src, &mut enc).map_err(io)?;
+    let out = enc.finish().map_err(io)?;
+    let file = out.into_inner().map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)?;
+    drop(file);
+    packed
+        .persist(path)
+        .map_err(|e| FormatError::io(path, e.error))?;
+    Ok(())
 }
 
 fn append_arrays(
@@ -375,12 +515,28 @@ pub fn write_fiblet(
     point_data: &[DataArray],
     streamline_data: &[DataArray],
 ) -> Result<(), FormatError> {
+    write_fiblet_at_level(path, encoded, meta, point_data, streamline_data, None)
+}
+
+/// [`write_fiblet`] with the zstd level of an archive output (`None`: [`ARCHIVE_LEVEL`]; see
+/// [`FibletWriter::set_archive_level`]).
+pub fn write_fiblet_at_level(
+    path: &Path,
+    encoded: &fiblet_codec::Encoded,
+    meta: FibletMeta,
+    point_data: &[DataArray],
+    streamline_data: &[DataArray],
+    archive_level: Option<i32>,
+) -> Result<(), FormatError> {
     let names = |v: &[DataArray]| {
         v.iter()
             .map(|a| (a.name.clone(), a.columns))
             .collect::<Vec<_>>()
     };
     let mut w = FibletWriter::create(path, meta, &names(point_data), &names(streamline_data))?;
+    if let Some(level) = archive_level {
+        w.set_archive_level(level)?;
+    }
     let chunk = EncodedChunk {
         first_fiber: 0,
         blocks: encoded.blocks.clone(),
@@ -403,8 +559,18 @@ pub struct FibletFile {
 }
 
 impl FibletFile {
+    /// Maps `path` and checks it. A zstd archive (`.fiblet.zst`, recognised by its magic
+    /// whatever the name) is first unpacked into an unnamed temporary file in the system's
+    /// temporary folder (`TMPDIR`), which is mapped instead and disappears with the map.
     pub fn open(path: &Path) -> Result<FibletFile, FormatError> {
         let mut file = File::open(path).map_err(|e| FormatError::io(path, e))?;
+        let mut magic = [0u8; 4];
+        let archived = file.read_exact(&mut magic).is_ok() && magic == ZSTD_MAGIC;
+        file.seek(SeekFrom::Start(0))
+            .map_err(|e| FormatError::io(path, e))?;
+        if archived {
+            file = unpack_archive(path, file)?;
+        }
         let bytes = map_file(&mut file).map_err(|e| FormatError::io(path, e))?;
         FibletFile::from_mapped(path, bytes)
     }

@@ -64,7 +64,15 @@ pub enum Format {
 impl Format {
     /// The format named by a path's extension (case-insensitive); `None` if unknown.
     pub fn from_path(path: &Path) -> Option<Format> {
-        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        let mut ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        if ext == "zst" {
+            // only `.fiblet.zst` (a zstd archive of a .fiblet, see fiblet_file) is known
+            let inner = Path::new(path.file_stem()?).extension()?.to_str()?;
+            ext = inner.to_ascii_lowercase();
+            if ext != "fiblet" {
+                return None;
+            }
+        }
         match ext.as_str() {
             "tck" => Some(Format::Tck),
             "trk" => Some(Format::Trk),

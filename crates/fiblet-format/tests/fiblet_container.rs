@@ -195,3 +195,77 @@ fn chunked_reading_equals_the_whole_decode() {
     assert!(r.next_chunk().unwrap().is_none());
     assert_eq!(r.groups(), &[("odd".to_string(), vec![1, 3, 5])]);
 }
+
+/// A `.fiblet.zst` path makes the writer compress the container with zstd at rest; `open`
+/// reads it back to the same stream; a damaged archive is an error naming the file and byte.
+#[test]
+fn archives_round_trip_and_damage_is_an_error() {
+    use fiblet_format::fiblet_file::{is_archive_path, write_fiblet_at_level, FibletWriter};
+    let dir = tempfile::tempdir().unwrap();
+    let (plain, enc, arrays) = sample(dir.path());
+    let zst = dir.path().join("s.fiblet.zst");
+    assert!(is_archive_path(&zst) && !is_archive_path(&plain));
+    assert_eq!(
+        fiblet_format::Format::from_path(&zst),
+        Some(fiblet_format::Format::Fiblet)
+    );
+    assert_eq!(
+        fiblet_format::Format::from_path(&dir.path().join("s.tck.zst")),
+        None
+    );
+    let meta = FibletMeta {
+        source_format: "tck".into(),
+        ..Default::default()
+    };
+    write_fiblet_at_level(&zst, &enc, meta.clone(), &arrays, &[], Some(3)).unwrap();
+    let packed = std::fs::read(&zst).unwrap();
+    assert_eq!(&packed[..4], &[0x28, 0xB5, 0x2F, 0xFD], "not a zstd frame");
+    let plain_len = std::fs::metadata(&plain).unwrap().len() as usize;
+    assert!(packed.len() < plain_len, "{} >= {plain_len}", packed.len());
+    let f = FibletFile::open(&zst).unwrap();
+    assert_eq!(f.header, enc.header);
+    assert_eq!(f.blocks(), enc.blocks);
+    assert_eq!(f.fibers(), enc.fibers);
+    let want = FibletFile::open(&plain).unwrap().to_tractogram().unwrap();
+    assert_eq!(f.to_tractogram().unwrap().points, want.points);
+    // no temporary file is left beside the output
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+
+    // a level applies to archives only, and must be a zstd level
+    let mut w = FibletWriter::create(&dir.path().join("p.fiblet"), meta.clone(), &[], &[]).unwrap();
+    assert!(matches!(
+        w.set_archive_level(3),
+        Err(FormatError::Parameter { .. })
+    ));
+    let mut w = FibletWriter::create(&dir.path().join("q.fiblet.zst"), meta, &[], &[]).unwrap();
+    assert!(matches!(
+        w.set_archive_level(23),
+        Err(FormatError::Parameter { .. })
+    ));
+    w.set_archive_level(22).unwrap();
+
+    let bad = dir.path().join("bad.fiblet.zst");
+    for cut in [4usize, 20, packed.len() / 2, packed.len() - 1] {
+        std::fs::write(&bad, &packed[..cut]).unwrap();
+        let err = FibletFile::open(&bad)
+            .err()
+            .expect("a truncated archive must be refused");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("bad.fiblet.zst") && msg.contains("byte"),
+            "{msg}"
+        );
+    }
+    let mut flipped = packed.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x5a;
+    std::fs::write(&bad, &flipped).unwrap();
+    assert!(
+        FibletFile::open(&bad).is_err(),
+        "a damaged archive must be refused"
+    );
+}

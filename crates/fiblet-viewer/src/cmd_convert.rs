@@ -1,7 +1,8 @@
 //! `fiblet convert IN OUT [-f] [--reference FILE] [--quiet]`: format by extension, streamed
 //! chunk by chunk for tck/trk inputs, written to a temporary file and renamed on success.
 //! A `.fiblet` output is compressed with fiblet-codec (`--mode`, `--points-per-fiblet`,
-//! `--resample`, `--report`); a `.fiblet` input is decoded like any other format.
+//! `--resample`, `--report`), and a `.fiblet.zst` output is that file compressed at rest with
+//! zstd (`--zstd-level`); a `.fiblet` or `.fiblet.zst` input is decoded like any other format.
 
 use crate::cli_error::CliError;
 use crate::cmd_info::input_error;
@@ -52,12 +53,16 @@ pub struct Args {
     /// With --encoder gpu: the first Vulkan device whose name contains this.
     #[arg(long)]
     pub device: Option<String>,
+    /// zstd level (1-22) of a .fiblet.zst output, an archive of the .fiblet compressed at rest
+    /// (read back like a .fiblet; 9 unless given).
+    #[arg(long, value_name = "LEVEL")]
+    pub zstd_level: Option<i32>,
 }
 
 fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {
     Format::from_path(p).ok_or_else(|| {
         CliError::usage(format!(
-            "{role} {}: unknown extension (expected .tck, .trk, .vtk, .trx or .fiblet)",
+            "{role} {}: unknown extension (expected .tck, .trk, .vtk, .trx, .fiblet or .fiblet.zst)",
             p.display()
         ))
     })
@@ -87,6 +92,18 @@ pub fn run(args: Args) -> Result<(), CliError> {
             return Err(CliError::usage(
                 "input and output are the same file; the input is never overwritten",
             ));
+        }
+    }
+    if let Some(level) = args.zstd_level {
+        if !fiblet_format::fiblet_file::is_archive_path(&args.output) {
+            return Err(CliError::usage(
+                "--zstd-level applies to an archive output: name it .fiblet.zst",
+            ));
+        }
+        if !(1..=22).contains(&level) {
+            return Err(CliError::usage(format!(
+                "--zstd-level {level}: use 1 to 22"
+            )));
         }
     }
     let reference = match &args.reference {

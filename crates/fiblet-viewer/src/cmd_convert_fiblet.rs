@@ -13,7 +13,9 @@ use std::sync::Arc;
 use fiblet_codec::{
     encode, BoxTransform, CodecError, EncodeParams, EncodeReport, EncodedChunk, Encoder,
 };
-use fiblet_format::fiblet_file::{write_fiblet, FibletMeta, FibletWriter, SpatialHeaderJson};
+use fiblet_format::fiblet_file::{
+    write_fiblet_at_level, FibletMeta, FibletWriter, SpatialHeaderJson,
+};
 use fiblet_format::{Format, FormatError, SpatialHeader, TractogramReader};
 use fiblet_gpu::encode::{encode_chunk, EncodeError, GpuEncoder};
 use fiblet_gpu::Context;
@@ -182,8 +184,15 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
     }
     warn_flagged(r);
     let meta = meta_of(args, t.spatial.as_ref(), &t.header, &t.groups);
-    write_fiblet(&args.output, &enc, meta, &t.point_data, &t.streamline_data)
-        .map_err(output_error)?;
+    write_fiblet_at_level(
+        &args.output,
+        &enc,
+        meta,
+        &t.point_data,
+        &t.streamline_data,
+        args.zstd_level,
+    )
+    .map_err(output_error)?;
     finish_report(args, r)
 }
 
@@ -285,6 +294,9 @@ fn compress_streaming(
         &meta.streamline_data,
     )
     .map_err(output_error)?;
+    if let Some(level) = args.zstd_level {
+        writer.set_archive_level(level).map_err(output_error)?;
+    }
     let mut reader = TractogramReader::open(&args.input).map_err(input_error)?;
     let mut report = EncodeReport::default();
     let mut first = 0u64;

@@ -219,3 +219,44 @@ fn gpu_encoder_writes_the_cpu_encoders_file() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("beam"), "{}", text(&o));
 }
+
+#[test]
+fn archive_output_reads_back_like_the_plain_file() {
+    let d = scratch("archive");
+    let src = data("dipy/tracks300.trk");
+    let (fib, zst) = (d.join("t.fiblet"), d.join("t.fiblet.zst"));
+    let (back, back_z) = (d.join("back.tck"), d.join("back-z.tck"));
+    let s = |p: &std::path::Path| p.display().to_string();
+    let o = fiblet(&["convert", &src, &s(&fib), "-f", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = fiblet(&[
+        "convert",
+        &src,
+        &s(&zst),
+        "-f",
+        "--quiet",
+        "--zstd-level",
+        "5",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(
+        &std::fs::read(&zst).unwrap()[..4],
+        &[0x28, 0xB5, 0x2F, 0xFD]
+    );
+    assert!(std::fs::metadata(&zst).unwrap().len() < std::fs::metadata(&fib).unwrap().len());
+    for (from, to) in [(&fib, &back), (&zst, &back_z)] {
+        let o = fiblet(&["convert", &s(from), &s(to), "-f", "--quiet"]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    assert!(std::fs::read(&back).unwrap() == std::fs::read(&back_z).unwrap());
+    let o = fiblet(&["info", &s(&zst)]);
+    assert!(
+        o.status.success() && text(&o).contains("points"),
+        "{}",
+        text(&o)
+    );
+    // a zstd level needs an archive output
+    let o = fiblet(&["convert", &src, &s(&fib), "-f", "--zstd-level", "5"]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains(".fiblet.zst"), "{}", text(&o));
+}
