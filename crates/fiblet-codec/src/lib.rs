@@ -103,6 +103,13 @@ impl Mode {
     pub fn to_byte(self) -> u8 {
         self as u8
     }
+    /// `paper` or `best`, as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Paper => "paper",
+            Mode::Best => "best",
+        }
+    }
     /// Parses the header byte.
     pub fn from_byte(b: u8) -> Result<Mode, CodecError> {
         match b {

@@ -818,6 +818,11 @@ impl FibletFile {
         &self.path
     }
 
+    /// Bytes of the container (of the unpacked file, for an archive).
+    pub fn container_len(&self) -> u64 {
+        self.bytes.len() as u64
+    }
+
     /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.
     pub fn to_tractogram(&self) -> Result<Tractogram, FormatError> {
         let (points, offsets) =

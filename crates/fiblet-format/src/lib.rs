@@ -427,6 +427,15 @@ impl TractogramReader {
         &self.warnings
     }
 
+    /// The `.fiblet` (or `.fiblet.zst`) being decoded, for what only it holds: the codec
+    /// header, the encoder's report, the container's size.
+    pub fn fiblet_file(&self) -> Option<&fiblet_file::FibletFile> {
+        match &self.inner {
+            ReaderImpl::Fiblet { chunks, .. } => Some(chunks.file()),
+            _ => None,
+        }
+    }
+
     /// Groups (TRX only) as read; formats that stream have none.
     pub fn groups(&self) -> &[(String, Vec<u32>)] {
         match &self.inner {

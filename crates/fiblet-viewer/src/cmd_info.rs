@@ -1,7 +1,8 @@
 //! `fiblet info FILE [--json]`: format, counts, bounding box, segment lengths, turning
 //! angles, whether the step is constant, and the header. `.tck` and `.trk` files are measured
 //! straight from their memory map on all cores (`fiblet_format::stats::scan_file`); other
-//! formats and pipes go through the chunked reader. Memory stays bounded either way.
+//! formats and pipes go through the chunked reader. Memory stays bounded either way. A `.fiblet`
+//! also shows its codec header, its size per point and the error its encoder reported.
 
 use crate::cli_error::CliError;
 use fiblet_format::stats::{scan_file, ScanOptions, Stats};
@@ -11,7 +12,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Tractogram to describe (.tck, .trk, .vtk, .trx).
+    /// Tractogram to describe (.tck, .trk, .vtk, .trx, .fft, .fiblet, .fiblet.zst; a .fiblet
+    /// also shows its codec settings, size and the encoder's error report).
     pub file: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
@@ -24,12 +26,13 @@ const CONSTANT_STEP_SPREAD: f64 = 1e-3;
 
 pub fn run(args: Args) -> Result<(), CliError> {
     let path = &args.file;
-    let (s, meta, warnings, groups) = match scan_file(path, &ScanOptions::default()) {
+    let (s, meta, warnings, groups, codec) = match scan_file(path, &ScanOptions::default()) {
         Ok(Some(scan)) => (
             scan.stats,
             scan.meta,
             scan.warnings.iter().map(|w| w.message.clone()).collect(),
             Vec::new(),
+            None,
         ),
         Ok(None) => read_chunks(path)?,
         Err(e) => return Err(input_error(e)),
@@ -80,6 +83,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "groups": groups.iter().map(|(n, v)| json!({"name": n, "streamlines": v})).collect::<Vec<_>>(),
             "spatial": spatial,
             "header": meta.header.iter().map(|(k, v)| json!([k, v])).collect::<Vec<_>>(),
+            "fiblet": codec.as_ref().map(|c| c.json()),
             "warnings": warnings,
         });
         let text = serde_json::to_string_pretty(&v).map_err(CliError::environment)?;
@@ -183,6 +187,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
             );
         }
     }
+    if let Some(c) = &codec {
+        c.lines(&mut line);
+    }
     if !meta.header.is_empty() {
         line("header", String::new());
         for (k, v) in &meta.header {
@@ -205,12 +212,152 @@ pub fn run(args: Args) -> Result<(), CliError> {
     emit(&o)
 }
 
+/// What a `.fiblet` holds besides its points: the codec header, sizes and the encoder's report.
+struct CodecInfo {
+    header: fiblet_codec::StreamHeader,
+    report: fiblet_format::fiblet_file::ReportSummary,
+    source_format: String,
+    container_bytes: u64,
+    /// Bytes on disk: the archive's for a `.fiblet.zst`.
+    file_bytes: u64,
+}
+
+impl CodecInfo {
+    fn of(f: &fiblet_format::fiblet_file::FibletFile) -> CodecInfo {
+        CodecInfo {
+            header: f.header.clone(),
+            report: f.report.clone(),
+            source_format: f.meta.source_format.clone(),
+            container_bytes: f.container_len(),
+            file_bytes: std::fs::metadata(f.path()).map_or(0, |m| m.len()),
+        }
+    }
+
+    fn per_point(&self, bytes: u64) -> f64 {
+        bytes as f64 / self.header.point_count.max(1) as f64
+    }
+
+    fn step_mm(&self) -> Option<f64> {
+        (self.header.step > 0.0)
+            .then_some(self.header.step as f64 * self.header.box_transform.scale_mm as f64)
+    }
+
+    fn caps(&self) -> (f32, f32) {
+        let c = &self.header.caps_deg;
+        (
+            c.iter().copied().fold(f32::INFINITY, f32::min),
+            c.iter().copied().fold(0.0, f32::max),
+        )
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let h = &self.header;
+        let (lo, hi) = self.caps();
+        json!({
+            "mode": h.mode.name(),
+            "bitstream_version": h.version,
+            "points_per_fiblet": h.points_per_fiblet,
+            "blocks": h.block_count,
+            "block_bytes": h.block_bytes(),
+            "caps_deg": {"count": h.caps_deg.len(), "min": lo, "max": hi},
+            "compander_gamma": h.compander_gamma,
+            "step_mm": self.step_mm(),
+            "box": {"origin_mm": h.box_transform.origin_mm, "scale_mm": h.box_transform.scale_mm},
+            "container_bytes": self.container_bytes,
+            "file_bytes": self.file_bytes,
+            "archive": self.file_bytes != self.container_bytes,
+            "bytes_per_point": self.per_point(self.file_bytes),
+            "source_format": self.source_format,
+            "encoder_report": {
+                "mean_error_um": self.report.mean_error_um,
+                "p99_error_um": self.report.p99_error_um,
+                "max_error_um": self.report.max_error_um,
+                "worst_fiber": self.report.worst_fiber,
+                "clamped_codes": self.report.clamped_codes,
+                "flagged_fibers": self.report.flagged_fibers,
+            },
+        })
+    }
+
+    fn lines(&self, line: &mut impl FnMut(&str, String)) {
+        let h = &self.header;
+        let (lo, hi) = self.caps();
+        line(
+            "codec",
+            format!(
+                "{} mode (bitstream {}), {} points a fiblet, {} blocks of {} bytes",
+                h.mode.name(),
+                h.version,
+                h.points_per_fiblet,
+                h.block_count,
+                h.block_bytes()
+            ),
+        );
+        line(
+            "caps",
+            if h.caps_deg.len() == 1 {
+                format!("{lo:.2} deg, compander {}", h.compander_gamma)
+            } else {
+                format!(
+                    "{} from {lo:.2} to {hi:.2} deg (one a fiblet), compander {}",
+                    h.caps_deg.len(),
+                    h.compander_gamma
+                )
+            },
+        );
+        line(
+            "codec step",
+            match self.step_mm() {
+                Some(mm) => format!("{mm:.6} mm, every fiber"),
+                None => "per fiber".to_string(),
+            },
+        );
+        let size = if self.file_bytes != self.container_bytes {
+            format!(
+                "{} bytes ({:.3} a point): a zstd archive of the {}-byte .fiblet ({:.3} a point)",
+                self.file_bytes,
+                self.per_point(self.file_bytes),
+                self.container_bytes,
+                self.per_point(self.container_bytes)
+            )
+        } else {
+            format!(
+                "{} bytes ({:.3} a point)",
+                self.file_bytes,
+                self.per_point(self.file_bytes)
+            )
+        };
+        line("size", size);
+        let r = &self.report;
+        line(
+            "encoder error",
+            format!(
+                "mean {:.3}  p99 {:.3}  max {:.3} µm (worst fiber {}), {} codes clamped, {} fibers flagged, from {}",
+                r.mean_error_um,
+                r.p99_error_um,
+                r.max_error_um,
+                r.worst_fiber,
+                r.clamped_codes,
+                r.flagged_fibers,
+                self.source_format
+            ),
+        );
+    }
+}
+
 /// Statistics through the chunked reader, for what `scan_file` does not map (`.vtk`, `.trx`,
-/// `.fiblet`, pipes): (stats, meta, warnings, (group, streamlines)).
-type ChunkedInfo = (Stats, Meta, Vec<String>, Vec<(String, usize)>);
+/// `.fiblet`, pipes): (stats, meta, warnings, (group, streamlines), codec of a `.fiblet`).
+type ChunkedInfo = (
+    Stats,
+    Meta,
+    Vec<String>,
+    Vec<(String, usize)>,
+    Option<CodecInfo>,
+);
 
 fn read_chunks(path: &Path) -> Result<ChunkedInfo, CliError> {
     let mut r = TractogramReader::open(path).map_err(input_error)?;
+    let codec = r.fiblet_file().map(CodecInfo::of);
     let mut s = Stats::new();
     // Reading and statistics run on two threads, so the slower of the two sets the pace.
     let read_result = std::thread::scope(|scope| {
@@ -244,7 +391,7 @@ fn read_chunks(path: &Path) -> Result<ChunkedInfo, CliError> {
         .iter()
         .map(|(n, v)| (n.clone(), v.len()))
         .collect();
-    Ok((s, r.meta().clone(), warnings, groups))
+    Ok((s, r.meta().clone(), warnings, groups, codec))
 }
 
 /// Writes to stdout; a closed pipe (`fiblet info x | head`) is not an error.

@@ -249,12 +249,25 @@ fn archive_output_reads_back_like_the_plain_file() {
         assert!(o.status.success(), "{}", text(&o));
     }
     assert!(std::fs::read(&back).unwrap() == std::fs::read(&back_z).unwrap());
-    let o = fiblet(&["info", &s(&zst)]);
-    assert!(
-        o.status.success() && text(&o).contains("points"),
-        "{}",
-        text(&o)
-    );
+    // info shows the codec, the sizes and the encoder's report of either file
+    for (file, archive) in [(&fib, false), (&zst, true)] {
+        let o = fiblet(&["info", &s(file), "--json"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let c = &v["fiblet"];
+        assert_eq!(c["mode"], "best");
+        assert_eq!(c["points_per_fiblet"], 60);
+        assert_eq!(c["archive"], archive);
+        assert_eq!(
+            c["file_bytes"].as_u64().unwrap() < c["container_bytes"].as_u64().unwrap(),
+            archive
+        );
+        let mean = c["encoder_report"]["mean_error_um"].as_f64().unwrap();
+        assert!(mean > 0.0 && mean < 50.0, "{mean}");
+    }
+    let o = fiblet(&["info", &src, "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["fiblet"].is_null());
     // a zstd level needs an archive output
     let o = fiblet(&["convert", &src, &s(&fib), "-f", "--zstd-level", "5"]);
     assert!(!o.status.success());
