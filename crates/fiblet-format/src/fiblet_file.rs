@@ -241,15 +241,7 @@ impl FibletWriter {
         point_data: &[(String, usize)],
         streamline_data: &[(String, usize)],
     ) -> Result<FibletWriter, FormatError> {
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let tmp = tempfile::Builder::new()
-            .prefix(".fiblet-")
-            .suffix(".tmp")
-            .tempfile_in(dir)
-            .map_err(|e| FormatError::io(path, e))?;
+        let tmp = temp_beside(path, ".tmp")?;
         let file = tmp.reopen().map_err(|e| FormatError::io(path, e))?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         out.write_all(&[0u8; FIXED_HEADER_BYTES as usize])
@@ -447,6 +439,20 @@ impl FibletWriter {
     }
 }
 
+/// A temporary file in `path`'s folder (renamed onto `path` once complete, so that a rename
+/// never crosses file systems).
+fn temp_beside(path: &Path, suffix: &str) -> Result<tempfile::NamedTempFile, FormatError> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    tempfile::Builder::new()
+        .prefix(".fiblet-")
+        .suffix(suffix)
+        .tempfile_in(dir)
+        .map_err(|e| FormatError::io(path, e))
+}
+
 /// Compresses the finished container `plain` into a temporary file beside `path`, then renames
 /// that onto `path` (`plain` is removed when its handle drops). zstd runs on every core, in
 /// its multi-threaded mode even on one, whose output does not depend on the worker count.
@@ -456,15 +462,7 @@ fn pack_archive(
     level: i32,
 ) -> Result<(), FormatError> {
     let io = |e| FormatError::io(path, e);
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let packed = tempfile::Builder::new()
-        .prefix(".fiblet-")
-        .suffix(".zst.tmp")
-        .tempfile_in(dir)
-        .map_err(io)?;
+    let packed = temp_beside(path, ".zst.tmp")?;
     let mut src = BufReader::with_capacity(1 << 20, plain.reopen().map_err(io)?);
     let out = BufWriter::with_capacity(1 << 20, packed.reopen().map_err(io)?);
     let mut enc = zstd::stream::write::Encoder::new(out, level).map_err(io)?;
