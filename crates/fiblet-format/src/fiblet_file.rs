@@ -72,18 +72,34 @@ impl<R: Read> Read for Counting<R> {
     }
 }
 
-/// Keeps the first write error, so that a full disk is told apart from a damaged archive.
-struct NoteWriteError<W> {
+/// An archive may unpack to at most this many times its size (real `.fiblet` files: 1.1–2.2×;
+/// a file of identical fibers perhaps 20×), and to at least [`MIN_UNPACK_LIMIT`]: more is not
+/// one of ours, and would fill the temporary folder.
+const MAX_UNPACK_RATIO: u64 = 256;
+const MIN_UNPACK_LIMIT: u64 = 256 << 20;
+
+/// Where an archive unpacks: keeps the first write error (a full disk is not a damaged
+/// archive) and refuses to grow past `limit`.
+struct Unpacked<W> {
     inner: W,
     error: Option<std::io::Error>,
+    written: u64,
+    limit: u64,
+    over: bool,
 }
 
-impl<W: Write> Write for NoteWriteError<W> {
+impl<W: Write> Write for Unpacked<W> {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.inner.write(buf).inspect_err(|e| {
+        if self.written + buf.len() as u64 > self.limit {
+            self.over = true;
+            return Err(std::io::Error::other("unpacked size limit"));
+        }
+        let n = self.inner.write(buf).inspect_err(|e| {
             self.error
                 .get_or_insert_with(|| std::io::Error::new(e.kind(), e.to_string()));
-        })
+        })?;
+        self.written += n as u64;
+        Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.inner.flush()
@@ -93,18 +109,35 @@ impl<W: Write> Write for NoteWriteError<W> {
 /// Unpacks the zstd archive `file` (of `path`) into an unnamed temporary file.
 fn unpack_archive(path: &Path, file: File) -> Result<File, FormatError> {
     let tmp = std::env::temp_dir();
+    let packed_len = file.metadata().map_err(|e| FormatError::io(path, e))?.len();
     let plain = tempfile::tempfile().map_err(|e| FormatError::io(&tmp, e))?;
     let mut src = Counting {
         inner: BufReader::with_capacity(1 << 20, file),
         read: 0,
     };
-    let mut dst = NoteWriteError {
+    let mut dst = Unpacked {
         inner: BufWriter::with_capacity(1 << 20, plain),
         error: None,
+        written: 0,
+        limit: packed_len
+            .saturating_mul(MAX_UNPACK_RATIO)
+            .max(MIN_UNPACK_LIMIT),
+        over: false,
     };
     let unpacked = zstd::stream::copy_decode(&mut src, &mut dst).and_then(|_| dst.flush());
     if let Some(e) = dst.error.take() {
         return Err(FormatError::io(&tmp, e));
+    }
+    if dst.over {
+        return Err(FormatError::format(
+            path,
+            Location::Byte(src.read),
+            format!(
+                "the archive unpacks to more than {} bytes ({MAX_UNPACK_RATIO}× its size): not \
+                 a .fiblet archive",
+                dst.limit
+            ),
+        ));
     }
     if let Err(e) = unpacked {
         return Err(FormatError::format(

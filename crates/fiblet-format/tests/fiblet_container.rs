@@ -269,3 +269,20 @@ fn archives_round_trip_and_damage_is_an_error() {
         "a damaged archive must be refused"
     );
 }
+
+/// A zstd stream that unpacks to far more than any `.fiblet` would (here 300 MiB of zeros from
+/// a few KB) is refused before it fills the temporary folder.
+#[test]
+fn an_archive_that_unpacks_to_absurd_sizes_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let bomb = dir.path().join("bomb.fiblet.zst");
+    let mut enc =
+        zstd::stream::write::Encoder::new(std::fs::File::create(&bomb).unwrap(), 1).unwrap();
+    let zeros = vec![0u8; 1 << 20];
+    for _ in 0..300 {
+        std::io::Write::write_all(&mut enc, &zeros).unwrap();
+    }
+    enc.finish().unwrap();
+    let err = FibletFile::open(&bomb).err().expect("must be refused");
+    assert!(err.to_string().contains("unpacks to more than"), "{err}");
+}
