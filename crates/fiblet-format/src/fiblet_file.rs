@@ -471,7 +471,8 @@ impl FibletWriter {
         file.sync_all().map_err(io)?;
         drop(file);
         if let Some(level) = self.archive_level {
-            return pack_archive(&path, &self.tmp, level);
+            let plain = self.tmp.reopen().map_err(io)?;
+            return pack_archive(&path, plain, level);
         }
         self.tmp
             .persist(&path)
@@ -494,17 +495,13 @@ fn temp_beside(path: &Path, suffix: &str) -> Result<tempfile::NamedTempFile, For
         .map_err(|e| FormatError::io(path, e))
 }
 
-/// Compresses the finished container `plain` into a temporary file beside `path`, then renames
-/// that onto `path` (`plain` is removed when its handle drops). zstd runs on every core, in
-/// its multi-threaded mode even on one, whose output does not depend on the worker count.
-fn pack_archive(
-    path: &Path,
-    plain: &tempfile::NamedTempFile,
-    level: i32,
-) -> Result<(), FormatError> {
+/// Compresses a finished container read from `plain` into a temporary file beside `path`, then
+/// renames that onto `path`. zstd runs on every core, in its multi-threaded mode even on one,
+/// whose output does not depend on the worker count.
+fn pack_archive(path: &Path, plain: impl Read, level: i32) -> Result<(), FormatError> {
     let io = |e| FormatError::io(path, e);
     let packed = temp_beside(path, ".zst.tmp")?;
-    let mut src = BufReader::with_capacity(1 << 20, plain.reopen().map_err(io)?);
+    let mut src = BufReader::with_capacity(1 << 20, plain);
     let out = BufWriter::with_capacity(1 << 20, packed.reopen().map_err(io)?);
     let mut enc = zstd::stream::write::Encoder::new(out, level).map_err(io)?;
     enc.include_checksum(true).map_err(io)?;
@@ -860,6 +857,43 @@ impl FibletFile {
     /// Bytes of the container (of the unpacked file, for an archive).
     pub fn container_len(&self) -> u64 {
         self.bytes.len() as u64
+    }
+
+    /// Writes this file's container to `path` as it is: a `.fiblet`, or an archive when the
+    /// path ends in `.zst` (zstd level `archive_level`, else [`ARCHIVE_LEVEL`]). Nothing is
+    /// re-encoded; a temporary file is renamed onto `path` once complete.
+    pub fn write_container(
+        &self,
+        path: &Path,
+        archive_level: Option<i32>,
+    ) -> Result<(), FormatError> {
+        let io = |e| FormatError::io(path, e);
+        if is_archive_path(path) {
+            let level = archive_level.unwrap_or(ARCHIVE_LEVEL);
+            if !(1..=22).contains(&level) {
+                return Err(FormatError::parameter(
+                    path,
+                    format!("zstd level {level}: use 1 to 22"),
+                ));
+            }
+            return pack_archive(path, &self.bytes[..], level);
+        }
+        if archive_level.is_some() {
+            return Err(FormatError::parameter(
+                path,
+                "a zstd level applies to an archive: name the output .fiblet.zst",
+            ));
+        }
+        let tmp = temp_beside(path, ".tmp")?;
+        {
+            let mut out = BufWriter::with_capacity(1 << 20, tmp.reopen().map_err(io)?);
+            out.write_all(&self.bytes).map_err(io)?;
+            let file = out.into_inner().map_err(|e| io(e.into_error()))?;
+            file.sync_all().map_err(io)?;
+        }
+        tmp.persist(path)
+            .map_err(|e| FormatError::io(path, e.error))?;
+        Ok(())
     }
 
     /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.

@@ -28,13 +28,14 @@ pub struct Args {
     /// No progress bar.
     #[arg(short, long)]
     pub quiet: bool,
-    /// Codec mode for a .fiblet output: best (lower error, the default) or paper (the
-    /// paper's encoding, faster to encode).
-    #[arg(long, default_value = "best")]
-    pub mode: String,
-    /// Points per fiblet for a .fiblet output: a multiple of 4 from 12 to 124.
-    #[arg(long, default_value_t = 60)]
-    pub points_per_fiblet: u16,
+    /// Codec mode for a .fiblet output: best (lower error; the default) or paper (the
+    /// paper's encoding, faster to encode). From a .fiblet to a .fiblet or .fiblet.zst, any
+    /// codec option re-encodes; without one the container is copied or packed as it is.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Points per fiblet for a .fiblet output: a multiple of 4 from 12 to 124 [default: 60].
+    #[arg(long)]
+    pub points_per_fiblet: Option<u16>,
     /// Best mode: partial code sequences kept by the beam search (1 = greedy, faster).
     #[arg(long)]
     pub beam: Option<u16>,
@@ -115,9 +116,48 @@ pub fn run(args: Args) -> Result<(), CliError> {
         vtk_ascii: args.vtk_ascii,
     };
     match (in_fmt, out_fmt) {
+        (Format::Fiblet, Format::Fiblet) if !args.asks_to_encode() => repack(&args),
         (_, Format::Fiblet) => crate::cmd_convert_fiblet::compress(&args),
         _ => convert_files(&args, &opts),
     }
+}
+
+impl Args {
+    /// The codec mode asked for (best unless `--mode`).
+    pub fn mode(&self) -> &str {
+        self.mode.as_deref().unwrap_or("best")
+    }
+
+    pub fn points_per_fiblet(&self) -> u16 {
+        self.points_per_fiblet.unwrap_or(60)
+    }
+
+    /// Whether any option of the encoder was given (then a .fiblet input is re-encoded).
+    fn asks_to_encode(&self) -> bool {
+        self.mode.is_some()
+            || self.points_per_fiblet.is_some()
+            || self.beam.is_some()
+            || self.resample.is_some()
+            || self.report.is_some()
+            || self.encoder != "cpu"
+            || self.device.is_some()
+    }
+}
+
+/// `.fiblet` to `.fiblet` or `.fiblet.zst` (and back) without an encoder option: the same
+/// container, copied or (un)packed byte for byte; re-encoding would add the codec's error again.
+fn repack(args: &Args) -> Result<(), CliError> {
+    let file = fiblet_format::fiblet_file::FibletFile::open(&args.input).map_err(input_error)?;
+    file.write_container(&args.output, args.zstd_level)
+        .map_err(output_error)?;
+    if !args.quiet {
+        eprintln!(
+            "wrote {} (the container of {}, not re-encoded: pass --mode to re-encode)",
+            args.output.display(),
+            args.input.display()
+        );
+    }
+    Ok(())
 }
 
 /// A progress bar on stderr over the bytes of an input (hidden with `--quiet`).

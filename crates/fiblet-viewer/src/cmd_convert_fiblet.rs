@@ -26,7 +26,7 @@ use crate::cmd_convert::{byte_progress, Args};
 use crate::cmd_info::input_error;
 
 pub(crate) fn codec_params(args: &Args) -> Result<EncodeParams, CliError> {
-    let mut p = match args.mode.as_str() {
+    let mut p = match args.mode() {
         "best" => EncodeParams::best(),
         "paper" => EncodeParams::paper(),
         other => {
@@ -35,7 +35,7 @@ pub(crate) fn codec_params(args: &Args) -> Result<EncodeParams, CliError> {
             )))
         }
     };
-    p.points_per_fiblet = args.points_per_fiblet;
+    p.points_per_fiblet = args.points_per_fiblet();
     if let Some(beam) = args.beam {
         p.beam_width = beam;
     }
@@ -331,8 +331,8 @@ fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
     let summary = json!({
         "input": args.input.display().to_string(),
         "output": args.output.display().to_string(),
-        "mode": args.mode,
-        "points_per_fiblet": args.points_per_fiblet,
+        "mode": args.mode(),
+        "points_per_fiblet": args.points_per_fiblet(),
         "fibers": r.fibers,
         "points": r.points,
         "blocks": r.blocks,
@@ -355,7 +355,7 @@ fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
             "wrote {} ({} mode, {} streamlines, {:.3} bytes/point): error mean {:.2} µm, p99 {:.2} \
              µm, max {:.2} µm (streamline {})",
             args.output.display(),
-            args.mode,
+            args.mode(),
             r.fibers,
             r.bytes_per_point(),
             r.mean_error_um(),

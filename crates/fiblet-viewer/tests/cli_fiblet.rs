@@ -96,8 +96,8 @@ fn damaged_fiblet_input_exits_2_naming_the_file() {
         "convert",
         &data("dipy/tracks300.trk"),
         &fib.display().to_string(),
-        "--mode",
-        "paper",
+        "--points-per-fiblet",
+        "32",
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let bytes = std::fs::read(&fib).unwrap();
@@ -268,6 +268,35 @@ fn archive_output_reads_back_like_the_plain_file() {
     let o = fiblet(&["info", &src, "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["fiblet"].is_null());
+    // .fiblet -> .fiblet.zst -> .fiblet packs and unpacks the same container, byte for byte;
+    // an encoder option re-encodes instead (the decoded steps are no longer constant across
+    // blocks, hence the resampling)
+    let (packed, unpacked, paper) = (
+        d.join("p.fiblet.zst"),
+        d.join("u.fiblet"),
+        d.join("paper.fiblet"),
+    );
+    let o = fiblet(&["convert", &s(&fib), &s(&packed), "-f", "--zstd-level", "3"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("not re-encoded"), "{}", text(&o));
+    let o = fiblet(&["convert", &s(&packed), &s(&unpacked), "-f", "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(std::fs::read(&unpacked).unwrap() == std::fs::read(&fib).unwrap());
+    let o = fiblet(&[
+        "convert",
+        &s(&packed),
+        &s(&paper),
+        "-f",
+        "--quiet",
+        "--points-per-fiblet",
+        "32",
+        "--resample",
+        "0.9",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = fiblet(&["info", &s(&paper), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["fiblet"]["points_per_fiblet"], 32);
     // a zstd level needs an archive output
     let o = fiblet(&["convert", &src, &s(&fib), "-f", "--zstd-level", "5"]);
     assert!(!o.status.success());
