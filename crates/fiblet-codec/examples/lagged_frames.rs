@@ -238,8 +238,8 @@ fn fiber(options: &[(f64, Vec<Cap>)], f: &[[f64; 3]]) -> Vec<f64> {
                 .iter()
                 .position(|&c| c as f64 >= need)
                 .unwrap_or(BEST_CAPS_DEG.len() - 1);
-            for c in i.saturating_sub(1)..=(i + 1).min(BEST_CAPS_DEG.len() - 1) {
-                let p = block(&caps[c], t, step);
+            for cap in &caps[i.saturating_sub(1)..=(i + 1).min(BEST_CAPS_DEG.len() - 1)] {
+                let p = block(cap, t, step);
                 let score = p.sum / t.len() as f64 + p.max;
                 if best.as_ref().is_none_or(|b| score < b.0) {
                     best = Some((score, p));
