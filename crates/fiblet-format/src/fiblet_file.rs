@@ -119,12 +119,36 @@ fn unpack_archive(path: &Path, file: File) -> Result<File, FormatError> {
     let tmp = std::env::temp_dir();
     let packed_len = file.metadata().map_err(|e| FormatError::io(path, e))?.len();
     let plain = tempfile::tempfile().map_err(|e| FormatError::io(&tmp, e))?;
+    let src = BufReader::with_capacity(1 << 20, file);
+    let out = unpack(
+        path,
+        src,
+        packed_len,
+        BufWriter::with_capacity(1 << 20, plain),
+    )?;
+    let mut plain = out
+        .into_inner()
+        .map_err(|e| FormatError::io(&tmp, e.into_error()))?;
+    plain
+        .seek(SeekFrom::Start(0))
+        .map_err(|e| FormatError::io(&tmp, e))?;
+    Ok(plain)
+}
+
+/// Unpacks the zstd stream `src` (`packed_len` bytes, of `path`) into `out`, refusing to grow
+/// past [`MAX_UNPACK_RATIO`] times its size; errors name the byte of `src` reached.
+fn unpack<R: Read, W: Write>(
+    path: &Path,
+    src: R,
+    packed_len: u64,
+    out: W,
+) -> Result<W, FormatError> {
     let mut src = Counting {
-        inner: BufReader::with_capacity(1 << 20, file),
+        inner: src,
         read: 0,
     };
     let mut dst = Unpacked {
-        inner: BufWriter::with_capacity(1 << 20, plain),
+        inner: out,
         error: None,
         written: 0,
         limit: packed_len
@@ -134,7 +158,7 @@ fn unpack_archive(path: &Path, file: File) -> Result<File, FormatError> {
     };
     let unpacked = zstd::stream::copy_decode(&mut src, &mut dst).and_then(|_| dst.flush());
     if let Some(e) = dst.error.take() {
-        return Err(FormatError::io(&tmp, e));
+        return Err(FormatError::io(&std::env::temp_dir(), e));
     }
     if dst.over {
         return Err(FormatError::format(
@@ -154,14 +178,7 @@ fn unpack_archive(path: &Path, file: File) -> Result<File, FormatError> {
             format!("zstd archive damaged or truncated: {e}"),
         ));
     }
-    let mut plain = dst
-        .inner
-        .into_inner()
-        .map_err(|e| FormatError::io(&tmp, e.into_error()))?;
-    plain
-        .seek(SeekFrom::Start(0))
-        .map_err(|e| FormatError::io(&tmp, e))?;
-    Ok(plain)
+    Ok(dst.inner)
 }
 
 /// One region of the file.
@@ -611,8 +628,13 @@ impl FibletFile {
         FibletFile::from_mapped(path, bytes)
     }
 
-    /// Parses a `.fiblet` held in memory; `name` is used in messages only.
+    /// Parses a `.fiblet` held in memory (or its zstd archive, unpacked in memory under the
+    /// same size limit as [`FibletFile::open`]); `name` is used in messages only.
     pub fn from_bytes(bytes: Vec<u8>, name: &Path) -> Result<FibletFile, FormatError> {
+        if bytes.starts_with(&ZSTD_MAGIC) {
+            let plain = unpack(name, &bytes[..], bytes.len() as u64, Vec::new())?;
+            return FibletFile::from_mapped(name, Mapped::Owned(plain));
+        }
         FibletFile::from_mapped(name, Mapped::Owned(bytes))
     }
 

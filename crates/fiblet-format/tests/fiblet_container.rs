@@ -228,6 +228,10 @@ fn archives_round_trip_and_damage_is_an_error() {
     assert_eq!(f.fibers(), enc.fibers);
     let want = FibletFile::open(&plain).unwrap().to_tractogram().unwrap();
     assert_eq!(f.to_tractogram().unwrap().points, want.points);
+    // the same from bytes in memory (`read_bytes`, fuzzing)
+    let m = FibletFile::from_bytes(packed.clone(), &zst).unwrap();
+    assert_eq!(m.blocks(), enc.blocks);
+    assert!(FibletFile::from_bytes(packed[..packed.len() / 2].to_vec(), &zst).is_err());
     // no temporary file is left beside the output
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
