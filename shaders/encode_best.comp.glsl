@@ -245,26 +245,10 @@ uint nearest(double x, double y, uint n) {
     return n;
 }
 
-// Gᵀ·(target − cur) in f64, G row-major at `g[base..]`
-dvec3 local_target_of(float g0, float g1, float g2, float g3, float g4, float g5, float g6,
-                      float g7, float g8, vec3 cur, dvec3 t) {
-    precise dvec3 d = t - dvec3(cur);
-    precise double lx = double(g0) * d.x + double(g3) * d.y + double(g6) * d.z;
-    precise double ly = double(g1) * d.x + double(g4) * d.y + double(g7) * d.z;
-    precise double lz = double(g2) * d.x + double(g5) * d.y + double(g8) * d.z;
-    return dvec3(lx, ly, lz);
-}
 
-// (A·R[code])[r][c] = (A[r][0]·R[0][c] + A[r][1]·R[1][c]) + A[r][2]·R[2][c], into `out`
+// A ← A·R[code], the code's rotation read from the caps' table
 void matmul_into(inout float a[9], uint lut_base) {
-    precise float c[9];
-    for (uint r = 0u; r < 3u; r++) {
-        for (uint k = 0u; k < 3u; k++) {
-            c[3u * r + k] = a[3u * r] * luts[lut_base + k] + a[3u * r + 1u] * luts[lut_base + 3u + k]
-                + a[3u * r + 2u] * luts[lut_base + 6u + k];
-        }
-    }
-    a = c;
+    MATMUL_INTO(a, luts, lut_base);
 }
 
 // `greedy`: one code a point, the nearest; returns (clamped, score) with score ∞ once it

@@ -1,6 +1,6 @@
 // What the two encoders (encode_paper.comp.glsl, encode_best.comp.glsl) share: the job and
-// result buffers, reading a job, the targets, the error of a decoded point and writing a
-// block's words. The including shader declares `pc` first, with block_count, block_words,
+// result buffers, reading a job, the targets, the local target and the frame product, the
+// error of a decoded point and writing a block's words. The including shader declares `pc` first, with block_count, block_words,
 // origin_x/y/z and scale.
 
 // BlockJob::to_words: head[5], first point, count, step, p0[3], p1[3], frame[9], cap
@@ -55,6 +55,32 @@ dvec3 target_of(vec3 p) {
     precise dvec3 t = (dvec3(p) - dvec3(pc.origin_x, pc.origin_y, pc.origin_z)) / double(pc.scale);
     return t;
 }
+
+// Gᵀ·(target − cur) in f64, G row-major as g0..g8 (the CPU encoder's `local_target`)
+dvec3 local_target_of(float g0, float g1, float g2, float g3, float g4, float g5, float g6,
+                      float g7, float g8, vec3 cur, dvec3 t) {
+    precise dvec3 d = t - dvec3(cur);
+    precise double lx = double(g0) * d.x + double(g3) * d.y + double(g6) * d.z;
+    precise double ly = double(g1) * d.x + double(g4) * d.y + double(g7) * d.z;
+    precise double lz = double(g2) * d.x + double(g5) * d.y + double(g8) * d.z;
+    return dvec3(lx, ly, lz);
+}
+
+// A ← A·R, R the row-major 3×3 at src[base .. base + 9]:
+// (A·R)[r][c] = (A[r][0]·R[0][c] + A[r][1]·R[1][c]) + A[r][2]·R[2][c], the decoder's order.
+// A macro because R lies in a storage buffer in one shader and in shared memory in the other.
+#define MATMUL_INTO(A, SRC, BASE)                                                             \
+    {                                                                                         \
+        precise float m_[9];                                                                  \
+        for (uint r_ = 0u; r_ < 3u; r_++) {                                                   \
+            for (uint k_ = 0u; k_ < 3u; k_++) {                                               \
+                m_[3u * r_ + k_] = A[3u * r_] * SRC[(BASE) + k_]                              \
+                    + A[3u * r_ + 1u] * SRC[(BASE) + 3u + k_]                                 \
+                    + A[3u * r_ + 2u] * SRC[(BASE) + 6u + k_];                                \
+            }                                                                                 \
+        }                                                                                     \
+        A = m_;                                                                               \
+    }
 
 bool outside_box(dvec3 t) {
     return !(all(greaterThanEqual(t, dvec3(0.0lf))) && all(lessThanEqual(t, dvec3(1.0lf))));

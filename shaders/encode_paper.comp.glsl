@@ -91,26 +91,14 @@ void main() {
             decoded = p1;
         } else {
             precise vec3 cur = p1 + o;
-            // Gᵀ·(target − cur) in f64
-            precise dvec3 d = target - dvec3(cur);
-            precise dvec3 l;
-            for (uint c = 0u; c < 3u; c++) {
-                l[c] = double(g[c]) * d.x + double(g[3u + c]) * d.y + double(g[6u + c]) * d.z;
-            }
+            dvec3 l = local_target_of(g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7], g[8], cur,
+                                      target);
             uvec3 uv = paper_uv(l);
             uint code = uv.x + 16u * uv.y;
             clamped += uv.z;
             put_code(j, code);
-            // G ← G·R[code], (A·B)[r][c] = (A[r][0]·B[0][c] + A[r][1]·B[1][c]) + A[r][2]·B[2][c]
-            uint t0 = code * 9u;
-            precise float ng[9];
-            for (uint r = 0u; r < 3u; r++) {
-                for (uint c = 0u; c < 3u; c++) {
-                    ng[3u * r + c] = g[3u * r] * table[t0 + c] + g[3u * r + 1u] * table[t0 + 3u + c]
-                        + g[3u * r + 2u] * table[t0 + 6u + c];
-                }
-            }
-            g = ng;
+            // G ← G·R[code], R from the table in shared memory
+            MATMUL_INTO(g, table, code * 9u);
             o = o + job.step * vec3(g[0], g[3], g[6]);
             decoded = p1 + o;
         }
