@@ -66,6 +66,24 @@ pub fn is_archive_path(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("zst"))
 }
 
+/// Checks that `level` can be the zstd level of an output at `path`: an archive (`.zst`), and
+/// a level zstd has (1–22).
+pub fn check_archive_level(path: &Path, level: i32) -> Result<(), FormatError> {
+    if !is_archive_path(path) {
+        return Err(FormatError::parameter(
+            path,
+            "a zstd level applies to an archive: name the output .fiblet.zst",
+        ));
+    }
+    if !(1..=22).contains(&level) {
+        return Err(FormatError::parameter(
+            path,
+            format!("zstd level {level}: use 1 to 22"),
+        ));
+    }
+    Ok(())
+}
+
 /// Counts the bytes read, to say where a damaged archive stops making sense.
 struct Counting<R> {
     inner: R,
@@ -331,18 +349,7 @@ impl FibletWriter {
     /// The zstd level (1–22) of an archive output (a `.zst` path; [`ARCHIVE_LEVEL`] unless
     /// set). Higher levels compress a little more, much more slowly.
     pub fn set_archive_level(&mut self, level: i32) -> Result<(), FormatError> {
-        if self.archive_level.is_none() {
-            return Err(FormatError::parameter(
-                &self.path,
-                "a zstd level applies to an archive: name the output .fiblet.zst",
-            ));
-        }
-        if !(1..=22).contains(&level) {
-            return Err(FormatError::parameter(
-                &self.path,
-                format!("zstd level {level}: use 1 to 22"),
-            ));
-        }
+        check_archive_level(&self.path, level)?;
         self.archive_level = Some(level);
         Ok(())
     }
@@ -890,21 +897,12 @@ impl FibletFile {
         archive_level: Option<i32>,
     ) -> Result<(), FormatError> {
         let io = |e| FormatError::io(path, e);
+        if let Some(level) = archive_level {
+            check_archive_level(path, level)?;
+        }
         if is_archive_path(path) {
             let level = archive_level.unwrap_or(ARCHIVE_LEVEL);
-            if !(1..=22).contains(&level) {
-                return Err(FormatError::parameter(
-                    path,
-                    format!("zstd level {level}: use 1 to 22"),
-                ));
-            }
             return pack_archive(path, &self.bytes[..], level);
-        }
-        if archive_level.is_some() {
-            return Err(FormatError::parameter(
-                path,
-                "a zstd level applies to an archive: name the output .fiblet.zst",
-            ));
         }
         let tmp = temp_beside(path, ".tmp")?;
         {

@@ -95,17 +95,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
             ));
         }
     }
+    // checked before any encoding, which may take long
     if let Some(level) = args.zstd_level {
-        if !fiblet_format::fiblet_file::is_archive_path(&args.output) {
-            return Err(CliError::usage(
-                "--zstd-level applies to an archive output: name it .fiblet.zst",
-            ));
-        }
-        if !(1..=22).contains(&level) {
-            return Err(CliError::usage(format!(
-                "--zstd-level {level}: use 1 to 22"
-            )));
-        }
+        fiblet_format::fiblet_file::check_archive_level(&args.output, level)
+            .map_err(|e| CliError::usage(format!("--zstd-level: {e}")))?;
     }
     let reference = match &args.reference {
         Some(p) => Some(fiblet_format::read_reference(p).map_err(input_error)?),
