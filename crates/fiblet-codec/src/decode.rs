@@ -544,26 +544,25 @@ pub(crate) fn check_table_range(
         let f = &fibers[i];
         let nb = f.block_count(h.points_per_fiblet) as u64;
         let first = f.first_block as u64;
-        if nb > 0 && next_block.is_some_and(|n| n != first) {
-            return Err(CodecError::Format {
-                offset: 0,
-                what: format!(
-                    "fiber {i} starts at block {first} but block {} is next; blocks must be in fiber order",
-                    next_block.unwrap_or(0)
-                ),
-            });
-        }
         if nb > 0 {
+            if let Some(next) = next_block.filter(|&n| n != first) {
+                return Err(CodecError::Format {
+                    offset: 0,
+                    what: format!(
+                        "fiber {i} starts at block {first} but block {next} is next; blocks must be in fiber order"
+                    ),
+                });
+            }
+            if first + nb > nblocks {
+                return Err(CodecError::Format {
+                    offset: 0,
+                    what: format!(
+                        "fiber {i} needs blocks up to {}, the array holds {nblocks}",
+                        first + nb
+                    ),
+                });
+            }
             next_block = Some(first + nb);
-        }
-        if nb > 0 && first + nb > nblocks {
-            return Err(CodecError::Format {
-                offset: 0,
-                what: format!(
-                    "fiber {i} needs blocks up to {}, the array holds {nblocks}",
-                    first + nb
-                ),
-            });
         }
         if !(f.step.is_finite() && f.step >= 0.0) {
             return Err(CodecError::Format {
