@@ -868,15 +868,9 @@ impl FibletFile {
 
     /// Per-point and per-streamline arrays' names and columns, in file order.
     pub fn data_array_columns(&self) -> (ArrayColumns, ArrayColumns) {
-        let (mut point, mut streamline) = (Vec::new(), Vec::new());
-        for s in &self.sections {
-            if let Some(n) = s.name.strip_prefix("point:") {
-                point.push((n.to_string(), s.columns));
-            } else if let Some(n) = s.name.strip_prefix("streamline:") {
-                streamline.push((n.to_string(), s.columns));
-            }
-        }
-        (point, streamline)
+        let columns = |v: Vec<DataArray>| v.into_iter().map(|a| (a.name, a.columns)).collect();
+        let (point, streamline) = self.data_arrays_range(0..0, 0..0);
+        (columns(point), columns(streamline))
     }
 
     pub fn path(&self) -> &Path {
