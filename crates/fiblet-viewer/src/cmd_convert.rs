@@ -121,8 +121,10 @@ impl Args {
         self.mode.as_deref().unwrap_or("best")
     }
 
+    /// Points per fiblet asked for (the codec's default unless `--points-per-fiblet`).
     pub fn points_per_fiblet(&self) -> u16 {
-        self.points_per_fiblet.unwrap_or(60)
+        self.points_per_fiblet
+            .unwrap_or(fiblet_codec::EncodeParams::default().points_per_fiblet)
     }
 
     /// Whether any option of the encoder was given (then a .fiblet input is re-encoded).
