@@ -14,7 +14,10 @@ fi
 
 export FIBLET_VALIDATION=1   # any Vulkan validation message fails the GPU tests
 cargo fmt --all -- --check
+cargo fmt --manifest-path bindings/python/Cargo.toml -- --check
 cargo clippy --workspace --all-targets -- -D warnings
+# the Python extension is its own workspace (no libpython needed to check it)
+cargo clippy --manifest-path bindings/python/Cargo.toml --all-targets -- -D warnings
 cargo test --workspace
 
 if [ -f tests/crosscheck/requirements.txt ]; then
@@ -24,3 +27,17 @@ if [ -f tests/crosscheck/requirements.txt ]; then
   cargo build --release -p fiblet-viewer
   "$venv/bin/python" tests/crosscheck/check_written.py target/crosscheck --fiblet target/release/fiblet
 fi
+
+# The Python bindings: a fresh venv, one `pip install ./bindings/python` (maturin, the build
+# backend, builds the release extension into the shared target dir), then pytest against
+# nibabel, trx-python, DIPY, the CLI's reports and lavapipe.
+pyvenv=target/bindings-venv
+rm -rf "$pyvenv"
+python3 -m venv "$pyvenv"
+"$pyvenv/bin/pip" install -q -r bindings/python/requirements-test.txt
+tgt=${CARGO_TARGET_DIR:-$PWD/target}
+CARGO_TARGET_DIR="$tgt" "$pyvenv/bin/pip" install -q ./bindings/python
+cargo build --release -p fiblet-viewer
+py="$PWD/$pyvenv/bin/python"
+(cd bindings/python/tests && CI=${CI:-1} FIBLET_BIN="$tgt/release/fiblet" \
+  "$py" -m pytest -q -p no:cacheprovider .)

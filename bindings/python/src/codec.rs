@@ -146,8 +146,8 @@ fn encode_bytes(
     let resampled;
     let (points, offsets) = match opts.resample {
         Some(step) => {
-            let (p, o, _) = fiblet_codec::resample(points, offsets, step)
-                .map_err(|e| codec_error(what, e))?;
+            let (p, o, _) =
+                fiblet_codec::resample(points, offsets, step).map_err(|e| codec_error(what, e))?;
             resampled = (p, o);
             (&resampled.0[..], &resampled.1[..])
         }
@@ -205,8 +205,12 @@ pub fn compare<'py>(
     let pb = points_slice(&points_b)?;
     let oa = offsets_a.as_array();
     let ob = offsets_b.as_array();
-    let oa = oa.as_slice().ok_or_else(|| value_error("offsets_a not contiguous"))?;
-    let ob = ob.as_slice().ok_or_else(|| value_error("offsets_b not contiguous"))?;
+    let oa = oa
+        .as_slice()
+        .ok_or_else(|| value_error("offsets_a not contiguous"))?;
+    let ob = ob
+        .as_slice()
+        .ok_or_else(|| value_error("offsets_b not contiguous"))?;
     let c = py.allow_threads(|| compare_slices(pa, oa, pb, ob))?;
     let d = PyDict::new(py);
     d.set_item("streamlines", c.streamlines)?;

@@ -196,7 +196,8 @@ pub fn from_py(d: &Bound<'_, PyDict>) -> PyResult<Tractogram> {
             t.spatial = Some(spatial_from(s.downcast::<PyDict>()?)?);
         }
     }
-    t.check().map_err(|e| value_error(format!("invalid tractogram: {e}")))?;
+    t.check()
+        .map_err(|e| value_error(format!("invalid tractogram: {e}")))?;
     Ok(t)
 }
 
@@ -278,10 +279,7 @@ pub fn save(
             fiblet_format::write(&path, &t, &opts)
         })
         .map_err(format_error)?;
-    Ok((
-        warnings.iter().map(|w| w.to_string()).collect(),
-        py.None(),
-    ))
+    Ok((warnings.iter().map(|w| w.to_string()).collect(), py.None()))
 }
 
 fn write_fiblet(
@@ -319,4 +317,3 @@ fn write_fiblet(
     .map_err(format_error)?;
     Ok((warnings, enc.report))
 }
-

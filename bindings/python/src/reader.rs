@@ -72,7 +72,9 @@ impl Reader {
         if points == 0 {
             return Err(value_error("points must be at least 1"));
         }
-        let chunk = py.allow_threads(|| self.take(points)).map_err(format_error)?;
+        let chunk = py
+            .allow_threads(|| self.take(points))
+            .map_err(format_error)?;
         let Some(mut t) = chunk else {
             return Ok(None);
         };
@@ -81,7 +83,12 @@ impl Reader {
         t.header = m.header.clone();
         let format = m.format;
         let d = to_py(py, t, Some(format))?;
-        let w: Vec<String> = self.inner.warnings().iter().map(|w| w.to_string()).collect();
+        let w: Vec<String> = self
+            .inner
+            .warnings()
+            .iter()
+            .map(|w| w.to_string())
+            .collect();
         d.set_item("warnings", w)?;
         Ok(Some(d))
     }

@@ -120,12 +120,18 @@ pub fn render<'py>(
             "solid" => ShadeMode::Solid,
             "orientation" => ShadeMode::Orientation,
             "fiber" => ShadeMode::Fiber,
-            o => return Err(value_error(format!("shading {o:?}: solid, orientation or fiber"))),
+            o => {
+                return Err(value_error(format!(
+                    "shading {o:?}: solid, orientation or fiber"
+                )))
+            }
         },
         pipeline: match pipeline {
             "compute" => Pipe::Compute,
             o => Pipe::Raster(PipelineKind::parse(o).ok_or_else(|| {
-                value_error(format!("pipeline {o:?}: mesh, mesh-serial, lines or compute"))
+                value_error(format!(
+                    "pipeline {o:?}: mesh, mesh-serial, lines or compute"
+                ))
             })?),
         },
         culling: match culling {
@@ -150,7 +156,11 @@ pub fn render<'py>(
                 .map_err(|_| value_error("offsets must be a contiguous uint64 array"))?;
             Input::Polylines(points_slice(p)?, o)
         }
-        _ => return Err(value_error("render needs points and offsets, or a .fiblet path")),
+        _ => {
+            return Err(value_error(
+                "render needs points and offsets, or a .fiblet path",
+            ))
+        }
     };
     let (rgba, ids, camera) = py.allow_threads(|| draw(input, &opts))?;
     let h = height as usize;

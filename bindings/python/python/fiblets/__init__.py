@@ -265,28 +265,33 @@ class Tractogram:
     def from_nibabel(cls, obj: Any) -> "Tractogram":
         """From a ``nibabel.streamlines.Tractogram`` (moved to RAS+ mm by its
         ``affine_to_rasmm``) or a loaded ``TractogramFile`` (``TrkFile``: with its grid)."""
-        import nibabel as nib
+        from nibabel.streamlines.tractogram_file import TractogramFile as NibFile
+        from nibabel.streamlines.trk import TrkFile
 
         spatial = None
         header: List[Tuple[str, str]] = []
         tg = obj
-        if isinstance(obj, nib.streamlines.TractogramFile):
+        if isinstance(obj, NibFile):
             tg = obj.tractogram
-            hdr = obj.header
-            if isinstance(obj, nib.streamlines.TrkFile):
-                spatial = _spatial_of(dict(hdr))
+            if isinstance(obj, TrkFile):
+                spatial = _spatial_of(dict(obj.header))
         if not np.allclose(tg.affine_to_rasmm, np.eye(4)):
             tg = tg.copy().to_world()
-        seq = tg.streamlines
+        return cls._from_sequences(tg.streamlines, tg.data_per_point, tg.data_per_streamline,
+                                   spatial)
+
+    @classmethod
+    def _from_sequences(cls, seq: Any, dpp: Any, dps: Any,
+                        spatial: Optional[Dict[str, Any]]) -> "Tractogram":
         lengths = np.asarray(seq._lengths, dtype=np.uint64)
         offsets = np.zeros(len(lengths) + 1, dtype=np.uint64)
         np.cumsum(lengths, out=offsets[1:])
         points = np.asarray(seq.get_data(), dtype=np.float32).reshape(-1, 3)
-        dpp = {k: np.asarray(v.get_data(), dtype=np.float32).reshape(len(points), -1)
-               for k, v in tg.data_per_point.items()}
-        dps = {k: np.asarray(v, dtype=np.float32).reshape(len(lengths), -1)
-               for k, v in tg.data_per_streamline.items()}
-        return cls(points, offsets, point_data=dpp, streamline_data=dps, header=header,
+        return cls(points, offsets,
+                   point_data={k: np.asarray(v.get_data(), dtype=np.float32)
+                               .reshape(len(points), -1) for k, v in dpp.items()},
+                   streamline_data={k: np.asarray(v, dtype=np.float32).reshape(len(lengths), -1)
+                                    for k, v in dps.items()},
                    spatial=spatial)
 
     # -- DIPY ----------------------------------------------------------------------------
@@ -329,9 +334,8 @@ class Tractogram:
                                               data_per_streamline=sft.data_per_streamline)
             sft.to_rasmm()
             sft.to_center()
-        t = cls.from_nibabel(sft.tractogram)
-        t.spatial = _spatial_of(sft)
-        return t
+        return cls._from_sequences(sft.streamlines, sft.data_per_point,
+                                   sft.data_per_streamline, _spatial_of(sft))
 
 
 def load(path: PathLike, reference: Any = None) -> Tractogram:
