@@ -12,7 +12,6 @@ import pytest
 import fiblets
 from conftest import DATA, FFT_FIXTURE, PEERS, TOL_MM, assert_same_streamlines
 
-TCK_TRK = sorted(p for d in ("nibabel", "dipy", "peers") for p in (DATA / d).glob("*.t[cr]k"))
 
 
 def nibabel_refuses(p: Path) -> bool:
@@ -20,10 +19,15 @@ def nibabel_refuses(p: Path) -> bool:
     return exp.exists() and "error" in json.loads(exp.read_text())
 
 
+# nibabel refuses three of its own fixtures on purpose (no magic number, no END): those are
+# error cases (test_errors.py), not comparisons
+TCK_TRK = sorted(p for d in ("nibabel", "dipy", "peers") for p in (DATA / d).glob("*.t[cr]k")
+                 if not nibabel_refuses(p))
+assert len(TCK_TRK) >= 19
+
+
 @pytest.mark.parametrize("path", TCK_TRK, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_tck_trk_equal_nibabel(path):
-    if nibabel_refuses(path):
-        pytest.skip("nibabel refuses this file on purpose (see test_errors for ours)")
     ref = nib.streamlines.load(str(path))
     t = fiblets.load(path)
     assert t.points.dtype == np.float32 and t.points.shape[1] == 3
