@@ -21,6 +21,8 @@
 #define COUNTER_CULLED_LOD 3
 #define COUNTER_DECODED 4
 #define COUNTER_SEGMENTS 5
+// Fiblets removed before decode by a cut or a per-fiber criterion (interact.glsl).
+#define COUNTER_CULLED_CUT 8
 
 // One per frame, std430, 224 bytes.
 struct FrameParams {

@@ -62,6 +62,11 @@ layout(std430, binding = 9) readonly buffer CoverageDepth { uint coverage[]; };
 
 #include "coverage_lookup.glsl"
 
+// Cuts and per-fiber criteria (interact.glsl): fiblets removed before decode, then fragments
+// whose 3-D point a cut removes.
+#include "interact.glsl"
+layout(std430, binding = 10) readonly buffer Interact { InteractParams IP; };
+
 layout(push_constant) uniform Push {
     uint pass_;        // 0: one pass, everything that passes the frustum; 1, 2: two-pass culling;
                        // 3: one pass, frustum then the paper's coverage test
@@ -167,6 +172,10 @@ bool box_small_on_screen(vec3 c, vec3 r) {
 
 void vis_write(uint x, uint y, uint64_t word) {
     uint i = y * uint(P.viewport.x) + x;
+    if (IP.cut_count > 0u) {
+        float z = uintBitsToFloat(uint(word >> ID_BITS));
+        if (point_removed(IP, pixel_point(IP, vec2(x, y) + 0.5, z))) return;
+    }
     // The plain read skips the atomic for most pixels once the near surface is drawn.
     if (word < vis[i]) atomicMin(vis[i], word);
 }
@@ -432,6 +441,7 @@ void main() {
     // one atomic per batch on the same few words serialises in L2.
     uint n_tested = 0u;
     uint n_frustum = 0u;
+    uint n_removed = 0u;
     uint n_occluded = 0u;
     uint n_draw = 0u;
     uint n_lod = 0u;
@@ -480,15 +490,21 @@ void main() {
             vec3 extent;
             fiblet_box(b, pn, centre, extent);
             bool in_frustum = pc.frustum_on == 0u || box_in_frustum(centre, extent);
+            // Criteria (hidden fibers) and cuts remove whole fiblets before any other test.
+            bool kept = (fiber_state(IP, b.fiber) & FIBER_HIDDEN) == 0u
+                && (IP.cut_count == 0u || !box_removed(IP, centre, extent));
+            if (pc.pass_ != 1u) {
+                n_removed += kept ? 0u : 1u;
+                n_frustum += kept && !in_frustum ? 1u : 0u;
+            }
+            in_frustum = in_frustum && kept;
             if (pc.pass_ == 0u) {
                 n_tested++;
-                n_frustum += in_frustum ? 0u : 1u;
                 draw = in_frustum;
             } else if (pc.pass_ == 3u) {
                 // METHOD §4: culled when the first point and the next fiblet's first point (its
                 // own alone where the fiber ends) both lie behind the coverage, one fetch each.
                 n_tested++;
-                n_frustum += in_frustum ? 0u : 1u;
                 bool behind = in_frustum
                     && behind_coverage(P.box_to_clip * vec4(b.p0, 1.0), P.viewport.xy)
                     && (b.end_ || behind_coverage(P.box_to_clip * vec4(pn, 1.0), P.viewport.xy));
@@ -499,7 +515,6 @@ void main() {
             } else {
                 n_tested++;
                 occluded = !in_frustum || box_occluded(centre, extent);
-                n_frustum += in_frustum ? 0u : 1u;
                 n_occluded += in_frustum && occluded ? 1u : 0u;
                 // Drawn in pass 1: visible last frame and in the frustum.
                 draw = !occluded && !(was_visible && in_frustum);
@@ -576,6 +591,7 @@ void main() {
     }
     uint t_tested = subgroupAdd(n_tested);
     uint t_frustum = subgroupAdd(n_frustum);
+    uint t_removed = subgroupAdd(n_removed);
     uint t_occluded = subgroupAdd(n_occluded);
     uint t_draw = subgroupAdd(n_draw);
     uint t_lod = subgroupAdd(n_lod);
@@ -586,6 +602,7 @@ void main() {
     if (subgroupElect()) {
         if (t_tested > 0u) atomicAdd(counters[COUNTER_TESTED], t_tested);
         if (t_frustum > 0u) atomicAdd(counters[COUNTER_CULLED_FRUSTUM], t_frustum);
+        if (t_removed > 0u) atomicAdd(counters[COUNTER_CULLED_CUT], t_removed);
         if (t_occluded > 0u) atomicAdd(counters[COUNTER_CULLED_OCCLUSION], t_occluded);
         if (t_draw > 0u) atomicAdd(counters[COUNTER_DECODED], t_draw);
         if (t_lod > 0u) atomicAdd(counters[COUNTER_CULLED_LOD], t_lod);

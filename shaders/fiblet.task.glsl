@@ -45,6 +45,7 @@ shared uint s_segments;
 shared uint s_occluded;
 shared uint s_frustum;
 shared uint s_lod;
+shared uint s_removed;
 
 // METHOD §4: the fiblet lies in a sphere of radius R around its first point; keep it when the
 // centre lies in the frustum dilated by R.
@@ -106,6 +107,26 @@ bool box_occluded(vec3 c, vec3 r) {
 
 #include "coverage_lookup.glsl"
 
+// Cuts and per-fiber criteria (interact.glsl, in box units).
+#include "interact.glsl"
+layout(std430, binding = 11) readonly buffer Interact { InteractParams IP; };
+
+// A hidden fiber, or a box (mm) wholly removed by a cut.
+bool removed_by_interaction(uint f, vec3 p0) {
+    Block base = block_at(f);
+    if ((fiber_state(IP, base.w[3]) & FIBER_HIDDEN) != 0u) return true;
+    if (IP.cut_count == 0u) return false;
+    uint meta = block_byte(base, 16u);
+    uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
+    bool last = (meta & 0x40u) != 0u || f + 1u >= frame.fiblet_count;
+    vec3 pn = last ? p0 : box_to_mm(anchor0(block_at(f + 1u)));
+    vec3 bc;
+    vec3 be;
+    spheroid_box(p0, pn, last, clamp(count, 1u, frame.points_per_fiblet),
+                 frame.max_step_mm, frame.box.w / 65535.0, 2e-4, bc, be);
+    return box_removed(IP, (bc - frame.box.xyz) / frame.box.w, be / frame.box.w);
+}
+
 // A point (mm) behind the coverage (coverage_lookup.glsl).
 bool behind_coverage(vec3 p_mm) {
     return behind_coverage(frame.view_proj * vec4(p_mm, 1.0), frame.viewport.xy);
@@ -118,6 +139,7 @@ void main() {
         s_occluded = 0u;
         s_frustum = 0u;
         s_lod = 0u;
+        s_removed = 0u;
     }
     barrier();
     uint group = gl_WorkGroupID.x + gl_WorkGroupID.y * gl_NumWorkGroups.x;
@@ -129,6 +151,12 @@ void main() {
             keep = in_dilated_frustum(p0);
             if (!keep && pc.pass != 1u) {
                 atomicAdd(s_frustum, 1u);
+            }
+        }
+        if (keep && (IP.states_on != 0u || IP.cut_count != 0u) && removed_by_interaction(f, p0)) {
+            keep = false;
+            if (pc.pass != 1u) {
+                atomicAdd(s_removed, 1u);
             }
         }
         uint bit = 1u << (f & 31u);
@@ -200,6 +228,7 @@ void main() {
         atomicAdd(counters[c + COUNTER_CULLED_FRUSTUM], s_frustum);
         atomicAdd(counters[c + COUNTER_CULLED_OCCLUSION], s_occluded);
         atomicAdd(counters[c + COUNTER_CULLED_LOD], s_lod);
+        atomicAdd(counters[c + COUNTER_CULLED_CUT], s_removed);
         atomicAdd(counters[c + COUNTER_DECODED], kept);
         atomicAdd(counters[c + COUNTER_SEGMENTS], s_segments);
     }

@@ -4,7 +4,14 @@
 // per-primitive outputs).
 #ifdef PER_PRIMITIVE
 #extension GL_EXT_mesh_shader : require
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_GOOGLE_include_directive : require
 #define INPUT_QUALIFIER perprimitiveEXT flat in
+// The mesh pipeline's cuts: a fragment whose 3-D point a cut removes is discarded, so what lies
+// behind it shows (interact.glsl; the lines pipeline, float32 baseline, has no cuts).
+#include "interact.glsl"
+layout(std430, binding = 11) readonly buffer Interact { InteractParams IP; };
 #else
 #define INPUT_QUALIFIER flat in
 #endif
@@ -16,6 +23,11 @@ layout(location = 0) out uint o_fiber;
 layout(location = 1) out uint o_tangent;
 
 void main() {
+#ifdef PER_PRIMITIVE
+    if (IP.cut_count > 0u && point_removed(IP, pixel_point(IP, gl_FragCoord.xy, gl_FragCoord.z))) {
+        discard;
+    }
+#endif
     o_fiber = i_fiber;
     o_tangent = i_tangent;
 }

@@ -21,7 +21,7 @@
 #define SCREEN_WORKGROUP 8
 // Counters written by the task shaders: COUNTER_WORDS words, repeated COUNTER_COPIES times
 // (workgroup w adds to copy w mod COUNTER_COPIES) so that the atomics do not all hit one address.
-#define COUNTER_WORDS 8
+#define COUNTER_WORDS 10
 #define COUNTER_COPIES 32
 // Levels of the depth pyramid the task shader can address (a 32768-pixel-wide image).
 #define PYRAMID_MAX_LEVELS 16

@@ -1,6 +1,12 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
-// Deferred shading of the G-buffer into an RGBA8 image (METHOD §5).
+// Deferred shading of the G-buffer into an RGBA8 image (METHOD §5): a base colour (solid,
+// orientation of the segment, a colour per fiber id, or the fiber's own colour from its state
+// word: end-to-end direction, a colour map of a property), then illuminated lines (a per-pixel
+// normal from the tangent and the view direction, Phong with a headlight and one key light),
+// screen-space ambient occlusion tuned for dense lines, depth cueing and the selection's
+// highlight and halo. Every term is a fixed function of the G-buffer: the same G-buffer gives
+// the same bytes. Host mirror: crates/fiblet-gpu/src/shade.rs.
 #include "common.glsl"
 
 layout(local_size_x = SCREEN_WORKGROUP, local_size_y = SCREEN_WORKGROUP) in;
@@ -8,19 +14,35 @@ layout(local_size_x = SCREEN_WORKGROUP, local_size_y = SCREEN_WORKGROUP) in;
 layout(binding = 0, r32ui) uniform readonly uimage2D fiber_ids;
 layout(binding = 1, r32ui) uniform readonly uimage2D tangents;
 layout(binding = 2, rgba8) uniform writeonly image2D colour;
+layout(std430, binding = 3) readonly buffer Depth { float depth[]; };
+// One word per fiber (interact.glsl): bit 1 selected, bits 8..31 its colour.
+layout(std430, binding = 4) readonly buffer States { uint states[]; };
 
-#define SHADE_SOLID 0u
-#define SHADE_ORIENTATION 1u
-#define SHADE_FIBER 2u
+#define COLOUR_SOLID 0u
+#define COLOUR_ORIENTATION 1u
+#define COLOUR_FIBER 2u
+#define COLOUR_STATE 3u
+#define FIBER_SELECTED 2u
 
-layout(push_constant) uniform Push {
+layout(std430, binding = 5) readonly buffer Params {
+    mat4 clip_to_eye;   // inverse projection
+    mat4 view;          // world -> eye (tangents are in world space)
     vec4 solid;
     vec4 background;
-    uint mode;
-    uint width;
-    uint height;
-    uint pad;
-} pc;
+    vec4 highlight;     // rgb, w: 1 when selected fibers are highlighted
+    vec4 key_light;     // eye-space direction towards the light, w: its strength
+    vec4 viewport;      // width, height
+    vec4 ao;            // radius (pixels), strength, floor, range (mm)
+    vec4 cue;           // near, far (mm from the eye), strength
+    uint colour_mode;
+    uint lighting;
+    uint ssao;
+    uint depth_cue;
+    uint fiber_count;
+    uint pad0;
+    uint pad1;
+    uint pad2;
+} S;
 
 // A well-spread colour per fiber id (integer hash → hue).
 vec3 fiber_colour(uint id) {
@@ -33,21 +55,106 @@ vec3 fiber_colour(uint id) {
     return mix(vec3(0.35), k, 0.8);
 }
 
-void main() {
-    uvec2 p = gl_GlobalInvocationID.xy;
-    if (p.x >= pc.width || p.y >= pc.height) {
-        return;
-    }
-    uint id = imageLoad(fiber_ids, ivec2(p)).x;
-    vec4 c = pc.background;
-    if (id != 0u) {
-        if (pc.mode == SHADE_ORIENTATION) {
-            c = vec4(abs(unpack_direction(imageLoad(tangents, ivec2(p)).x)), 1.0);
-        } else if (pc.mode == SHADE_FIBER) {
-            c = vec4(fiber_colour(id - 1u), 1.0);
-        } else {
-            c = pc.solid;
+uint state_of(uint id) {
+    return id - 1u < S.fiber_count ? states[id - 1u] : 0u;
+}
+
+vec3 eye_point(ivec2 p, float z) {
+    vec2 ndc = (vec2(p) + 0.5) / S.viewport.xy * 2.0 - 1.0;
+    vec4 h = S.clip_to_eye * vec4(ndc, z, 1.0);
+    return h.xyz / h.w;
+}
+
+float eye_distance(ivec2 p) {
+    return -eye_point(p, depth[p.y * int(S.viewport.x) + p.x]).z;
+}
+
+// LineAO-like occlusion (Eichelbaum et al. 2012): nearer fibers in rings around the pixel
+// darken it by how much nearer they are, up to `range` mm; background and farther fibers do
+// not. A floor keeps deep fibers visible (darkened, not erased).
+float ambient_occlusion(ivec2 p, float d) {
+    const uint SAMPLES = 16u;
+    ivec2 size = ivec2(S.viewport.xy);
+    float occluded = 0.0;
+    for (uint k = 0u; k < SAMPLES; k++) {
+        float r = S.ao.x * (float(k) + 1.0) / float(SAMPLES);
+        float a = float(k) * 2.399963; // golden angle
+        ivec2 q = p + ivec2(round(vec2(cos(a), sin(a)) * r));
+        if (any(lessThan(q, ivec2(0))) || any(greaterThanEqual(q, size))) continue;
+        if (imageLoad(fiber_ids, q).x == 0u) continue;
+        float dq = eye_distance(q);
+        float nearer = d - dq;
+        if (nearer > 0.05 * S.ao.w) {
+            occluded += 1.0 - smoothstep(0.0, S.ao.w, nearer - 0.05 * S.ao.w) * 0.5;
         }
     }
-    imageStore(colour, ivec2(p), c);
+    return max(1.0 - S.ao.y * occluded / float(SAMPLES), S.ao.z);
+}
+
+void main() {
+    ivec2 p = ivec2(gl_GlobalInvocationID.xy);
+    ivec2 size = ivec2(S.viewport.xy);
+    if (p.x >= size.x || p.y >= size.y) {
+        return;
+    }
+    uint id = imageLoad(fiber_ids, p).x;
+    float z = depth[p.y * size.x + p.x];
+    vec3 c = S.background.rgb;
+    bool selected = false;
+    if (id != 0u) {
+        uint st = state_of(id);
+        selected = S.highlight.w != 0.0 && (st & FIBER_SELECTED) != 0u;
+        vec3 t = unpack_direction(imageLoad(tangents, p).x);
+        if (S.colour_mode == COLOUR_ORIENTATION) {
+            c = abs(t);
+        } else if (S.colour_mode == COLOUR_FIBER) {
+            c = fiber_colour(id - 1u);
+        } else if (S.colour_mode == COLOUR_STATE) {
+            c = vec3(float((st >> 8) & 0xFFu), float((st >> 16) & 0xFFu), float(st >> 24)) / 255.0;
+        } else {
+            c = S.solid.rgb;
+        }
+        vec3 pe = eye_point(p, z);
+        float d = -pe.z;
+        if (S.lighting != 0u) {
+            vec3 v = normalize(-pe);
+            vec3 te = normalize(mat3(S.view) * t);
+            vec3 n = v - dot(v, te) * te;
+            n = dot(n, n) > 1e-12 ? normalize(n) : v;
+            vec3 l = normalize(S.key_light.xyz);
+            float head = max(dot(n, v), 0.0);
+            float key = max(dot(n, l), 0.0) * S.key_light.w;
+            float spec_head = pow(head, 24.0);
+            float spec_key = pow(max(dot(n, normalize(l + v)), 0.0), 24.0) * S.key_light.w;
+            c = c * (0.18 + 0.55 * head + 0.45 * key) + vec3(0.22 * spec_head + 0.25 * spec_key);
+        }
+        if (S.ssao != 0u) {
+            c *= ambient_occlusion(p, d);
+        }
+        if (S.depth_cue != 0u) {
+            float f = clamp((d - S.cue.x) / max(S.cue.y - S.cue.x, 1e-6), 0.0, 1.0);
+            c = mix(c, S.background.rgb, f * S.cue.z);
+        }
+        if (selected) {
+            c = mix(c, S.highlight.rgb, 0.5) + 0.15;
+        }
+    }
+    if (S.highlight.w != 0.0 && !selected) {
+        // Halo: a ring of two pixels around selected fibers, over whatever lies behind them.
+        bool halo = false;
+        for (int dy = -2; dy <= 2 && !halo; dy++) {
+            for (int dx = -2; dx <= 2; dx++) {
+                ivec2 q = p + ivec2(dx, dy);
+                if (any(lessThan(q, ivec2(0))) || any(greaterThanEqual(q, size))) continue;
+                uint qid = imageLoad(fiber_ids, q).x;
+                if (qid != 0u && (state_of(qid) & FIBER_SELECTED) != 0u
+                    && (id == 0u || depth[q.y * size.x + q.x] <= z)) {
+                    halo = true;
+                    break;
+                }
+            }
+        }
+        if (halo) c = S.highlight.rgb * 0.35;
+    }
+    imageStore(colour, p, vec4(clamp(c, 0.0, 1.0), 1.0));
 }

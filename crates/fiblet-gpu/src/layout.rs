@@ -14,6 +14,8 @@ pub const COUNTER_CULLED_OCCLUSION: usize = 2;
 pub const COUNTER_CULLED_LOD: usize = 3;
 pub const COUNTER_DECODED: usize = 4;
 pub const COUNTER_SEGMENTS: usize = 5;
+/// Fiblets removed before decode by cuts and per-fiber criteria (compute backend and mesh).
+pub const COUNTER_CULLED_CUT: usize = 8;
 
 /// `FrameParams` of common.glsl (std430).
 #[repr(C)]
@@ -46,19 +48,28 @@ const _: () = assert!(std::mem::offset_of!(FrameParams, cull) == 160);
 const _: () = assert!(std::mem::offset_of!(FrameParams, fiblet_count) == 176);
 const _: () = assert!(std::mem::offset_of!(FrameParams, sphere_radius_mm) == 200);
 
-/// Push constants of shade.comp.glsl.
+/// The parameter block of shade.comp.glsl (std430).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct ShadePush {
+pub struct ShadeParams {
+    pub clip_to_eye: [[f32; 4]; 4],
+    pub view: [[f32; 4]; 4],
     pub solid: [f32; 4],
     pub background: [f32; 4],
-    pub mode: u32,
-    pub width: u32,
-    pub height: u32,
-    pub pad: u32,
+    pub highlight: [f32; 4],
+    pub key_light: [f32; 4],
+    pub viewport: [f32; 4],
+    pub ao: [f32; 4],
+    pub cue: [f32; 4],
+    pub colour_mode: u32,
+    pub lighting: u32,
+    pub ssao: u32,
+    pub depth_cue: u32,
+    pub fiber_count: u32,
+    pub pad: [u32; 3],
 }
 
-const _: () = assert!(std::mem::size_of::<ShadePush>() == 48);
+const _: () = assert!(std::mem::size_of::<ShadeParams>() == 272);
 
 #[cfg(test)]
 mod tests {

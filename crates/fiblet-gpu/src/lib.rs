@@ -11,23 +11,28 @@
 
 pub mod buffer;
 pub mod camera;
+pub mod colormap;
 pub mod command;
 pub mod compute;
 pub mod context;
 pub mod coverage;
 pub mod cpu_raster;
+pub mod criteria;
 pub mod encode;
 pub mod error;
 pub mod gbuffer;
 pub mod image;
+pub mod interact;
 pub mod layout;
 pub mod limits;
 pub mod map;
+pub mod pick;
 pub mod pipeline;
 pub mod raster;
 pub mod scene;
 pub mod shade;
 pub mod shaders;
+pub mod surface;
 pub mod testing;
 pub mod timestamps;
 

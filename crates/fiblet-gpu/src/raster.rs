@@ -12,6 +12,7 @@ use crate::context::Context;
 use crate::coverage::Coverage;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, COLOR_FORMATS, DEPTH_FORMAT};
+use crate::interact::{InteractParams, Interaction};
 use crate::layout::{self, FrameParams};
 use crate::limits::PYRAMID_MAX_LEVELS;
 use crate::limits::{COUNTER_WORDS, FIBLETS_PER_DRAW, MAX_POINTS_PER_FIBLET, TASK_WORKGROUP};
@@ -86,6 +87,8 @@ pub struct FrameStats {
     pub culled_frustum: u64,
     pub culled_occlusion: u64,
     pub culled_lod: u64,
+    /// Fiblets removed before decode by cuts and hidden fibers (criteria).
+    pub culled_cut: u64,
     pub fiblets_decoded: u64,
     pub segments: u64,
 }
@@ -117,6 +120,10 @@ pub struct Renderer {
     /// its depth).
     previous: Option<Camera>,
     far_lod: bool,
+    /// Cuts and fiber states of the scene drawn (none: nothing cut, every fiber shown).
+    interaction: Option<Interaction>,
+    /// Bound in place of `interaction`'s parameters when there is none: no cuts.
+    no_interaction: Buffer,
     ctx: Arc<Context>,
 }
 
@@ -299,6 +306,13 @@ impl Renderer {
             counters_host,
             timestamps: Timestamps::new(ctx, 2)?,
             capture_dummy,
+            interaction: None,
+            no_interaction: Buffer::device_local_with_data(
+                ctx,
+                "no interaction",
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+                bytemuck::bytes_of(&<InteractParams as bytemuck::Zeroable>::zeroed()),
+            )?,
             lines: None,
             mesh: None,
             mesh_serial: None,
@@ -334,6 +348,20 @@ impl Renderer {
     /// The paper's coverage buffer (read it back after a `Culling::Paper` frame to inspect it).
     pub fn coverage(&self) -> &Coverage {
         &self.coverage
+    }
+
+    /// Cuts and fiber states for the mesh pipelines (made for the scene they draw: its fiber
+    /// count and box); None removes them.
+    pub fn set_interaction(&mut self, interaction: Option<Interaction>) {
+        self.interaction = interaction;
+    }
+
+    pub fn interaction(&self) -> Option<&Interaction> {
+        self.interaction.as_ref()
+    }
+
+    pub fn interaction_mut(&mut self) -> Option<&mut Interaction> {
+        self.interaction.as_mut()
     }
 
     pub fn context(&self) -> &Arc<Context> {
@@ -396,7 +424,7 @@ impl Renderer {
                 .copied()
                 .filter(|b| b.binding != 1)
                 .collect();
-            for b in 5..=10 {
+            for b in 5..=11 {
                 bindings.push(Binding::storage_buffer(b));
             }
             // fiblet.mesh.glsl's specialization constants: the narrowest prefix width (lanes
@@ -525,6 +553,7 @@ impl Renderer {
             culled_frustum: sum(layout::COUNTER_CULLED_FRUSTUM),
             culled_occlusion: sum(layout::COUNTER_CULLED_OCCLUSION),
             culled_lod: sum(layout::COUNTER_CULLED_LOD),
+            culled_cut: sum(layout::COUNTER_CULLED_CUT),
             fiblets_decoded: sum(layout::COUNTER_DECODED),
             segments: sum(layout::COUNTER_SEGMENTS),
         })
@@ -647,6 +676,19 @@ impl Renderer {
             let Some(mesh) = r.ctx.mesh.as_ref() else {
                 return Err(GpuError::Parameter("mesh shader functions".into()));
             };
+            let interact = match &r.interaction {
+                Some(i) => {
+                    let b2c = crate::compute::params::box_to_clip(
+                        &camera.view_proj(),
+                        [scene.box_[0], scene.box_[1], scene.box_[2]],
+                        scene.box_[3],
+                    );
+                    i.record_update(cmd, &b2c, camera.width, camera.height);
+                    command::full_barrier(&r.ctx, cmd);
+                    &i.params
+                }
+                None => &r.no_interaction,
+            };
             let draw_pass = |pass: u32| {
                 r.gbuffer.begin_rendering(cmd);
                 p.bind(cmd);
@@ -663,6 +705,7 @@ impl Renderer {
                         Descriptor::Buffer(8, &r.occlusion.info),
                         Descriptor::Buffer(9, &r.coverage.params),
                         Descriptor::Buffer(10, &r.coverage.texels),
+                        Descriptor::Buffer(11, interact),
                     ],
                 );
                 let mut first = 0u64;

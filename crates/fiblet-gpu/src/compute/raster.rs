@@ -19,9 +19,10 @@ use crate::context::Context;
 use crate::coverage::Coverage;
 use crate::error::{GpuError, Result};
 use crate::gbuffer::{GBuffer, LAYOUT};
+use crate::interact::Interaction;
 use crate::layout::{
-    COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_LOD, COUNTER_CULLED_OCCLUSION, COUNTER_DECODED,
-    COUNTER_TESTED,
+    COUNTER_CULLED_CUT, COUNTER_CULLED_FRUSTUM, COUNTER_CULLED_LOD, COUNTER_CULLED_OCCLUSION,
+    COUNTER_DECODED, COUNTER_TESTED,
 };
 use crate::limits::{COUNTER_WORDS, SCREEN_WORKGROUP};
 use crate::pipeline::{Binding, Descriptor, Pipeline};
@@ -54,6 +55,8 @@ pub struct ComputeCounters {
     /// Fiblets decoded by one lane each (sequential order), of `decoded`: all of them with one
     /// lane a fiblet, the batches where many survive with the per-batch choice.
     pub lane_decoded: u32,
+    /// Fiblets removed before decode by a cut or a hidden fiber (criteria).
+    pub removed: u32,
     /// Segments rasterized.
     pub segments: u64,
 }
@@ -74,6 +77,7 @@ impl From<ComputeFrame> for crate::raster::FrameStats {
             culled_frustum: u64::from(f.counters.frustum_culled),
             culled_occlusion: u64::from(f.counters.occlusion_culled),
             culled_lod: u64::from(f.counters.lod),
+            culled_cut: u64::from(f.counters.removed),
             fiblets_decoded: u64::from(f.counters.decoded),
             segments: f.counters.segments,
         }
@@ -88,9 +92,11 @@ impl From<ComputeFrame> for crate::raster::FrameStats {
 /// rounding orders in one frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Decode {
-    /// The default: one fiblet a lane without occlusion culling (`None`, `Frustum`: whole
-    /// batches survive), the whole subgroup on each fiblet with it (`Paper`, `TwoPass`: a few
-    /// survivors a batch). One rounding order per frame.
+    /// One fiblet a lane without occlusion culling (`None`, `Frustum`: whole batches
+    /// survive), the whole subgroup on each fiblet with it (`Paper`, `TwoPass`: a few
+    /// survivors a batch). One rounding order per frame, but two between schemes: about one
+    /// pixel in a million moves when the culling changes, so it is for benchmarks only; the
+    /// default is `Lanes(subgroup width)` for every scheme.
     PerScheme,
     /// Each batch picks one lane a fiblet or the whole subgroup, whichever costs its longest
     /// lane fewer 3×3 products.
@@ -148,18 +154,26 @@ pub struct ComputeRasterizer {
     /// hidden behind an empty depth and set every bit: two frames decoding it all.)
     visbits_stale: std::cell::Cell<bool>,
     far_lod: bool,
+    /// Cuts and per-fiber states of the scene (none and all shown at first).
+    interaction: Interaction,
 }
 
 impl ComputeRasterizer {
     /// Checks the device and the stream, makes the buffers and pipelines, with the default
-    /// decode, [`Decode::PerScheme`] (`FIBLET_COMPUTE_LANES=adaptive|N` picks another, for
+    /// decode, the whole subgroup on each fiblet whatever the culling, so that every scheme
+    /// draws the same pixels (`FIBLET_COMPUTE_LANES=auto|adaptive|N` picks another, for
     /// benchmarks).
     pub fn new(
         ctx: &Arc<Context>,
         scene: &FibletScene,
         gbuffer: &GBuffer,
     ) -> Result<ComputeRasterizer> {
-        Self::with_decode(ctx, scene, gbuffer, decode_from_env()?)
+        Self::with_decode(
+            ctx,
+            scene,
+            gbuffer,
+            decode_from_env(ctx.info.subgroup_size)?,
+        )
     }
 
     /// As [`Self::new`], with the given decode.
@@ -249,7 +263,7 @@ impl ComputeRasterizer {
             Pipeline::compute(
                 ctx,
                 &spv,
-                &[0, 2, 3, 4, 5, 6, 7, 8, 9].map(Binding::storage_buffer),
+                &[0, 2, 3, 4, 5, 6, 7, 8, 9, 10].map(Binding::storage_buffer),
                 std::mem::size_of::<RasterPush>() as u32,
             )
         };
@@ -308,7 +322,18 @@ impl ComputeRasterizer {
             previous: None,
             visbits_stale: std::cell::Cell::new(true),
             far_lod: false,
+            interaction: Interaction::new(ctx, scene.fiber_count, scene.box_)?,
         })
+    }
+
+    /// The cuts and fiber states every frame applies.
+    pub fn interaction(&self) -> &Interaction {
+        &self.interaction
+    }
+
+    /// Changes take effect from the next frame; the tractogram is not uploaded again.
+    pub fn interaction_mut(&mut self) -> &mut Interaction {
+        &mut self.interaction
     }
 
     /// Whether this rasterizer was made for scenes like `scene` and G-buffers like `gbuffer`.
@@ -449,6 +474,7 @@ impl ComputeRasterizer {
                 Descriptor::Buffer(7, &self.counters),
                 Descriptor::Buffer(8, &self.coverage.params),
                 Descriptor::Buffer(9, &self.coverage.texels),
+                Descriptor::Buffer(10, &self.interaction.params),
             ],
         );
         raster.push_constants(cmd, bytemuck::bytes_of(&push));
@@ -578,6 +604,9 @@ impl ComputeRasterizer {
                 .device
                 .cmd_update_buffer(cmd, self.params.raw, 0, bytemuck::bytes_of(&p))
         };
+        let b2c = Mat4::from_cols_array_2d(&p.box_to_clip);
+        self.interaction
+            .record_update(cmd, &b2c, self.width, self.height);
         command::fill_buffer(&self.ctx, cmd, self.vis.raw, u32::MAX);
         command::fill_buffer(&self.ctx, cmd, self.counters.raw, 0);
         if culling == Culling::TwoPass && self.visbits_stale.replace(false) {
@@ -727,6 +756,7 @@ impl ComputeRasterizer {
             decoded: words[COUNTER_DECODED],
             lod: words[COUNTER_CULLED_LOD],
             lane_decoded: words[COUNTER_COMPUTE_LANE_DECODED],
+            removed: words[COUNTER_CULLED_CUT],
             segments: u64::from(words[COUNTER_WORDS as usize])
                 | (u64::from(words[COUNTER_WORDS as usize + 1]) << 32),
         })
@@ -744,9 +774,10 @@ impl ComputeRasterizer {
 
 /// `FIBLET_COMPUTE_LANES` (benchmarks): `auto` or unset (per scheme), `adaptive` (per batch)
 /// or lanes per fiblet in every batch.
-fn decode_from_env() -> Result<Decode> {
+fn decode_from_env(subgroup: u32) -> Result<Decode> {
     match std::env::var("FIBLET_COMPUTE_LANES") {
-        Err(_) => Ok(Decode::PerScheme),
+        // One rounding order for every culling scheme: toggling culling moves no pixel.
+        Err(_) => Ok(Decode::Lanes(subgroup)),
         Ok(v) => Decode::parse(&v).ok_or_else(|| {
             GpuError::Parameter(format!(
                 "FIBLET_COMPUTE_LANES={v:?}: expected auto, adaptive or a power of two up to \

@@ -1,0 +1,378 @@
+//! What a person does to the picture besides the camera: cuts (clip planes, slabs, oriented
+//! boxes, closed surface meshes) and one state word per fiber (hidden by a criterion, selected,
+//! its colour), shared by every backend and the shading pass (shaders/interact.glsl).
+//!
+//! ```no_run
+//! # use fiblet_gpu::interact::*;
+//! let cuts = vec![
+//!     Cut::new(CutShape::HalfSpace { normal: [1.0, 0.0, 0.0], offset: -10.0 }, Remove::Outside),
+//!     Cut::new(CutShape::aabb([-20.0, -20.0, -5.0], [0.0, 0.0, 5.0]), Remove::Inside),
+//! ];
+//! assert!(!removes(&cuts, [11.0, 30.0, 0.0]));
+//! ```
+//! A point is drawn when no cut removes it; [`FiberStates`] hides whole fibers (criteria)
+//! before they are decoded. Both are uploaded apart from the tractogram, so changing them costs
+//! a small copy, not a new scene.
+
+use std::sync::Arc;
+
+use ash::vk;
+use bytemuck::{Pod, Zeroable};
+use glam::{Mat4, Vec3};
+
+use crate::buffer::Buffer;
+use crate::command;
+use crate::context::Context;
+use crate::error::{GpuError, Result};
+use crate::surface::SurfaceSdf;
+
+/// Cuts one frame can hold (MAX_CUTS in interact.glsl).
+pub const MAX_CUTS: usize = 8;
+/// Bits of a fiber's state word (interact.glsl).
+pub const FIBER_HIDDEN: u32 = 1;
+pub const FIBER_SELECTED: u32 = 2;
+
+/// The region of a cut, in RAS+ mm.
+#[derive(Clone, Debug)]
+pub enum CutShape {
+    /// Points with normal · p + offset ≥ 0 (`x>10`: normal +x, offset −10).
+    HalfSpace { normal: [f32; 3], offset: f32 },
+    /// Points with |normal · p + offset| ≤ half_width (unit normal).
+    Slab {
+        normal: [f32; 3],
+        offset: f32,
+        half_width: f32,
+    },
+    /// An oriented box: centre, three orthonormal axes and the half size along each.
+    Box {
+        centre: [f32; 3],
+        axes: [[f32; 3]; 3],
+        half: [f32; 3],
+    },
+    /// The inside of a closed surface, as a signed distance grid.
+    Mesh(Arc<SurfaceSdf>),
+}
+
+impl CutShape {
+    /// The axis-aligned box between two corners.
+    pub fn aabb(a: [f32; 3], b: [f32; 3]) -> CutShape {
+        let (a, b) = (Vec3::from(a), Vec3::from(b));
+        CutShape::Box {
+            centre: ((a + b) * 0.5).to_array(),
+            axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            half: ((a - b).abs() * 0.5).to_array(),
+        }
+    }
+}
+
+/// Which side of its region a cut removes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Remove {
+    /// Removes what is inside (a resection cavity).
+    Inside,
+    /// Removes what is outside: keeps only the inside (a clip plane's kept side, a slab).
+    Outside,
+}
+
+#[derive(Clone, Debug)]
+pub struct Cut {
+    pub shape: CutShape,
+    pub remove: Remove,
+}
+
+impl Cut {
+    pub fn new(shape: CutShape, remove: Remove) -> Cut {
+        Cut { shape, remove }
+    }
+
+    /// Whether `p` (mm) lies in the region, as the pixel test computes it (in box units there:
+    /// the two agree but within float rounding at the boundary).
+    pub fn inside(&self, p: [f32; 3]) -> bool {
+        let p = Vec3::from(p);
+        match &self.shape {
+            CutShape::HalfSpace { normal, offset } => Vec3::from(*normal).dot(p) + offset >= 0.0,
+            CutShape::Slab {
+                normal,
+                offset,
+                half_width,
+            } => (Vec3::from(*normal).dot(p) + offset).abs() <= *half_width,
+            CutShape::Box { centre, axes, half } => {
+                let q = p - Vec3::from(*centre);
+                (0..3).all(|i| Vec3::from(axes[i]).dot(q).abs() <= half[i])
+            }
+            CutShape::Mesh(sdf) => sdf.inside(p.to_array()),
+        }
+    }
+
+    pub fn removes(&self, p: [f32; 3]) -> bool {
+        self.inside(p) == (self.remove == Remove::Inside)
+    }
+}
+
+/// Whether any cut removes `p` (mm).
+pub fn removes(cuts: &[Cut], p: [f32; 3]) -> bool {
+    cuts.iter().any(|c| c.removes(p))
+}
+
+/// `Cut` of interact.glsl (std430).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct CutGpu {
+    pub a: [f32; 4],
+    pub b: [f32; 4],
+    pub c: [f32; 4],
+    pub d: [f32; 4],
+    pub grid: [u32; 4],
+    pub kind: u32,
+    pub remove_inside: u32,
+    pub pad: [u32; 2],
+}
+
+/// `InteractParams` of interact.glsl (std430).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct InteractParams {
+    pub clip_to_box: [[f32; 4]; 4],
+    pub viewport: [f32; 4],
+    pub cut_count: u32,
+    pub states_on: u32,
+    pub states_address: [u32; 2],
+    pub sdf_address: [u32; 2],
+    pub pad: [u32; 2],
+    pub cuts: [CutGpu; MAX_CUTS],
+}
+
+const _: () = assert!(std::mem::size_of::<CutGpu>() == 96);
+const _: () = assert!(std::mem::size_of::<InteractParams>() == 112 + 96 * MAX_CUTS);
+
+/// The GPU side of the cuts and fiber states of one scene: a parameter block rewritten each
+/// frame (the camera's inverse for the pixel test), one state word per fiber, the meshes'
+/// distance grids.
+pub struct Interaction {
+    ctx: Arc<Context>,
+    pub params: Buffer,
+    states: Buffer,
+    states_host: Vec<u32>,
+    hidden_any: bool,
+    sdf: Option<Buffer>,
+    cuts: Vec<Cut>,
+    /// GPU cuts in box units of the scene (origin, mm per unit) they were made for.
+    cuts_gpu: Vec<CutGpu>,
+    box_: [f32; 4],
+}
+
+impl Interaction {
+    /// No cuts, every fiber shown, unselected, grey. `box_`: the scene's origin (mm) and mm per
+    /// box unit (`FibletScene::box_`).
+    pub fn new(ctx: &Arc<Context>, fiber_count: u64, box_: [f32; 4]) -> Result<Interaction> {
+        let states = states_buffer(ctx, &vec![0u32; fiber_count as usize])?;
+        let params = Buffer::device_local_with_data(
+            ctx,
+            "interaction params",
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+            bytemuck::bytes_of(&InteractParams::zeroed()),
+        )?;
+        Ok(Interaction {
+            ctx: ctx.clone(),
+            params,
+            states,
+            states_host: vec![0; fiber_count as usize],
+            hidden_any: false,
+            sdf: None,
+            cuts: Vec::new(),
+            cuts_gpu: Vec::new(),
+            box_,
+        })
+    }
+
+    pub fn fiber_count(&self) -> usize {
+        self.states_host.len()
+    }
+
+    pub fn cuts(&self) -> &[Cut] {
+        &self.cuts
+    }
+
+    pub fn states(&self) -> &[u32] {
+        &self.states_host
+    }
+
+    /// The state buffer (one u32 per fiber) for the shading pass.
+    pub fn states_buffer(&self) -> &Buffer {
+        &self.states
+    }
+
+    /// Replaces the cuts (at most [`MAX_CUTS`]); meshes' grids are uploaded here.
+    pub fn set_cuts(&mut self, cuts: &[Cut]) -> Result<()> {
+        if cuts.len() > MAX_CUTS {
+            return Err(GpuError::Parameter(format!(
+                "{} cuts: at most {MAX_CUTS} at once",
+                cuts.len()
+            )));
+        }
+        let [ox, oy, oz, scale] = self.box_;
+        let origin = Vec3::new(ox, oy, oz);
+        let mut sdf_values: Vec<f32> = Vec::new();
+        let mut out = Vec::new();
+        for cut in cuts {
+            let mut g = CutGpu::zeroed();
+            g.remove_inside = u32::from(cut.remove == Remove::Inside);
+            // p_mm = origin + scale · p_box.
+            match &cut.shape {
+                CutShape::HalfSpace { normal, offset } | CutShape::Slab { normal, offset, .. } => {
+                    let n = Vec3::from(*normal);
+                    let len = n.length();
+                    if !(len > 0.0) || !offset.is_finite() {
+                        return Err(GpuError::Parameter(
+                            "a cut plane needs a nonzero normal".into(),
+                        ));
+                    }
+                    // n·(o + s·q) + d = s·(n·q) + (n·o + d); divided by s·|n| so that the box
+                    // units test is a distance too.
+                    let k = 1.0 / (scale * len);
+                    let nb = n * scale * k;
+                    let db = (n.dot(origin) + offset) * k;
+                    g.a = [nb.x, nb.y, nb.z, db];
+                    if let CutShape::Slab { half_width, .. } = cut.shape {
+                        g.kind = 1;
+                        g.b[0] = half_width / (scale * len);
+                    }
+                }
+                CutShape::Box { centre, axes, half } => {
+                    g.kind = 2;
+                    let c = (Vec3::from(*centre) - origin) / scale;
+                    g.a = [c.x, c.y, c.z, 0.0];
+                    let rows: Vec<[f32; 4]> = (0..3)
+                        .map(|i| {
+                            let r = Vec3::from(axes[i]).normalize_or_zero() * (scale / half[i]);
+                            [r.x, r.y, r.z, 0.0]
+                        })
+                        .collect();
+                    g.b = rows[0];
+                    g.c = rows[1];
+                    g.d = rows[2];
+                }
+                CutShape::Mesh(sdf) => {
+                    g.kind = 3;
+                    let o = (Vec3::from(sdf.origin_mm) - origin) / scale;
+                    let spacing = sdf.spacing_mm / scale;
+                    g.a = [o.x, o.y, o.z, 1.0 / spacing];
+                    g.b = [spacing, 0.0, 0.0, 0.0];
+                    g.grid = [
+                        sdf.dims[0],
+                        sdf.dims[1],
+                        sdf.dims[2],
+                        sdf_values.len() as u32,
+                    ];
+                    sdf_values.extend(sdf.values.iter().map(|v| v / scale));
+                }
+            }
+            out.push(g);
+        }
+        self.sdf = if sdf_values.is_empty() {
+            None
+        } else {
+            Some(Buffer::device_local_with_data(
+                &self.ctx,
+                "cut distances",
+                vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS,
+                bytemuck::cast_slice(&sdf_values),
+            )?)
+        };
+        self.cuts = cuts.to_vec();
+        self.cuts_gpu = out;
+        Ok(())
+    }
+
+    /// Replaces every fiber's state word (bits: [`FIBER_HIDDEN`], [`FIBER_SELECTED`]; bits
+    /// 8..31: R, G, B) and uploads them.
+    pub fn set_states(&mut self, states: &[u32]) -> Result<()> {
+        if states.len() != self.states_host.len() {
+            return Err(GpuError::Parameter(format!(
+                "{} fiber states for {} fibers",
+                states.len(),
+                self.states_host.len()
+            )));
+        }
+        self.states_host.copy_from_slice(states);
+        self.upload_states()
+    }
+
+    /// Sets or clears `bit` for every fiber by `on`, keeping the other bits.
+    pub fn set_bit(&mut self, bit: u32, on: impl Fn(usize) -> bool) -> Result<()> {
+        for (i, s) in self.states_host.iter_mut().enumerate() {
+            *s = if on(i) { *s | bit } else { *s & !bit };
+        }
+        self.upload_states()
+    }
+
+    /// Sets every fiber's colour (R, G, B bytes), keeping its flags.
+    pub fn set_colours(&mut self, rgb: &[[u8; 3]]) -> Result<()> {
+        if rgb.len() != self.states_host.len() {
+            return Err(GpuError::Parameter(format!(
+                "{} colours for {} fibers",
+                rgb.len(),
+                self.states_host.len()
+            )));
+        }
+        for (s, c) in self.states_host.iter_mut().zip(rgb) {
+            *s = (*s & 0xFF)
+                | (u32::from(c[0]) << 8)
+                | (u32::from(c[1]) << 16)
+                | (u32::from(c[2]) << 24);
+        }
+        self.upload_states()
+    }
+
+    fn upload_states(&mut self) -> Result<()> {
+        self.hidden_any = self.states_host.iter().any(|s| s & FIBER_HIDDEN != 0);
+        if self.states_host.is_empty() {
+            return Ok(());
+        }
+        self.states = states_buffer(&self.ctx, &self.states_host)?;
+        Ok(())
+    }
+
+    /// The parameter block for a frame whose box → clip matrix is `box_to_clip`.
+    pub fn frame_params(&self, box_to_clip: &Mat4, width: u32, height: u32) -> InteractParams {
+        let mut p = InteractParams::zeroed();
+        p.clip_to_box = box_to_clip.inverse().to_cols_array_2d();
+        p.viewport = [width as f32, height as f32, 0.0, 0.0];
+        p.cut_count = self.cuts_gpu.len() as u32;
+        p.states_on = u32::from(self.hidden_any);
+        p.states_address = self.states.device_address();
+        p.sdf_address = self
+            .sdf
+            .as_ref()
+            .map_or(p.states_address, |b| b.device_address());
+        for (slot, c) in p.cuts.iter_mut().zip(&self.cuts_gpu) {
+            *slot = *c;
+        }
+        p
+    }
+
+    /// Records the update of the parameter block for this frame.
+    pub fn record_update(
+        &self,
+        cmd: vk::CommandBuffer,
+        box_to_clip: &Mat4,
+        width: u32,
+        height: u32,
+    ) {
+        let p = self.frame_params(box_to_clip, width, height);
+        command::update_buffer(&self.ctx, cmd, self.params.raw, bytemuck::bytes_of(&p));
+    }
+
+    pub fn bytes(&self) -> u64 {
+        self.params.size + self.states.size + self.sdf.as_ref().map_or(0, |b| b.size)
+    }
+}
+
+fn states_buffer(ctx: &Arc<Context>, states: &[u32]) -> Result<Buffer> {
+    Buffer::device_local_with_data(
+        ctx,
+        "fiber states",
+        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS,
+        bytemuck::cast_slice(states),
+    )
+}
