@@ -1,5 +1,6 @@
 """Times and peak memory of loading one tractogram in Python with fiblets, nibabel and
-trx-python, each run in a fresh interpreter (so peak RSS is the loader's own), best of RUNS.
+trx-python, each run in a fresh interpreter (so peak RSS is the loader's own: the interpreter,
+the modules, the file's mapped pages and the arrays), best of RUNS; imports are not timed.
 Not a test. Usage: python bench/python_load.py RUNS FILE... (bench/python_load.sh sets it up)
 Prints a markdown table: loader, file, best wall seconds, GB/s, peak RSS (GiB), × nibabel."""
 
@@ -8,26 +9,29 @@ import subprocess
 import sys
 import time
 
+# (imports, timed load): each loader's modules are imported before the clock starts
 LOADERS = {
-    "fiblets.load": "import fiblets; t = fiblets.load(P); n = len(t.points)",
-    "nib.streamlines.load": "import nibabel as nib; t = nib.streamlines.load(P); "
-                            "n = len(t.streamlines.get_data())",
+    "fiblets.load": ("import fiblets", "t = fiblets.load(P); n = len(t.points)"),
+    "nib.streamlines.load": ("import nibabel as nib",
+                             "t = nib.streamlines.load(P); n = len(t.streamlines.get_data())"),
     # trx-python's generic loader: .tck/.trk through DIPY's load_tractogram (a reference is
     # needed for .tck: "same" is not allowed there)
-    "trx.io.load": "from trx.io import load; t = load(P, R); n = len(t.streamlines.get_data())",
+    "trx.io.load": ("from trx.io import load",
+                    "t = load(P, R); n = len(t.streamlines.get_data())"),
 }
 
 
-def run(code: str, path: str, reference: str):
-    prog = (f"import time; P = {path!r}; R = {reference!r}\n"
-            f"t0 = time.perf_counter()\n{code}\nprint(time.perf_counter() - t0, n)")
+def run(code, path: str, reference: str):
+    setup, timed = code
+    prog = (f"import time; P = {path!r}; R = {reference!r}\n{setup}\n"
+            f"t0 = time.perf_counter()\n{timed}\nprint(time.perf_counter() - t0, n)")
     p = subprocess.Popen([sys.executable, "-c", prog], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(p.pid, 0)
     out, err = p.stdout.read(), p.stderr.read()
     p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode != 0:
-        raise SystemExit(f"{code} on {path} failed:\n{err}")
+        raise SystemExit(f"{code[1]} on {path} failed:\n{err}")
     secs, n = out.split()
     return float(secs), int(n), usage.ru_maxrss * 1024  # ru_maxrss is in KiB on Linux
 

@@ -20,17 +20,23 @@
 //! array's). The `render` feature (on by default) draws through `fiblet-gpu` ([`render`]).
 //!
 //! The crate is its own Cargo workspace, outside the root one, so that `cargo test --workspace`
-//! never builds or links against Python; no `unsafe` is used.
-#![forbid(unsafe_code)]
+//! never builds or links against Python. The only `unsafe` is the global allocator of
+//! [`huge_pages`] (the system's, with large blocks advised to transparent huge pages).
+#![deny(unsafe_code)]
 
 mod codec;
 mod convert;
 mod errors;
+#[allow(unsafe_code)]
+mod huge_pages;
 mod reader;
 #[cfg(feature = "render")]
 mod render;
 
 use pyo3::prelude::*;
+
+#[global_allocator]
+static ALLOC: huge_pages::HugePageAlloc = huge_pages::HugePageAlloc;
 
 /// The extension module (`fiblets._fiblets`); `fiblets/__init__.py` is the public face.
 #[pymodule]

@@ -2,8 +2,9 @@
 //! crate's API alone. It drives the library the way `fiblet render` does
 //! (`crates/fiblet-viewer/src/cmd_render.rs`): a headless `Context`, a `Renderer` for the
 //! G-buffer, a `LinesScene` (float32 line strips) or a `FibletScene` (a `.fiblet` uploaded as
-//! stored, other inputs compressed on the fly), the orbit `Camera`, then `Shader::shade` and
-//! the fiber-id buffer. The GIL is released for the whole render.
+//! stored, other inputs compressed on the fly), the orbit `Camera`, then `Shader::shade`
+//! (default `ShadeOptions` with the chosen colouring) and the fiber-id buffer. The GIL is
+//! released for the whole render.
 
 use std::path::PathBuf;
 
@@ -11,7 +12,7 @@ use fiblet_format::fiblet_file::FibletFile;
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::raster::{Culling, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
-use fiblet_gpu::shade::{ShadeMode, Shader};
+use fiblet_gpu::shade::{ColourBy, ShadeOptions, Shader};
 use fiblet_gpu::{Context, ContextDesc, GpuError};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyRuntimeError;
@@ -28,7 +29,7 @@ struct Options {
     azimuth: f32,
     elevation: f32,
     zoom: f32,
-    shading: ShadeMode,
+    shading: ColourBy,
     pipeline: Pipe,
     culling: Cull,
     lod: bool,
@@ -117,9 +118,9 @@ pub fn render<'py>(
         elevation,
         zoom,
         shading: match shading {
-            "solid" => ShadeMode::Solid,
-            "orientation" => ShadeMode::Orientation,
-            "fiber" => ShadeMode::Fiber,
+            "solid" => ColourBy::Solid,
+            "orientation" => ColourBy::Orientation,
+            "fiber" => ColourBy::Fiber,
             o => {
                 return Err(value_error(format!(
                     "shading {o:?}: solid, orientation or fiber"
@@ -287,9 +288,15 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
         }
         (None, None) => return Err(value_error("nothing to render")),
     };
-    let shader = Shader::new(&ctx).map_err(gpu_error)?;
+    let shader = Shader::new(&ctx, o.width, o.height).map_err(gpu_error)?;
+    // the plain look of `fiblet render` (no lighting, SSAO, FXAA or depth cue): one colour a
+    // fiber pixel, the background elsewhere
+    let look = ShadeOptions {
+        colour: o.shading,
+        ..ShadeOptions::default()
+    };
     let rgba = shader
-        .shade(&renderer.gbuffer, o.shading)
+        .shade(&renderer.gbuffer, &camera, &look, None)
         .map_err(gpu_error)?;
     let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
     Ok((rgba, ids, camera))
