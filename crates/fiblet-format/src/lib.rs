@@ -35,6 +35,7 @@ mod nifti;
 mod source;
 pub mod space;
 pub mod stats;
+pub mod surface;
 mod tck;
 mod tractogram;
 mod trk;

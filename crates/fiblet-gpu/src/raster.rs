@@ -356,6 +356,10 @@ impl Renderer {
         self.interaction = interaction;
     }
 
+    pub fn take_interaction(&mut self) -> Option<Interaction> {
+        self.interaction.take()
+    }
+
     pub fn interaction(&self) -> Option<&Interaction> {
         self.interaction.as_ref()
     }

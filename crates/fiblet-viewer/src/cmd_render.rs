@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
-use fiblet_gpu::shade::{encode_png, ShadeMode, Shader};
+use fiblet_gpu::shade::{encode_png, Shader};
 use fiblet_gpu::{Context, ContextDesc, GpuError};
 
 use crate::cli_error::CliError;
@@ -32,9 +32,10 @@ pub struct Args {
     /// Magnification (1: the whole tractogram fits the view).
     #[arg(long, default_value_t = 1.0)]
     pub zoom: f32,
-    /// solid, orientation (|t| → RGB) or fiber (a colour per fiber).
-    #[arg(long, default_value = "orientation")]
-    pub shading: String,
+    #[command(flatten)]
+    pub look: crate::look::LookArgs,
+    #[command(flatten)]
+    pub select: crate::look::SelectArgs,
     /// mesh (task + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet),
     /// lines (float32 line strips) or compute (compute-shader rasterizer).
     #[arg(long, default_value = "mesh")]
@@ -159,18 +160,6 @@ pub fn parse_culling(s: &str) -> Result<Cull, CliError> {
     }
 }
 
-fn parse_shading(s: &str) -> Result<ShadeMode, CliError> {
-    match s {
-        "solid" => Ok(ShadeMode::Solid),
-        "orientation" => Ok(ShadeMode::Orientation),
-        "fiber" => Ok(ShadeMode::Fiber),
-        other => Err(CliError::usage(format!(
-            "--shading {other:?}: expected solid, orientation or fiber"
-        ))),
-    }
-}
-
-/// Whose fault a GPU error is: bad data is the input's, everything else the environment's.
 pub fn gpu_error(err: GpuError) -> CliError {
     match err {
         GpuError::Scene(_) => CliError::bad_input(err),
@@ -331,23 +320,43 @@ pub fn on_off(s: &str) -> Result<bool, String> {
     }
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+/// A frame drawn into a renderer's G-buffer, with what the options made of the tractogram.
+pub struct Drawn {
+    pub ctx: Arc<Context>,
+    pub renderer: Renderer,
+    pub camera: Camera,
+    pub stats: FrameStats,
+    /// The cuts and fiber states the frame used (mesh and compute pipelines), for shading.
+    pub interaction: Option<fiblet_gpu::interact::Interaction>,
+    /// The decoded tractogram, when an option needed it on the host.
+    pub host: Option<fiblet_format::Tractogram>,
+    pub pipeline: Pipe,
+}
+
+/// Loads `args.input`, uploads it and draws one frame with the camera, cuts and criteria of
+/// `args`. `need_host`: keep the decoded tractogram (picking).
+pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
     let (width, height) = parse_size(&args.size)?;
     let lod = args.lod;
     let kind = parse_pipeline(&args.pipeline)?;
     let culling = parse_culling(&args.culling)?;
-    let shading = parse_shading(&args.shading)?;
-    for out in [Some(&args.output), args.ids.as_ref(), args.camera.as_ref()]
-        .into_iter()
-        .flatten()
-    {
-        if out.exists() && !args.force {
-            return Err(CliError::usage(format!(
-                "{} exists; pass -f to overwrite",
-                out.display()
-            )));
-        }
+    let cuts = args.select.cuts()?;
+    let interacting = !args.select.is_empty() || args.look.needs_host();
+    if interacting && kind == Pipe::Raster(PipelineKind::Lines) {
+        return Err(CliError::usage(
+            "cuts, criteria, per-fiber colours and selections need the mesh or compute pipeline \
+             (lines draws float32 strips as other viewers do)",
+        ));
     }
+    let host = if interacting || need_host {
+        Some(crate::look::host_tractogram(args.input.as_deref())?)
+    } else {
+        None
+    };
+    let states = match &host {
+        Some(t) if interacting => Some(crate::look::states(t, &args.select, Some(&args.look))?),
+        _ => None,
+    };
     let source = load_source(
         args.input.as_deref(),
         kind == Pipe::Raster(PipelineKind::Lines),
@@ -366,6 +375,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             args.zoom,
         )
     };
+    let mut interaction = None;
     let (stats, camera): (FrameStats, Camera) = match (kind, source) {
         (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
             let camera = orbit(frame.unwrap_or_else(|| bounds(&points)));
@@ -389,6 +399,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
             .map_err(gpu_error)?;
             drop(enc);
             let camera = orbit(box_.unwrap_or(scene.bounds));
+            let mut made =
+                fiblet_gpu::interact::Interaction::new(&ctx, scene.fiber_count, scene.box_)
+                    .map_err(gpu_error)?;
+            let states = states.unwrap_or_else(|| vec![0; scene.fiber_count as usize]);
+            crate::look::apply(&mut made, &cuts, &states)?;
             let stats = match kind {
                 Pipe::Raster(raster) => {
                     let culling = culling.raster().ok_or_else(|| {
@@ -402,9 +417,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
                         culling,
                         prefix_width: 0,
                     };
-                    renderer
+                    renderer.set_interaction(Some(made));
+                    let stats = renderer
                         .draw_fiblets(&scene, &camera, raster, options, None)
-                        .map_err(gpu_error)?
+                        .map_err(gpu_error)?;
+                    interaction = renderer.take_interaction();
+                    stats
                 }
                 Pipe::Compute => {
                     let mut compute = fiblet_gpu::compute::ComputeRasterizer::new(
@@ -414,39 +432,74 @@ pub fn run(args: Args) -> Result<(), CliError> {
                     )
                     .map_err(gpu_error)?;
                     compute.set_far_lod(lod);
+                    *compute.interaction_mut() = made;
                     // One frame has no previous one: paper culling culls by the frustum only,
                     // as in the mesh pipelines.
-                    compute
+                    let stats = compute
                         .render_camera(&scene, &renderer.gbuffer, &camera, culling.compute())
                         .map_err(gpu_error)?
-                        .into()
+                        .into();
+                    interaction = Some(compute.into_interaction());
+                    stats
                 }
             };
             (stats, camera)
         }
     };
-    let shader = Shader::new(&ctx).map_err(gpu_error)?;
+    Ok(Drawn {
+        ctx,
+        renderer,
+        camera,
+        stats,
+        interaction,
+        host,
+        pipeline: kind,
+    })
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    for out in [Some(&args.output), args.ids.as_ref(), args.camera.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        if out.exists() && !args.force {
+            return Err(CliError::usage(format!(
+                "{} exists; pass -f to overwrite",
+                out.display()
+            )));
+        }
+    }
+    let look = args.look.options()?;
+    let d = draw(&args, false)?;
+    let (width, height) = (d.camera.width, d.camera.height);
+    let shader = Shader::new(&d.ctx, width, height).map_err(gpu_error)?;
     let rgba = shader
-        .shade(&renderer.gbuffer, shading)
+        .shade(
+            &d.renderer.gbuffer,
+            &d.camera,
+            &look,
+            d.interaction.as_ref(),
+        )
         .map_err(gpu_error)?;
     let png = encode_png(width, height, &rgba).map_err(gpu_error)?;
     write_file(&args.output, &png, args.force)?;
     if let Some(path) = &args.ids {
-        let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
+        let ids = d.renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
         write_file(path, &ids_bytes(&ids), args.force)?;
     }
     if let Some(path) = &args.camera {
-        write_file(path, camera.to_json().as_bytes(), args.force)?;
+        write_file(path, d.camera.to_json().as_bytes(), args.force)?;
     }
     eprintln!(
-        "{}: {}×{} on {} with {}, {:.2} ms GPU, {} segments drawn",
+        "{}: {}×{} on {} with {}, {:.2} ms GPU, {} segments drawn, {} fiblets removed by cuts and criteria",
         args.output.display(),
         width,
         height,
-        ctx.info.name,
-        kind.name(),
-        stats.gpu_ms,
-        stats.segments
+        d.ctx.info.name,
+        d.pipeline.name(),
+        d.stats.gpu_ms,
+        d.stats.segments,
+        d.stats.culled_cut
     );
     Ok(())
 }

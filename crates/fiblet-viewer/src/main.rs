@@ -14,6 +14,7 @@ mod cmd_convert_fiblet;
 mod cmd_info;
 mod cmd_render;
 mod cmd_synth;
+mod look;
 
 use clap::{Parser, Subcommand};
 use cli_error::CliError;

@@ -331,6 +331,11 @@ impl ComputeRasterizer {
         &self.interaction
     }
 
+    /// The interaction, for shading after the last frame.
+    pub fn into_interaction(self) -> Interaction {
+        self.interaction
+    }
+
     /// Changes take effect from the next frame; the tractogram is not uploaded again.
     pub fn interaction_mut(&mut self) -> &mut Interaction {
         &mut self.interaction
