@@ -15,12 +15,44 @@ pub fn rasterize_polylines(
     width: u32,
     height: u32,
 ) -> Vec<u32> {
+    rasterize_polylines_where(
+        points,
+        offsets,
+        view_proj,
+        width,
+        height,
+        &|_| true,
+        &|_| true,
+    )
+}
+
+/// [`rasterize_polylines`] of the fibers `keep_fiber` keeps, where a fragment is written only
+/// when `keep_point` keeps the RAS+ mm point under its pixel centre at its depth (the cuts'
+/// reference: what lies behind a removed fragment shows).
+pub fn rasterize_polylines_where(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    view_proj: Mat4,
+    width: u32,
+    height: u32,
+    keep_fiber: &dyn Fn(usize) -> bool,
+    keep_point: &dyn Fn([f32; 3]) -> bool,
+) -> Vec<u32> {
     let (w, h) = (width as usize, height as usize);
+    let inverse = view_proj.inverse();
+    let keep_pixel = |x: usize, y: usize, z: f32| {
+        let ndc = Vec3::new(
+            (x as f32 + 0.5) / width as f32 * 2.0 - 1.0,
+            (y as f32 + 0.5) / height as f32 * 2.0 - 1.0,
+            z,
+        );
+        keep_point(inverse.project_point3(ndc).to_array())
+    };
     let mut ids = vec![0u32; w * h];
     let mut depth = vec![f32::INFINITY; w * h];
     for (fiber, range) in offsets.windows(2).enumerate() {
         let (a, b) = (range[0] as usize, range[1] as usize);
-        if b > points.len() || a >= b {
+        if b > points.len() || a >= b || !keep_fiber(fiber) {
             continue;
         }
         let clip: Vec<Vec4> = points[a..b]
@@ -44,6 +76,7 @@ pub fn rasterize_polylines(
                     h,
                     &mut ids,
                     &mut depth,
+                    &keep_pixel,
                 );
             }
         }
@@ -95,7 +128,17 @@ pub(crate) fn diamond_exit(p0: [f32; 2], d: [f32; 2], c: [f32; 2]) -> Option<f32
     best
 }
 
-fn draw_segment(a: Vec3, b: Vec3, id: u32, w: usize, h: usize, ids: &mut [u32], depth: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+fn draw_segment(
+    a: Vec3,
+    b: Vec3,
+    id: u32,
+    w: usize,
+    h: usize,
+    ids: &mut [u32],
+    depth: &mut [f32],
+    keep_pixel: &dyn Fn(usize, usize, f32) -> bool,
+) {
     let d = b - a;
     if d.x.abs() < 1e-9 && d.y.abs() < 1e-9 {
         return;
@@ -133,7 +176,7 @@ fn draw_segment(a: Vec3, b: Vec3, id: u32, w: usize, h: usize, ids: &mut [u32], 
             (j as usize, i as usize)
         };
         let k = y * w + x;
-        if z < depth[k] {
+        if z < depth[k] && keep_pixel(x, y, z) {
             depth[k] = z;
             ids[k] = id;
         }

@@ -1,0 +1,453 @@
+//! Cuts, criteria, picking and shading on both fiblet backends, against the CPU reference
+//! rasterizer with independent predicates (analytic boxes, ray-parity mesh inside tests, host
+//! criteria), on lavapipe in CI with validation on.
+
+#![allow(clippy::unwrap_used)] // tests may unwrap (docs/TEAM.md)
+
+#[allow(dead_code)]
+mod common;
+
+use common::{tractogram, Tracts, H, W};
+use fiblet_gpu::camera::Camera;
+use fiblet_gpu::compute::{ComputeRasterizer, Culling};
+use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines_where};
+use fiblet_gpu::criteria::{self, Criteria};
+use fiblet_gpu::gbuffer::GBuffer;
+use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove};
+use fiblet_gpu::raster::{MeshOptions, PipelineKind, Renderer};
+use fiblet_gpu::scene::FibletScene;
+use fiblet_gpu::shade::{ColourBy, ShadeOptions, Shader};
+use fiblet_gpu::surface::{uv_sphere, SurfaceSdf};
+use fiblet_gpu::{testing, Context};
+use std::sync::Arc;
+
+struct Setup {
+    ctx: Arc<Context>,
+    t: Tracts,
+    enc: fiblet_codec::Encoded,
+    /// The points as the compute backend's default decode orders them (whole subgroup).
+    decoded: (Vec<[f32; 3]>, Vec<u64>),
+    scene: FibletScene,
+    gbuffer: GBuffer,
+    camera: Camera,
+}
+
+fn setup() -> Option<Setup> {
+    let ctx = testing::context()?;
+    let t = tractogram(150, 0.5);
+    let enc =
+        fiblet_codec::encode(&t.points, &t.offsets, &fiblet_codec::EncodeParams::paper()).unwrap();
+    let decoded = fiblet_codec::decode_parallel_prefix(
+        &enc.header,
+        &enc.blocks,
+        &enc.fibers,
+        ctx.info.subgroup_size,
+    )
+    .unwrap();
+    let gbuffer = GBuffer::new(&ctx, W, H).unwrap();
+    let scene =
+        FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes()).unwrap();
+    let camera = Camera::orbit(t.lo, t.hi, W, H, 30.0, 20.0, 1.0);
+    Some(Setup {
+        ctx,
+        t,
+        enc,
+        decoded,
+        scene,
+        gbuffer,
+        camera,
+    })
+}
+
+fn centre(t: &Tracts) -> [f32; 3] {
+    [0, 1, 2].map(|k| (t.lo[k] + t.hi[k]) * 0.5)
+}
+
+/// Draws with the compute backend and the given cuts and states; returns ids and depth.
+fn compute_frame(
+    s: &Setup,
+    cuts: &[Cut],
+    states: Option<&[u32]>,
+    culling: Culling,
+) -> (Vec<u32>, Vec<f32>, u32) {
+    let mut r = ComputeRasterizer::new(&s.ctx, &s.scene, &s.gbuffer).unwrap();
+    r.interaction_mut().set_cuts(cuts).unwrap();
+    if let Some(st) = states {
+        r.interaction_mut().set_states(st).unwrap();
+    }
+    let mut removed = 0;
+    // Two frames, so that two-pass culling runs with last frame's visibility too.
+    for _ in 0..2 {
+        removed = r
+            .render_camera(&s.scene, &s.gbuffer, &s.camera, culling)
+            .unwrap()
+            .counters
+            .removed;
+    }
+    (
+        s.gbuffer.read_fiber_ids().unwrap(),
+        s.gbuffer.read_depth().unwrap(),
+        removed,
+    )
+}
+
+fn mesh_frame(s: &Setup, cuts: &[Cut], states: Option<&[u32]>) -> Option<Vec<u32>> {
+    if !s.ctx.info.mesh_shader {
+        return None;
+    }
+    let mut r = Renderer::new(&s.ctx, W, H).unwrap();
+    let mut i = Interaction::new(&s.ctx, s.scene.fiber_count, s.scene.box_).unwrap();
+    i.set_cuts(cuts).unwrap();
+    if let Some(st) = states {
+        i.set_states(st).unwrap();
+    }
+    r.set_interaction(Some(i));
+    let opts = MeshOptions {
+        culling: fiblet_gpu::raster::Culling::Frustum,
+        prefix_width: 0,
+    };
+    r.draw_fiblets(&s.scene, &s.camera, PipelineKind::Mesh, opts, None)
+        .unwrap();
+    Some(r.gbuffer.read_fiber_ids().unwrap())
+}
+
+/// Every fiber pixel's 3-D point survives the cuts by the exact predicate, but within `tol`
+/// mm of the cut surface (`dist`).
+fn assert_points_survive(
+    s: &Setup,
+    ids: &[u32],
+    depth: &[f32],
+    removed: &dyn Fn([f32; 3]) -> bool,
+    dist: &dyn Fn([f32; 3]) -> f32,
+    tol: f32,
+    what: &str,
+) {
+    let mut bad = 0;
+    let mut drawn = 0;
+    for y in 0..H {
+        for x in 0..W {
+            let i = (y * W + x) as usize;
+            if ids[i] == 0 {
+                continue;
+            }
+            drawn += 1;
+            let p = fiblet_gpu::shade::unproject(&s.camera, x, y, depth[i]).to_array();
+            if removed(p) && dist(p) > tol {
+                bad += 1;
+            }
+        }
+    }
+    assert!(drawn > 500, "{what}: {drawn} pixels drawn");
+    assert_eq!(
+        bad, 0,
+        "{what}: {bad} of {drawn} pixels show a removed point"
+    );
+}
+
+#[test]
+fn box_and_plane_cuts_leave_exactly_the_points_outside() {
+    let Some(s) = setup() else { return };
+    let c = centre(&s.t);
+    let half = [0, 1, 2].map(|k| (s.t.hi[k] - s.t.lo[k]) * 0.25);
+    let lo = [0, 1, 2].map(|k| c[k] - half[k]);
+    let hi = [0, 1, 2].map(|k| c[k] + half[k]);
+    let in_box = move |p: [f32; 3]| (0..3).all(|k| p[k] >= lo[k] && p[k] <= hi[k]);
+    let box_dist = move |p: [f32; 3]| {
+        (0..3)
+            .map(|k| (p[k] - lo[k]).abs().min((p[k] - hi[k]).abs()))
+            .fold(f32::INFINITY, f32::min)
+    };
+    // A pixel at this view spans about span / W mm: the boundary tolerance is two of them.
+    let px_mm = (s.t.hi[0] - s.t.lo[0]).max(s.t.hi[2] - s.t.lo[2]) / W as f32 * 2.5;
+    let (pts, offs) = (&s.decoded.0, &s.decoded.1);
+    let vp = s.camera.view_proj();
+    for remove in [Remove::Inside, Remove::Outside] {
+        let cut = Cut::new(CutShape::aabb(lo, hi), remove);
+        let removed = move |p: [f32; 3]| in_box(p) == (remove == Remove::Inside);
+        let cpu = rasterize_polylines_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
+        for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
+            let (ids, depth, n_removed) =
+                compute_frame(&s, std::slice::from_ref(&cut), None, culling);
+            let what = format!("compute {culling:?} box {remove:?}");
+            assert_points_survive(&s, &ids, &depth, &removed, &box_dist, px_mm, &what);
+            let a = compare_ids(&ids, &cpu);
+            assert!(
+                a.ratio() >= 0.995,
+                "{what}: {:.4} agree with the CPU",
+                a.ratio()
+            );
+            if remove == Remove::Outside {
+                assert!(
+                    n_removed > 0,
+                    "{what}: culling removed no fiblet before decode"
+                );
+            }
+        }
+        if let Some(ids) = mesh_frame(&s, std::slice::from_ref(&cut), None) {
+            let a = compare_ids(&ids, &cpu);
+            assert!(
+                a.ratio() >= 0.99,
+                "mesh box {remove:?}: {:.4} agree",
+                a.ratio()
+            );
+        }
+    }
+    // A clip plane x > centre and a slab in z: both keep their region.
+    let cuts = vec![
+        Cut::new(
+            CutShape::HalfSpace {
+                normal: [1.0, 0.0, 0.0],
+                offset: -c[0],
+            },
+            Remove::Outside,
+        ),
+        Cut::new(
+            CutShape::Slab {
+                normal: [0.0, 0.0, 1.0],
+                offset: -c[2],
+                half_width: half[2],
+            },
+            Remove::Outside,
+        ),
+    ];
+    let removed = |p: [f32; 3]| p[0] < c[0] || (p[2] - c[2]).abs() > half[2];
+    let dist = |p: [f32; 3]| {
+        (p[0] - c[0])
+            .abs()
+            .min(((p[2] - c[2]).abs() - half[2]).abs())
+    };
+    let (ids, depth, _) = compute_frame(&s, &cuts, None, Culling::TwoPass);
+    assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, "plane + slab");
+    let cpu = rasterize_polylines_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
+    assert!(compare_ids(&ids, &cpu).ratio() >= 0.995);
+    testing::assert_no_validation_messages(&s.ctx);
+}
+
+#[test]
+fn mesh_cut_matches_the_exact_inside_test() {
+    let Some(s) = setup() else { return };
+    let c = centre(&s.t);
+    let r = (s.t.hi[0] - s.t.lo[0]) * 0.25;
+    let sphere = uv_sphere(c, r, 24, 48);
+    let sdf = Arc::new(SurfaceSdf::build(&sphere, 96).unwrap());
+    let px_mm = (s.t.hi[0] - s.t.lo[0]).max(s.t.hi[2] - s.t.lo[2]) / W as f32 * 2.5;
+    let dist = move |p: [f32; 3]| {
+        let d = glam::Vec3::from(p) - glam::Vec3::from(c);
+        (d.length() - r).abs()
+    };
+    let (pts, offs) = (&s.decoded.0, &s.decoded.1);
+    for remove in [Remove::Inside, Remove::Outside] {
+        let cut = Cut::new(CutShape::Mesh(sdf.clone()), remove);
+        let removed = |p: [f32; 3]| sphere.contains(p) == (remove == Remove::Inside);
+        let (ids, depth, _) = compute_frame(&s, std::slice::from_ref(&cut), None, Culling::TwoPass);
+        let what = format!("compute sphere {remove:?}");
+        assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, &what);
+        let cpu =
+            rasterize_polylines_where(pts, offs, s.camera.view_proj(), W, H, &|_| true, &|p| {
+                !removed(p)
+            });
+        let a = compare_ids(&ids, &cpu);
+        assert!(a.ratio() >= 0.99, "{what}: {:.4} agree", a.ratio());
+        if let Some(ids) = mesh_frame(&s, std::slice::from_ref(&cut), None) {
+            assert!(
+                compare_ids(&ids, &cpu).ratio() >= 0.99,
+                "mesh sphere {remove:?}"
+            );
+        }
+    }
+    testing::assert_no_validation_messages(&s.ctx);
+}
+
+#[test]
+fn criteria_leave_exactly_the_fibers_the_host_filter_keeps() {
+    let Some(s) = setup() else { return };
+    let lengths = criteria::fiber_lengths(&s.t.points, &s.t.offsets);
+    let mut sorted = lengths.clone();
+    sorted.sort_by(f32::total_cmp);
+    let crit = Criteria {
+        min_length: Some(sorted[sorted.len() / 2]),
+        ..Default::default()
+    };
+    let keep = crit.keep(&s.t.points, &s.t.offsets);
+    let states = criteria::hidden_states(&keep);
+    let (pts, offs) = (&s.decoded.0, &s.decoded.1);
+    let cpu =
+        rasterize_polylines_where(pts, offs, s.camera.view_proj(), W, H, &|f| keep[f], &|_| {
+            true
+        });
+    for culling in [Culling::None, Culling::TwoPass] {
+        let (ids, _, removed) = compute_frame(&s, &[], Some(&states), culling);
+        assert!(removed > 0, "{culling:?}: hidden fibers were decoded");
+        for &id in ids.iter().filter(|&&id| id != 0) {
+            assert!(
+                keep[id as usize - 1],
+                "{culling:?}: hidden fiber {} drawn",
+                id - 1
+            );
+        }
+        assert!(compare_ids(&ids, &cpu).ratio() >= 0.999, "{culling:?}");
+    }
+    if let Some(ids) = mesh_frame(&s, &[], Some(&states)) {
+        for &id in ids.iter().filter(|&&id| id != 0) {
+            assert!(keep[id as usize - 1], "mesh: hidden fiber {} drawn", id - 1);
+        }
+        assert!(compare_ids(&ids, &cpu).ratio() >= 0.99);
+    }
+    testing::assert_no_validation_messages(&s.ctx);
+}
+
+#[test]
+fn every_culling_scheme_draws_the_same_pixels() {
+    let Some(s) = setup() else { return };
+    let mut r = ComputeRasterizer::new(&s.ctx, &s.scene, &s.gbuffer).unwrap();
+    for step in [1.14f32, 60.0] {
+        let mut frames: Vec<Vec<Vec<u32>>> = Vec::new();
+        for culling in [
+            Culling::None,
+            Culling::Frustum,
+            Culling::TwoPass,
+            Culling::Paper,
+        ] {
+            r.forget_previous_frame();
+            let mut ids = Vec::new();
+            for k in 0..6 {
+                let cam = Camera::orbit(s.t.lo, s.t.hi, W, H, 30.0 + step * k as f32, 20.0, 1.3);
+                r.render_camera(&s.scene, &s.gbuffer, &cam, culling)
+                    .unwrap();
+                ids.push(s.gbuffer.read_fiber_ids().unwrap());
+            }
+            frames.push(ids);
+        }
+        // None, frustum and two-pass lose nothing: bit-equal ids. The paper's scheme may
+        // cull visible fiblets (its documented failure) but moves none.
+        for (k, f) in frames[0].iter().enumerate() {
+            assert_eq!(&frames[1][k], f, "frustum, {step}° frame {k}");
+            assert_eq!(&frames[2][k], f, "two-pass, {step}° frame {k}");
+            for (a, b) in frames[3][k].iter().zip(f) {
+                assert!(*a == 0 || a == b, "paper moved a pixel, {step}° frame {k}");
+            }
+        }
+    }
+    testing::assert_no_validation_messages(&s.ctx);
+}
+
+#[test]
+fn pick_returns_the_fiber_the_cpu_reference_draws() {
+    let Some(s) = setup() else { return };
+    let (ids, depth, _) = compute_frame(&s, &[], None, Culling::TwoPass);
+    let (pts, offs) = (&s.decoded.0, &s.decoded.1);
+    let cpu =
+        rasterize_polylines_where(pts, offs, s.camera.view_proj(), W, H, &|_| true, &|_| true);
+    let mut checked = 0;
+    for y in (0..H).step_by(7) {
+        for x in (0..W).step_by(7) {
+            let i = (y * W + x) as usize;
+            if cpu[i] == 0 || ids[i] != cpu[i] {
+                continue;
+            }
+            let p = fiblet_gpu::pick::pick(&s.camera, &ids, &depth, x, y, pts, offs).unwrap();
+            assert_eq!(p.fiber + 1, cpu[i]);
+            // The nearest point lies within a segment's length of the pixel's 3-D point.
+            let d = glam::Vec3::from(p.nearest_mm) - glam::Vec3::from(p.surface_mm);
+            assert!(d.length() < 1.0, "pick at {x},{y}: {} mm away", d.length());
+            checked += 1;
+        }
+    }
+    assert!(checked > 50, "{checked} picks");
+    let bg = ids.iter().position(|&v| v == 0).unwrap() as u32;
+    assert!(fiblet_gpu::pick::pick(&s.camera, &ids, &depth, bg % W, bg / W, pts, offs).is_none());
+}
+
+#[test]
+fn each_shading_option_changes_the_image_and_repeats_bit_for_bit() {
+    let Some(s) = setup() else { return };
+    let _ = compute_frame(&s, &[], None, Culling::TwoPass);
+    let shader = Shader::new(&s.ctx, W, H).unwrap();
+    let mut i = Interaction::new(&s.ctx, s.scene.fiber_count, s.scene.box_).unwrap();
+    i.set_colours(&criteria::endpoint_colours(&s.t.points, &s.t.offsets))
+        .unwrap();
+    i.set_bit(fiblet_gpu::interact::FIBER_SELECTED, |f| f % 10 == 0)
+        .unwrap();
+    let base = ShadeOptions::default();
+    let variants = [
+        ("orientation", base),
+        (
+            "lighting",
+            ShadeOptions {
+                lighting: true,
+                ..base
+            },
+        ),
+        ("ssao", ShadeOptions { ssao: true, ..base }),
+        ("fxaa", ShadeOptions { fxaa: true, ..base }),
+        (
+            "depth cue",
+            ShadeOptions {
+                depth_cue: true,
+                ..base
+            },
+        ),
+        (
+            "solid",
+            ShadeOptions {
+                colour: ColourBy::Solid,
+                ..base
+            },
+        ),
+        (
+            "fiber",
+            ShadeOptions {
+                colour: ColourBy::Fiber,
+                ..base
+            },
+        ),
+        (
+            "endpoints",
+            ShadeOptions {
+                colour: ColourBy::PerFiber,
+                ..base
+            },
+        ),
+        (
+            "highlight",
+            ShadeOptions {
+                highlight: true,
+                ..base
+            },
+        ),
+        (
+            "background",
+            ShadeOptions {
+                background: [1.0, 1.0, 1.0],
+                ..base
+            },
+        ),
+    ];
+    let mut images: Vec<(&str, Vec<u8>)> = Vec::new();
+    for (name, look) in variants {
+        let a = shader
+            .shade(&s.gbuffer, &s.camera, &look, Some(&i))
+            .unwrap();
+        let b = shader
+            .shade(&s.gbuffer, &s.camera, &look, Some(&i))
+            .unwrap();
+        assert!(a == b, "{name} is not repeatable");
+        for (other, img) in &images {
+            assert!(img != &a, "{name} draws the same image as {other}");
+        }
+        images.push((name, a));
+    }
+    // Orientation shading is |tangent| (the G-buffer's), background elsewhere.
+    let ids = s.gbuffer.read_fiber_ids().unwrap();
+    let plain = &images[0].1;
+    for (k, &id) in ids.iter().enumerate() {
+        if id == 0 {
+            assert_eq!(&plain[4 * k..4 * k + 4], &[0, 0, 0, 255]);
+        }
+    }
+    // SSAO only darkens.
+    let ao = &images[2].1;
+    assert!(plain.iter().zip(ao).all(|(p, a)| a <= p));
+    testing::assert_no_validation_messages(&s.ctx);
+    let _ = &s.enc;
+}
