@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use fiblet_format::Tractogram;
 use fiblet_gpu::colormap::{ColorMap, ColorScale};
 use fiblet_gpu::criteria::{self, Compare, Criteria};
-use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove, FIBER_HIDDEN, FIBER_SELECTED};
+use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove, FIBER_SELECTED};
 use fiblet_gpu::shade::{ColourBy, ShadeOptions};
 use fiblet_gpu::surface::{SurfaceSdf, TriMesh, DEFAULT_SDF_NODES};
 
@@ -302,6 +302,25 @@ pub fn parse_ids(s: &str, fibers: usize) -> Result<Vec<u32>, CliError> {
 }
 
 impl LookArgs {
+    /// Orientation shading and nothing else (`pick` draws the frame without shading it).
+    pub fn plain() -> LookArgs {
+        LookArgs {
+            shading: "orientation".into(),
+            colormap: "viridis".into(),
+            color_by: None,
+            range: None,
+            threshold: None,
+            reverse: false,
+            lighting: false,
+            ssao: false,
+            fxaa: false,
+            depth_cue: false,
+            background: "0,0,0".into(),
+            select: None,
+            highlight: false,
+        }
+    }
+
     /// Whether any option needs the decoded tractogram on the host.
     pub fn needs_host(&self) -> bool {
         matches!(self.shading.as_str(), "endpoints" | "colormap") || self.select.is_some()
@@ -460,9 +479,4 @@ pub fn host_tractogram(input: Option<&Path>) -> Result<Tractogram, CliError> {
             }
         }
     }
-}
-
-/// Which hidden bits were set (for messages).
-pub fn hidden_count(states: &[u32]) -> usize {
-    states.iter().filter(|&&s| s & FIBER_HIDDEN != 0).count()
 }

@@ -11,7 +11,9 @@ mod cmd_bench_render;
 mod cmd_compare;
 mod cmd_convert;
 mod cmd_convert_fiblet;
+mod cmd_extract;
 mod cmd_info;
+mod cmd_pick;
 mod cmd_render;
 mod cmd_synth;
 mod look;
@@ -42,6 +44,10 @@ enum Command {
     Synth(cmd_synth::Args),
     /// Render a tractogram headless to a PNG.
     Render(cmd_render::Args),
+    /// The fiber under a pixel of a render: index, length, properties, nearest point.
+    Pick(cmd_pick::Args),
+    /// Write the fibers chosen by ids, criteria or cuts to any format.
+    Extract(cmd_extract::Args),
     /// Benchmarks (not tests): codec run time against error, GPU frame times.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -64,6 +70,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Compare(args) => cmd_compare::run(args),
         Command::Synth(args) => cmd_synth::run(args),
         Command::Render(args) => cmd_render::run(args),
+        Command::Pick(args) => cmd_pick::run(args),
+        Command::Extract(args) => cmd_extract::run(args),
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),

@@ -1,0 +1,114 @@
+//! `fiblet extract`: writes the fibers chosen by ids, or by the criteria and cuts `render`
+//! takes (a fiber is written whole when the criteria keep it and at least one of its points
+//! survives every cut), with their per-point and per-streamline data, in any format.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use fiblet_format::{DataArray, Tractogram};
+
+use crate::cli_error::CliError;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    pub input: PathBuf,
+    pub output: PathBuf,
+    /// Fibers by index, 0-based: 3,17,40-45 (with criteria and cuts: those of them kept).
+    #[arg(long)]
+    pub ids: Option<String>,
+    #[command(flatten)]
+    pub select: crate::look::SelectArgs,
+    #[arg(short, long)]
+    pub force: bool,
+}
+
+/// The fibers `keep` marks, with their data.
+pub fn subset(t: &Tractogram, keep: &[bool]) -> Tractogram {
+    let mut out = Tractogram::new();
+    out.spatial = t.spatial.clone();
+    out.header = t.header.clone();
+    let mut point_rows: Vec<usize> = Vec::new();
+    let mut fibers: Vec<usize> = Vec::new();
+    for (f, w) in t.offsets.windows(2).enumerate() {
+        if keep[f] {
+            fibers.push(f);
+            out.points
+                .extend_from_slice(&t.points[w[0] as usize..w[1] as usize]);
+            out.offsets.push(out.points.len() as u64);
+            point_rows.extend(w[0] as usize..w[1] as usize);
+        }
+    }
+    let pick = |d: &DataArray, rows: &[usize]| DataArray {
+        name: d.name.clone(),
+        columns: d.columns,
+        data: rows
+            .iter()
+            .flat_map(|&r| d.data[r * d.columns..(r + 1) * d.columns].iter().copied())
+            .collect(),
+    };
+    out.point_data = t.point_data.iter().map(|d| pick(d, &point_rows)).collect();
+    out.streamline_data = t.streamline_data.iter().map(|d| pick(d, &fibers)).collect();
+    let new_index: std::collections::HashMap<usize, u32> = fibers
+        .iter()
+        .enumerate()
+        .map(|(i, &f)| (f, i as u32))
+        .collect();
+    out.groups = t
+        .groups
+        .iter()
+        .map(|(n, ids)| {
+            let kept: Vec<u32> = ids
+                .iter()
+                .filter_map(|i| new_index.get(&(*i as usize)).copied())
+                .collect();
+            (n.clone(), kept)
+        })
+        .filter(|(_, ids)| !ids.is_empty())
+        .collect();
+    out
+}
+
+pub fn run(args: Args) -> Result<(), CliError> {
+    if args.output.exists() && !args.force {
+        return Err(CliError::usage(format!(
+            "{} exists; pass -f to overwrite",
+            args.output.display()
+        )));
+    }
+    let t = crate::look::host_tractogram(Some(&args.input))?;
+    let n = t.offsets.len() - 1;
+    let mut crit = args.select.criteria(&t)?;
+    if let Some(ids) = &args.ids {
+        crit.ids = Some(crate::look::parse_ids(ids, n)?);
+    }
+    let cuts = args.select.cuts()?;
+    let keep = fiblet_gpu::criteria::visible_fibers(&t.points, &t.offsets, &crit, &cuts);
+    let out = subset(&t, &keep);
+    let name = args.output.to_string_lossy().to_ascii_lowercase();
+    if name.ends_with(".fiblet") {
+        let enc = crate::cmd_render::compress(&out.points, &out.offsets)?;
+        fiblet_format::fiblet_file::write_fiblet(
+            &args.output,
+            &enc,
+            Default::default(),
+            &out.point_data,
+            &out.streamline_data,
+        )
+        .with_context(|| format!("writing {}", args.output.display()))
+        .map_err(CliError::environment)?;
+    } else {
+        for w in fiblet_format::write(&args.output, &out, &Default::default())
+            .with_context(|| format!("writing {}", args.output.display()))
+            .map_err(CliError::environment)?
+        {
+            eprintln!("warning: {w}");
+        }
+    }
+    eprintln!(
+        "{}: {} of {n} fibers, {} points",
+        args.output.display(),
+        out.offsets.len() - 1,
+        out.points.len()
+    );
+    Ok(())
+}

@@ -1,0 +1,157 @@
+//! `fiblet pick` and `fiblet extract` through the real binary: a pick names the fiber the
+//! render's id buffer holds at that pixel, extract writes exactly the fibers a filter computed
+//! here keeps, point for point, and a cut render removes what the box holds.
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+mod common;
+
+use common::{fiblet, scratch};
+
+fn data(rel: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data")
+        .join(rel)
+        .display()
+        .to_string()
+}
+
+fn text(o: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn lengths(t: &fiblet_format::Tractogram) -> Vec<f32> {
+    t.offsets
+        .windows(2)
+        .map(|w| {
+            t.points[w[0] as usize..w[1] as usize]
+                .windows(2)
+                .map(|s| {
+                    let d = [0, 1, 2].map(|k| s[1][k] - s[0][k]);
+                    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+                })
+                .sum()
+        })
+        .collect()
+}
+
+#[test]
+fn extract_writes_exactly_the_fibers_a_length_filter_keeps() {
+    let d = scratch("extract");
+    let src = data("peers/mrtrix_sdstream_40.tck");
+    let input = fiblet_format::read(Path::new(&src)).unwrap();
+    let l = lengths(&input);
+    let mut sorted = l.clone();
+    sorted.sort_by(f32::total_cmp);
+    let min = sorted[sorted.len() / 2];
+    let out = d.join("long.tck").display().to_string();
+    let o = fiblet(&[
+        "extract",
+        &src,
+        &out,
+        "-f",
+        "--min-length",
+        &format!("{min}"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let got = fiblet_format::read(Path::new(&out)).unwrap();
+    let mut want = Vec::new();
+    for (f, w) in input.offsets.windows(2).enumerate() {
+        if l[f] >= min {
+            want.push(input.points[w[0] as usize..w[1] as usize].to_vec());
+        }
+    }
+    assert!(!want.is_empty() && want.len() < l.len());
+    assert_eq!(got.offsets.len() - 1, want.len());
+    for (k, w) in got.offsets.windows(2).enumerate() {
+        assert_eq!(
+            &got.points[w[0] as usize..w[1] as usize],
+            &want[k][..],
+            "fiber {k}"
+        );
+    }
+    // By ids, into another format.
+    let out = d.join("two.vtk").display().to_string();
+    let o = fiblet(&["extract", &src, &out, "-f", "--ids", "3,5"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let got = fiblet_format::read(Path::new(&out)).unwrap();
+    assert_eq!(got.offsets.len(), 3);
+    let w = &input.offsets[5..7];
+    assert_eq!(
+        &got.points[got.offsets[1] as usize..],
+        &input.points[w[0] as usize..w[1] as usize]
+    );
+    let o = fiblet(&["extract", &src, &out, "-f", "--ids", "4000"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+}
+
+#[test]
+fn pick_names_the_fiber_of_the_id_buffer() {
+    if std::env::var("CI").is_err() && fiblet_gpu::testing::context().is_none() {
+        return;
+    }
+    let d = scratch("pick");
+    let src = data("peers/mrtrix_sdstream_40.tck");
+    let ids_path = d.join("ids.u32");
+    let png = d.join("r.png").display().to_string();
+    let common_args = [
+        "--size",
+        "160x120",
+        "--azimuth",
+        "30",
+        "--pipeline",
+        "compute",
+    ];
+    let mut a = vec!["render", &src, "-o", &png, "-f"];
+    a.extend(common_args);
+    let ids_arg = ids_path.display().to_string();
+    a.extend(["--ids", &ids_arg]);
+    let o = fiblet(&a);
+    assert!(o.status.success(), "{}", text(&o));
+    let ids: Vec<u32> = std::fs::read(&ids_path)
+        .unwrap()
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let mut picked = 0;
+    for i in (0..ids.len()).step_by(97) {
+        if ids[i] == 0 {
+            continue;
+        }
+        let at = format!("{},{}", i % 160, i / 160);
+        let mut a = vec!["pick", &src, "--at", &at, "--json"];
+        a.extend(common_args);
+        let o = fiblet(&a);
+        assert!(o.status.success(), "{}", text(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(
+            v["fiber"].as_u64().unwrap() + 1,
+            u64::from(ids[i]),
+            "at {at}"
+        );
+        assert!(v["length_mm"].as_f64().unwrap() > 0.0);
+        picked += 1;
+        if picked == 4 {
+            break;
+        }
+    }
+    assert_eq!(picked, 4);
+    // A box cut over the whole data leaves nothing to pick.
+    let mut a = vec![
+        "pick",
+        &src,
+        "--at",
+        "80,60",
+        "--json",
+        "--cut-box",
+        "-500,-500,-500,500,500,500",
+    ];
+    a.extend(common_args);
+    let o = fiblet(&a);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("null"));
+}
