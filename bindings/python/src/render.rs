@@ -3,7 +3,7 @@
 //! (`crates/fiblet-viewer/src/cmd_render.rs`): a headless `Context`, a `Renderer` for the
 //! G-buffer, a `LinesScene` (float32 line strips) or a `FibletScene` (a `.fiblet` uploaded as
 //! stored, other inputs compressed on the fly), the orbit `Camera`, then `Shader::shade`
-//! (default `ShadeOptions` with the chosen colouring) and the fiber-id buffer. The GIL is
+//! (`ShadeOptions` from the options of `fiblet render --shading`) and the fiber-id buffer. The GIL is
 //! released for the whole render.
 
 use std::path::PathBuf;
@@ -29,7 +29,7 @@ struct Options {
     azimuth: f32,
     elevation: f32,
     zoom: f32,
-    shading: ColourBy,
+    look: ShadeOptions,
     pipeline: Pipe,
     culling: Cull,
     lod: bool,
@@ -88,7 +88,8 @@ enum Input<'a> {
 #[pyfunction]
 #[pyo3(signature = (points=None, offsets=None, fiblet_path=None, width=1920, height=1080,
     azimuth=0.0, elevation=0.0, zoom=1.0, shading="orientation", pipeline="mesh",
-    culling="frustum", lod=false, device=None))]
+    culling="frustum", lod=false, device=None, lighting=false, ssao=false, fxaa=false,
+    depth_cue=false, background=[0.0, 0.0, 0.0]))]
 #[allow(clippy::too_many_arguments)]
 pub fn render<'py>(
     py: Python<'py>,
@@ -105,6 +106,11 @@ pub fn render<'py>(
     culling: &str,
     lod: bool,
     device: Option<String>,
+    lighting: bool,
+    ssao: bool,
+    fxaa: bool,
+    depth_cue: bool,
+    background: [f32; 3],
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyDict>)> {
     if width == 0 || height == 0 || width > 16384 || height > 16384 {
         return Err(value_error(format!(
@@ -117,16 +123,7 @@ pub fn render<'py>(
         azimuth,
         elevation,
         zoom,
-        shading: match shading {
-            "solid" => ColourBy::Solid,
-            "orientation" => ColourBy::Orientation,
-            "fiber" => ColourBy::Fiber,
-            o => {
-                return Err(value_error(format!(
-                    "shading {o:?}: solid, orientation or fiber"
-                )))
-            }
-        },
+        look: look(shading, lighting, ssao, fxaa, depth_cue, background)?,
         pipeline: match pipeline {
             "compute" => Pipe::Compute,
             o => Pipe::Raster(PipelineKind::parse(o).ok_or_else(|| {
@@ -179,6 +176,43 @@ pub fn render<'py>(
     cam.set_item("view", m(camera.view.to_cols_array())?)?;
     cam.set_item("projection", m(camera.projection.to_cols_array())?)?;
     Ok((rgba, ids, cam))
+}
+
+/// The shading of `fiblet render --shading` (`crates/fiblet-viewer/src/look.rs`) without the
+/// modes that need per-fiber colours (endpoints, colormap).
+fn look(
+    shading: &str,
+    lighting: bool,
+    ssao: bool,
+    fxaa: bool,
+    depth_cue: bool,
+    background: [f32; 3],
+) -> PyResult<ShadeOptions> {
+    let (colour, lit) = match shading {
+        "illuminated" => (ColourBy::Orientation, true),
+        "orientation" => (ColourBy::Orientation, false),
+        "fiber" => (ColourBy::Fiber, false),
+        "solid" => (ColourBy::Solid, false),
+        o => {
+            return Err(value_error(format!(
+                "shading {o:?}: illuminated, orientation, fiber or solid"
+            )))
+        }
+    };
+    if background.iter().any(|c| !(0.0..=1.0).contains(c)) {
+        return Err(value_error(format!(
+            "background {background:?}: components in [0, 1]"
+        )));
+    }
+    Ok(ShadeOptions {
+        colour,
+        lighting: lit || lighting,
+        ssao,
+        fxaa,
+        depth_cue,
+        background,
+        ..ShadeOptions::default()
+    })
 }
 
 fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
@@ -289,14 +323,8 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
         (None, None) => return Err(value_error("nothing to render")),
     };
     let shader = Shader::new(&ctx, o.width, o.height).map_err(gpu_error)?;
-    // the plain look of `fiblet render` (no lighting, SSAO, FXAA or depth cue): one colour a
-    // fiber pixel, the background elsewhere
-    let look = ShadeOptions {
-        colour: o.shading,
-        ..ShadeOptions::default()
-    };
     let rgba = shader
-        .shade(&renderer.gbuffer, &camera, &look, None)
+        .shade(&renderer.gbuffer, &camera, &o.look, None)
         .map_err(gpu_error)?;
     let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
     Ok((rgba, ids, camera))

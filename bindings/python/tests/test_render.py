@@ -108,3 +108,15 @@ def test_bad_render_options_are_value_errors():
         fiblets.render(t, size=(32, 32), pipeline="raytrace")
     with pytest.raises(ValueError, match="size"):
         fiblets.render(t, size=(0, 32))
+
+
+def test_background_and_lit_shading():
+    t = helices(4)
+    r = fiblets.render(t, size=(64, 48), shading="illuminated", background=(0.2, 0.4, 0.6))
+    bg = r.rgba[r.ids == 0]
+    assert len(bg) > 0
+    np.testing.assert_allclose(bg[:, :3].astype(float), [[51, 102, 153]] * len(bg), atol=1.5)
+    flat = fiblets.render(t, size=(64, 48), shading="orientation")
+    np.testing.assert_array_equal(flat.ids, r.ids)  # shading does not move lines
+    with pytest.raises(ValueError, match="background"):
+        fiblets.render(t, size=(8, 8), background=(2, 0, 0))

@@ -482,14 +482,19 @@ class Rendering(NamedTuple):
 
 def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
            camera: Any = None, shading: str = "orientation", *, pipeline: str = "mesh",
-           culling: str = "frustum", lod: bool = False,
+           culling: str = "frustum", lod: bool = False, lighting: bool = False,
+           ssao: bool = False, fxaa: bool = False, depth_cue: bool = False,
+           background: Tuple[float, float, float] = (0.0, 0.0, 0.0),
            device: Optional[str] = None) -> Rendering:
     """Draws a tractogram headless on the GPU (Vulkan; lavapipe works), with the options of
     ``fiblet render``: ``size`` (width, height); ``camera`` a dict (or tuple) of
     ``azimuth`` and ``elevation`` in degrees and ``zoom`` (default 0, 0, 1: the whole
-    tractogram seen from the left); ``shading`` ``"solid"``, ``"orientation"`` or
-    ``"fiber"``; ``pipeline`` ``"mesh"``, ``"mesh-serial"``, ``"lines"`` or ``"compute"``;
-    ``culling`` ``"none"``, ``"frustum"``, ``"two-pass"`` or ``"paper"``.
+    tractogram seen from the left); ``shading`` ``"orientation"``, ``"illuminated"``,
+    ``"fiber"`` or ``"solid"``; ``pipeline`` ``"mesh"``, ``"mesh-serial"``, ``"lines"`` or
+    ``"compute"``; ``culling`` ``"none"``, ``"frustum"``, ``"two-pass"`` or ``"paper"``;
+    ``lighting``, ``ssao``, ``fxaa``, ``depth_cue`` and ``background`` (RGB in [0, 1]) as
+    the flags of the same names (the CLI's ``endpoints`` / ``colormap`` shadings, cuts and
+    criteria are not offered here).
 
     A ``.fiblet`` path is drawn from its compressed blocks as stored; anything else is read
     (paths), converted, and compressed on the fly (or drawn as line strips with
@@ -508,9 +513,11 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
     if isinstance(tractogram_or_path, (str, os.PathLike)) and \
             os.fspath(tractogram_or_path).lower().endswith(".fiblet"):
         out = _fiblets.render(None, None, os.fspath(tractogram_or_path), width, height, az, el,
-                              zoom, shading, pipeline, culling, lod, device)
+                              zoom, shading, pipeline, culling, lod, device, lighting, ssao, fxaa,
+                              depth_cue, list(background))
     else:
         t = _as_tractogram(tractogram_or_path)
         out = _fiblets.render(t.points, t.offsets, None, width, height, az, el, zoom, shading,
-                              pipeline, culling, lod, device)
+                              pipeline, culling, lod, device, lighting, ssao, fxaa, depth_cue,
+                              list(background))
     return Rendering(*out)

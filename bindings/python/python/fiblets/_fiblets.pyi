@@ -57,6 +57,11 @@ def render(
     culling: str = "frustum",
     lod: bool = False,
     device: Optional[str] = None,
+    lighting: bool = False,
+    ssao: bool = False,
+    fxaa: bool = False,
+    depth_cue: bool = False,
+    background: List[float] = ...,
 ) -> Tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint32], Dict[str, Any]]: ...
 
 class Reader:
