@@ -332,6 +332,7 @@ fn read_stl(bytes: &[u8]) -> Result<Surface, (u64, String)> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

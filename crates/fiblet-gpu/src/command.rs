@@ -137,7 +137,7 @@ pub fn dispatch(ctx: &Context, cmd: vk::CommandBuffer, x: u32, y: u32, z: u32) {
 /// Records an inline update of the start of `buffer` with `data` (at most 65536 bytes, a
 /// multiple of 4: per-frame parameter blocks).
 pub fn update_buffer(ctx: &Context, cmd: vk::CommandBuffer, buffer: vk::Buffer, data: &[u8]) {
-    debug_assert!(data.len() <= 65536 && data.len() % 4 == 0);
+    debug_assert!(data.len() <= 65536 && data.len().is_multiple_of(4));
     // SAFETY: `cmd` is recording outside a render pass; callers pass a buffer created with
     // TRANSFER_DST that holds at least `data.len()` bytes.
     unsafe { ctx.device.cmd_update_buffer(cmd, buffer, 0, data) };

@@ -232,6 +232,7 @@ mod tests {
             4,
             &mut ids,
             &mut depth,
+            &|_, _, _| true,
         );
         let row: Vec<u32> = ids[16..32].to_vec();
         // pixels 2..=9 leave their diamond; pixel 10 holds the end point and is not drawn
@@ -253,6 +254,7 @@ mod tests {
             8,
             &mut ids,
             &mut depth,
+            &|_, _, _| true,
         );
         for x in 0..8 {
             let n = (0..8).filter(|y| ids[y * 8 + x] != 0).count();

@@ -198,6 +198,7 @@ pub fn endpoint_colours(points: &[[f32; 3]], offsets: &[u64]) -> Vec<[u8; 3]> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -222,7 +222,9 @@ impl Interaction {
                 CutShape::HalfSpace { normal, offset } | CutShape::Slab { normal, offset, .. } => {
                     let n = Vec3::from(*normal);
                     let len = n.length();
-                    if !(len > 0.0) || !offset.is_finite() {
+                    if len.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)
+                        || !offset.is_finite()
+                    {
                         return Err(GpuError::Parameter(
                             "a cut plane needs a nonzero normal".into(),
                         ));

@@ -415,6 +415,7 @@ pub fn uv_sphere(centre: [f32; 3], radius: f32, rings: u32, segments: u32) -> Tr
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

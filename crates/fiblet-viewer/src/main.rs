@@ -43,9 +43,9 @@ enum Command {
     /// Make a synthetic brain-like tractogram.
     Synth(cmd_synth::Args),
     /// Render a tractogram headless to a PNG.
-    Render(cmd_render::Args),
+    Render(Box<cmd_render::Args>),
     /// The fiber under a pixel of a render: index, length, properties, nearest point.
-    Pick(cmd_pick::Args),
+    Pick(Box<cmd_pick::Args>),
     /// Write the fibers chosen by ids, criteria or cuts to any format.
     Extract(cmd_extract::Args),
     /// Benchmarks (not tests): codec run time against error, GPU frame times.
@@ -69,8 +69,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Convert(args) => cmd_convert::run(args),
         Command::Compare(args) => cmd_compare::run(args),
         Command::Synth(args) => cmd_synth::run(args),
-        Command::Render(args) => cmd_render::run(args),
-        Command::Pick(args) => cmd_pick::run(args),
+        Command::Render(args) => cmd_render::run(*args),
+        Command::Pick(args) => cmd_pick::run(*args),
         Command::Extract(args) => cmd_extract::run(args),
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
