@@ -13,11 +13,13 @@ elif ! command -v glslangValidator >/dev/null || ! ldconfig -p | grep -q libvulk
 fi
 
 export FIBLET_VALIDATION=1   # any Vulkan validation message fails the GPU tests
+# bindings/python is its own workspace: point it at the root's target dir to share the build
+tgt=${CARGO_TARGET_DIR:-$PWD/target}
 cargo fmt --all -- --check
 cargo fmt --manifest-path bindings/python/Cargo.toml -- --check
 cargo clippy --workspace --all-targets -- -D warnings
 # the Python extension is its own workspace (no libpython needed to check it)
-cargo clippy --manifest-path bindings/python/Cargo.toml --all-targets -- -D warnings
+CARGO_TARGET_DIR="$tgt" cargo clippy --manifest-path bindings/python/Cargo.toml --all-targets -- -D warnings
 cargo test --workspace
 
 if [ -f tests/crosscheck/requirements.txt ]; then
@@ -35,7 +37,6 @@ pyvenv=target/bindings-venv
 rm -rf "$pyvenv"
 python3 -m venv "$pyvenv"
 "$pyvenv/bin/pip" install -q -r bindings/python/requirements-test.txt
-tgt=${CARGO_TARGET_DIR:-$PWD/target}
 CARGO_TARGET_DIR="$tgt" "$pyvenv/bin/pip" install -q ./bindings/python
 cargo build --release -p fiblet-viewer
 py="$PWD/$pyvenv/bin/python"
