@@ -130,19 +130,24 @@ pub type Resampled = (Vec<[f32; 3]>, Vec<u64>, ResampleReport);
 pub struct ResampleReport {
     pub points_in: u64,
     pub points_out: u64,
-    /// Largest distance (µm) from an input point to the resampled polyline.
+    /// Largest distance (µm) from an input point to the resampled polyline of its fiber.
     pub max_error_um: f64,
+    /// Mean of those distances over every input point.
     pub mean_error_um: f64,
     /// Fiber holding `max_error_um`.
     pub worst_fiber: u64,
-    /// Each fiber's tail shorter than one step is dropped (its end point is not kept).
-    pub dropped_tail_mm_max: f64,
+    /// Largest relative difference between a fiber's own step and the step asked for
+    /// (each fiber is cut into equal chords so that both its end points are kept).
+    pub max_step_change: f64,
 }
 
-/// Resamples every fiber to a constant chord length `step_mm`: each new point is the first point
-/// further along the input polyline at exactly `step_mm` from the previous new point. The first
-/// point is kept; a tail shorter than one step is dropped. Fibers keep their ids (a fiber shorter
-/// than one step keeps its first point only).
+/// Resamples every fiber to a constant chord length close to `step_mm`, keeping both end
+/// points: a fiber of chord-walk length L becomes n = max(1, round(L / step)) equal chords
+/// whose length (the fiber's own step, within a few per cent of `step_mm` for fibers longer
+/// than a few dozen steps) is found by bisection, so that the last new point is the input's last
+/// point. Every new point lies on the input polyline. The report gives each input point's
+/// distance to the resampled polyline. Fibers keep their ids; a 0- or 1-point fiber, or one
+/// whose points all coincide, is kept as it is.
 pub fn resample(
     points: &[[f32; 3]],
     offsets: &[u64],
@@ -155,7 +160,7 @@ pub fn resample(
         )));
     }
     let step = step_mm as f64;
-    let per: Vec<(Vec<[f32; 3]>, f64, f64, f64)> = (0..offsets.len() - 1)
+    let per: Vec<FiberResampled> = (0..offsets.len() - 1)
         .into_par_iter()
         .map(|i| resample_fiber(&points[offsets[i] as usize..offsets[i + 1] as usize], step))
         .collect();
@@ -166,15 +171,15 @@ pub fn resample(
         ..Default::default()
     };
     let mut sum = 0.0;
-    for (i, (p, maxe, sume, tail)) in per.into_iter().enumerate() {
-        out.extend_from_slice(&p);
+    for (i, f) in per.into_iter().enumerate() {
+        out.extend_from_slice(&f.points);
         offs.push(out.len() as u64);
-        sum += sume;
-        if maxe > rep.max_error_um {
-            rep.max_error_um = maxe;
+        sum += f.sum_error_um;
+        if f.max_error_um > rep.max_error_um {
+            rep.max_error_um = f.max_error_um;
             rep.worst_fiber = i as u64;
         }
-        rep.dropped_tail_mm_max = rep.dropped_tail_mm_max.max(tail);
+        rep.max_step_change = rep.max_step_change.max((f.step / step - 1.0).abs());
     }
     rep.points_out = out.len() as u64;
     rep.mean_error_um = if points.is_empty() {
@@ -207,21 +212,26 @@ fn point_segment_dist(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
     dot(sub(p, q), sub(p, q)).sqrt()
 }
 
-/// Returns (points, max error µm, summed error µm, dropped tail mm).
-fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
-    if p.is_empty() {
-        return (Vec::new(), 0.0, 0.0, 0.0);
-    }
-    let mut out = vec![widen(p[0])];
-    let mut cur = widen(p[0]);
-    // position along the input: segment index and parameter
+/// One fiber's resampling.
+struct FiberResampled {
+    points: Vec<[f32; 3]>,
+    /// The fiber's own step (mm); the asked step for a fiber kept as it is.
+    step: f64,
+    max_error_um: f64,
+    sum_error_um: f64,
+}
+
+/// A chord walk along `p` at `step`, stopping after `limit` new points: the new points (the
+/// first point included) and, for each, the input segment it lies on.
+fn chord_walk(p: &[[f64; 3]], step: f64, limit: usize) -> (Vec<[f64; 3]>, Vec<usize>) {
+    let mut out = vec![p[0]];
+    let mut on_seg = vec![0usize];
+    let mut cur = p[0];
     let mut seg = 0usize;
     let mut t0 = 0.0f64;
-    let mut covered = 0usize;
-    while seg + 1 < p.len() {
-        let a = widen(p[seg]);
-        let b = widen(p[seg + 1]);
-        let d = sub(b, a);
+    while seg + 1 < p.len() && out.len() <= limit {
+        let a = p[seg];
+        let d = sub(p[seg + 1], a);
         // solve |a + t d − cur| = step for the largest t in [t0, 1]
         let f = sub(a, cur);
         let qa = dot(d, d);
@@ -241,8 +251,8 @@ fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
             Some(t) => {
                 cur = [a[0] + t * d[0], a[1] + t * d[1], a[2] + t * d[2]];
                 out.push(cur);
+                on_seg.push(seg);
                 t0 = t;
-                covered = seg;
             }
             None => {
                 seg += 1;
@@ -250,45 +260,100 @@ fn resample_fiber(p: &[[f32; 3]], step: f64) -> (Vec<[f32; 3]>, f64, f64, f64) {
             }
         }
     }
-    let last = widen(p[p.len() - 1]);
-    let tail = dot(sub(last, cur), sub(last, cur)).sqrt();
-    // error: each input point's distance to the resampled polyline, searched near its position
-    let mut maxe = 0.0f64;
-    let mut sume = 0.0f64;
-    let mut j = 0usize;
-    // input points past the last kept point are the dropped tail, reported on its own
-    for q in p[..=covered].iter().map(|&q| widen(q)) {
-        let mut best = f64::INFINITY;
-        let lo = j.saturating_sub(2);
-        let hi = (j + 4).min(out.len().saturating_sub(1));
-        let mut best_j = j;
-        for s in lo..hi.max(lo + 1) {
-            let dist = if s + 1 < out.len() {
-                point_segment_dist(q, out[s], out[s + 1])
-            } else {
-                dot(
-                    sub(q, out[s.min(out.len() - 1)]),
-                    sub(q, out[s.min(out.len() - 1)]),
-                )
-                .sqrt()
-            };
-            if dist < best {
-                best = dist;
-                best_j = s;
+    (out, on_seg)
+}
+
+/// Distance from the end of a walk to the polyline's last point.
+fn tail(p: &[[f64; 3]], walk: &[[f64; 3]]) -> f64 {
+    let last = p[p.len() - 1];
+    let end = walk[walk.len() - 1];
+    dot(sub(last, end), sub(last, end)).sqrt()
+}
+
+fn resample_fiber(p32: &[[f32; 3]], step: f64) -> FiberResampled {
+    let p: Vec<[f64; 3]> = p32.iter().map(|&q| widen(q)).collect();
+    let kept = |step| FiberResampled {
+        points: p32.to_vec(),
+        step,
+        max_error_um: 0.0,
+        sum_error_um: 0.0,
+    };
+    if p.len() < 2 || p.iter().all(|&q| q == p[0]) {
+        return kept(step);
+    }
+    // n chords: the nominal walk's count, plus one where its tail is longer than half a step
+    let (walk, _) = chord_walk(&p, step, usize::MAX);
+    let k = walk.len() - 1;
+    let n = if tail(&p, &walk) > 0.5 * step || k == 0 {
+        k + 1
+    } else {
+        k
+    };
+    // bisection on the step: at `lo` the walk makes n chords, at `hi` it does not
+    let makes_n = |s: f64| chord_walk(&p, s, n).0.len() > n;
+    let (mut lo, mut hi) = (step, step);
+    if makes_n(step) {
+        while makes_n(hi) {
+            hi *= 1.25;
+            if !hi.is_finite() {
+                return kept(step);
             }
         }
-        j = best_j;
-        // the dropped tail's points are measured to the last kept point (not hidden)
+    } else {
+        while !makes_n(lo) {
+            lo *= 0.8;
+            if lo < f64::MIN_POSITIVE {
+                return kept(step);
+            }
+        }
+    }
+    for _ in 0..64 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if makes_n(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let (mut out, mut on_seg) = chord_walk(&p, lo, n);
+    out.truncate(n + 1);
+    on_seg.truncate(n + 1);
+    // the walk ends within rounding of the last point: the last point itself is kept
+    let last = out.len() - 1;
+    out[last] = p[p.len() - 1];
+    on_seg[last] = p.len() - 1;
+    // measured on the points as they are returned, in float32
+    let out: Vec<[f32; 3]> = out
+        .into_iter()
+        .map(|v| [v[0] as f32, v[1] as f32, v[2] as f32])
+        .collect();
+    let out64: Vec<[f64; 3]> = out.iter().map(|&q| widen(q)).collect();
+    // error: each input point's distance to the resampled polyline, searched among the chords
+    // around the one that brackets it along the input (new point m lies on input segment
+    // on_seg[m], so input point i lies between the new points before and from the first m
+    // with on_seg[m] >= i)
+    let mut maxe = 0.0f64;
+    let mut sume = 0.0f64;
+    let mut m = 0usize;
+    for (i, &q) in p.iter().enumerate() {
+        while m < last && on_seg[m] < i {
+            m += 1;
+        }
+        let mut best = f64::INFINITY;
+        for s in m.saturating_sub(2)..(m + 2).min(last) {
+            best = best.min(point_segment_dist(q, out64[s], out64[s + 1]));
+        }
         let e = best * 1000.0;
         maxe = maxe.max(e);
         sume += e;
     }
-    (
-        out.into_iter()
-            .map(|v| [v[0] as f32, v[1] as f32, v[2] as f32])
-            .collect(),
-        maxe,
-        sume,
-        tail,
-    )
+    FiberResampled {
+        points: out,
+        step: lo,
+        max_error_um: maxe,
+        sum_error_um: sume,
+    }
 }

@@ -596,9 +596,10 @@ impl EncodeReport {
             self.sum_error_um / self.points as f64
         }
     }
-    /// 99th percentile of point errors (upper edge of the histogram bin).
+    /// 99th percentile of point errors: the upper edge of its histogram bin, clamped to the
+    /// exact max (a bin's edge can lie above every error in it).
     pub fn p99_error_um(&self) -> f64 {
-        quantile_from_histogram(&self.error_histogram, 0.99)
+        quantile_from_histogram(&self.error_histogram, 0.99).min(self.max_error_um)
     }
     pub fn bytes_per_point(&self) -> f64 {
         if self.points == 0 {

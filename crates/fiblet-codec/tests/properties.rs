@@ -139,7 +139,7 @@ proptest! {
         // the encoder simulates the decoder exactly: the same bits, hence the same maximum
         prop_assert_eq!(max, enc.report.max_error_um);
         prop_assert!((mean - enc.report.mean_error_um()).abs() <= 1e-6 * mean.max(1.0));
-        prop_assert!(enc.report.p99_error_um() <= enc.report.max_error_um + ERROR_BIN_UM);
+        prop_assert!(enc.report.p99_error_um() <= enc.report.max_error_um);
     }
 
     /// Corrupted blocks give errors or points, never a panic.
@@ -434,4 +434,96 @@ fn header_round_trip_and_worst_case() {
         }
     )
     .is_err());
+}
+
+fn seg_dist(q: [f32; 3], a: [f32; 3], b: [f32; 3]) -> f64 {
+    let w = |p: [f32; 3]| [p[0] as f64, p[1] as f64, p[2] as f64];
+    let (q, a, b) = (w(q), w(a), w(b));
+    let ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let aq = [q[0] - a[0], q[1] - a[1], q[2] - a[2]];
+    let l2 = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2];
+    let t = if l2 > 0.0 {
+        ((aq[0] * ab[0] + aq[1] * ab[1] + aq[2] * ab[2]) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (0..3)
+        .map(|k| (aq[k] - t * ab[k]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Brute force: each point of `from` to the nearest segment of the polyline `to` (µm), as
+/// (mean over points, max).
+fn polyline_distance_um(from: &[[f32; 3]], to: &[[f32; 3]]) -> (f64, f64) {
+    let mut sum = 0.0;
+    let mut max = 0.0f64;
+    for &q in from {
+        let d = to
+            .windows(2)
+            .map(|s| seg_dist(q, s[0], s[1]))
+            .fold(f64::INFINITY, f64::min)
+            * 1000.0;
+        sum += d;
+        max = max.max(d);
+    }
+    (sum, max)
+}
+
+/// Resampling keeps both end points of every fiber, even at the step the input already has
+/// (where a walk of exact steps used to drop a last point short of one step), gives each
+/// fiber a constant step, and reports the distance from the input points to the resampled
+/// polyline as a brute-force search measures it; the resampled points lie on the input.
+#[test]
+fn resample_keeps_end_points_and_reports_true_distance() {
+    let (mut pts, offs) = common::tractogram(11, 40, 20..120, 0.5, 8.0);
+    // a mixed-step input: every third point of fiber 0..10 moved along its segment
+    for f in 0..10 {
+        let (a, b) = (offs[f] as usize, offs[f + 1] as usize);
+        for i in (a + 1..b - 1).step_by(3) {
+            let next = pts[i + 1];
+            for (c, n) in pts[i].iter_mut().zip(next) {
+                *c = 0.7 * *c + 0.3 * n;
+            }
+        }
+    }
+    for step in [0.5f32, 0.1, 0.83] {
+        let (rp, ro, rep) = resample(&pts, &offs, step).unwrap();
+        assert_eq!(ro.len(), offs.len());
+        let (mut sum, mut max) = (0.0, 0.0f64);
+        for f in 0..offs.len() - 1 {
+            let a = &pts[offs[f] as usize..offs[f + 1] as usize];
+            let b = &rp[ro[f] as usize..ro[f + 1] as usize];
+            assert_eq!(b[0], a[0], "step {step}: fiber {f} lost its first point");
+            assert_eq!(
+                b[b.len() - 1],
+                a[a.len() - 1],
+                "step {step}: fiber {f} lost its last point"
+            );
+            let (s, m) = polyline_distance_um(a, b);
+            sum += s;
+            max = max.max(m);
+            // the new points lie on the input polyline
+            let (_, on) = polyline_distance_um(b, a);
+            assert!(on < 0.05, "step {step}: fiber {f}: {on} µm off the input");
+        }
+        let mean = sum / pts.len() as f64;
+        assert!(
+            (rep.max_error_um - max).abs() < 1e-6 + 1e-6 * max,
+            "step {step}: report max {} µm, measured {max} µm",
+            rep.max_error_um
+        );
+        assert!(
+            (rep.mean_error_um - mean).abs() < 1e-6 + 1e-6 * mean,
+            "step {step}: report mean {} µm, measured {mean} µm",
+            rep.mean_error_um
+        );
+        let m = measure(&rp, &ro).unwrap();
+        assert!(
+            m.worst_spread.is_none_or(|w| w.1 < 1e-3),
+            "step {step}: {:?}",
+            m.worst_spread
+        );
+        encode(&rp, &ro, &EncodeParams::best()).unwrap();
+    }
 }
