@@ -295,7 +295,7 @@ struct Footer {
 /// the temporary file and leaves any existing target untouched.
 pub struct FibletWriter {
     path: PathBuf,
-    tmp: tempfile::NamedTempFile,
+    tmp: crate::output::OutputFile,
     out: Option<BufWriter<File>>,
     blocks_offset: u64,
     blocks_len: u64,
@@ -318,7 +318,7 @@ impl FibletWriter {
         streamline_data: &[(String, usize)],
     ) -> Result<FibletWriter, FormatError> {
         let tmp = temp_beside(path, ".tmp")?;
-        let file = tmp.reopen().map_err(|e| FormatError::io(path, e))?;
+        let file = tmp.reopen()?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         out.write_all(&[0u8; FIXED_HEADER_BYTES as usize])
             .map_err(|e| FormatError::io(path, e))?;
@@ -495,28 +495,18 @@ impl FibletWriter {
         file.sync_all().map_err(io)?;
         drop(file);
         if let Some(level) = self.archive_level {
-            let plain = self.tmp.reopen().map_err(io)?;
+            let plain = self.tmp.reopen()?;
+            // the plain container is removed once packed
             return pack_archive(&path, plain, level);
         }
-        self.tmp
-            .persist(&path)
-            .map_err(|e| FormatError::io(&path, e.error))?;
-        Ok(())
+        self.tmp.commit()
     }
 }
 
 /// A temporary file in `path`'s folder (renamed onto `path` once complete, so that a rename
-/// never crosses file systems).
-fn temp_beside(path: &Path, suffix: &str) -> Result<tempfile::NamedTempFile, FormatError> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    tempfile::Builder::new()
-        .prefix(".fiblet-")
-        .suffix(suffix)
-        .tempfile_in(dir)
-        .map_err(|e| FormatError::io(path, e))
+/// never crosses file systems): the output helper every writer uses.
+fn temp_beside(path: &Path, _suffix: &str) -> Result<crate::output::OutputFile, FormatError> {
+    crate::output::OutputFile::create(path)
 }
 
 /// Compresses a finished container read from `plain` into a temporary file beside `path`, then
@@ -526,7 +516,7 @@ fn pack_archive(path: &Path, plain: impl Read, level: i32) -> Result<(), FormatE
     let io = |e| FormatError::io(path, e);
     let packed = temp_beside(path, ".zst.tmp")?;
     let mut src = BufReader::with_capacity(1 << 20, plain);
-    let out = BufWriter::with_capacity(1 << 20, packed.reopen().map_err(io)?);
+    let out = BufWriter::with_capacity(1 << 20, packed.reopen()?);
     let mut enc = zstd::stream::write::Encoder::new(out, level).map_err(io)?;
     enc.include_checksum(true).map_err(io)?;
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -536,10 +526,7 @@ fn pack_archive(path: &Path, plain: impl Read, level: i32) -> Result<(), FormatE
     let file = out.into_inner().map_err(|e| io(e.into_error()))?;
     file.sync_all().map_err(io)?;
     drop(file);
-    packed
-        .persist(path)
-        .map_err(|e| FormatError::io(path, e.error))?;
-    Ok(())
+    packed.commit()
 }
 
 fn append_arrays(
@@ -900,14 +887,12 @@ impl FibletFile {
         }
         let tmp = temp_beside(path, ".tmp")?;
         {
-            let mut out = BufWriter::with_capacity(1 << 20, tmp.reopen().map_err(io)?);
+            let mut out = BufWriter::with_capacity(1 << 20, tmp.reopen()?);
             out.write_all(&self.bytes).map_err(io)?;
             let file = out.into_inner().map_err(|e| io(e.into_error()))?;
             file.sync_all().map_err(io)?;
         }
-        tmp.persist(path)
-            .map_err(|e| FormatError::io(path, e.error))?;
-        Ok(())
+        tmp.commit()
     }
 
     /// Decodes every fiber back to points in RAS+ mm, with the source's header and arrays.

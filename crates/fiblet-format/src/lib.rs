@@ -32,6 +32,7 @@ pub mod fft;
 pub mod fiblet_file;
 mod mmap;
 mod nifti;
+pub mod output;
 mod source;
 pub mod space;
 pub mod stats;
@@ -45,7 +46,6 @@ pub use error::{FormatError, Location, Warning};
 pub use tractogram::{DataArray, SpatialHeader, Tractogram};
 
 use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The file formats, chosen by extension.
@@ -316,29 +316,12 @@ pub fn read_reference(path: &Path) -> Result<SpatialHeader, FormatError> {
 }
 
 /// Output goes to a temporary file next to the target, renamed by `persist`.
-pub(crate) fn temp_for(path: &Path) -> Result<tempfile::NamedTempFile, FormatError> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut b = tempfile::Builder::new();
-    b.prefix(".fiblet-tmp-");
-    // tempfile creates 0600 files; an output should get the usual 0666 & !umask.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        b.permissions(std::fs::Permissions::from_mode(0o666));
-    }
-    b.tempfile_in(&dir).map_err(|e| FormatError::io(path, e))
+pub(crate) fn temp_for(path: &Path) -> Result<output::OutputFile, FormatError> {
+    output::OutputFile::create(path)
 }
 
-pub(crate) fn persist(tmp: tempfile::NamedTempFile, path: &Path) -> Result<(), FormatError> {
-    tmp.as_file()
-        .sync_all()
-        .map_err(|e| FormatError::io(path, e))?;
-    tmp.persist(path)
-        .map(|_| ())
-        .map_err(|e| FormatError::io(path, e.error))
+pub(crate) fn persist(tmp: output::OutputFile, _path: &Path) -> Result<(), FormatError> {
+    tmp.commit()
 }
 
 /// Streamlines in chunks, for bounded-memory work on files larger than RAM.
@@ -619,16 +602,12 @@ impl TractogramWriter {
 
 /// Writes `bytes` at `pos` of a temp file (count fields patched after streaming).
 pub(crate) fn patch_at(
-    tmp: &mut tempfile::NamedTempFile,
+    tmp: &mut output::OutputFile,
     pos: u64,
     bytes: &[u8],
-    path: &Path,
+    _path: &Path,
 ) -> Result<(), FormatError> {
-    use std::io::{Seek, SeekFrom};
-    let f = tmp.as_file_mut();
-    f.seek(SeekFrom::Start(pos))
-        .and_then(|_| f.write_all(bytes))
-        .map_err(|e| FormatError::io(path, e))
+    tmp.patch_at(pos, bytes)
 }
 
 pub(crate) fn open_input(path: &Path) -> Result<File, FormatError> {

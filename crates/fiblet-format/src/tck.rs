@@ -439,7 +439,7 @@ fn scan(
 
 pub(crate) struct TckWriter {
     path: PathBuf,
-    out: BufWriter<tempfile::NamedTempFile>,
+    out: BufWriter<crate::output::OutputFile>,
     count_at: u64,
     count: u64,
     buf: Vec<u8>,

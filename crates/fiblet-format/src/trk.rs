@@ -549,7 +549,7 @@ pub(crate) fn record_size(
 
 pub(crate) struct TrkWriter {
     path: PathBuf,
-    out: BufWriter<tempfile::NamedTempFile>,
+    out: BufWriter<crate::output::OutputFile>,
     from_rasmm: Mat4,
     count: u64,
     buf: Vec<u8>,

@@ -836,7 +836,7 @@ pub(crate) fn write(
 /// because VTK puts LINES and attributes after all points.
 pub(crate) struct VtkWriter {
     path: std::path::PathBuf,
-    out: BufWriter<tempfile::NamedTempFile>,
+    out: BufWriter<crate::output::OutputFile>,
     ascii: bool,
     version_at: u64,
     count_at: u64,
@@ -995,7 +995,7 @@ impl VtkWriter {
 }
 
 fn write_floats(
-    o: &mut BufWriter<tempfile::NamedTempFile>,
+    o: &mut BufWriter<crate::output::OutputFile>,
     line: &mut String,
     ascii: bool,
     v: &mut dyn Iterator<Item = f32>,
@@ -1035,7 +1035,7 @@ fn write_floats(
 }
 
 fn write_ints(
-    o: &mut BufWriter<tempfile::NamedTempFile>,
+    o: &mut BufWriter<crate::output::OutputFile>,
     ascii: bool,
     v: &mut dyn Iterator<Item = u64>,
 ) -> std::io::Result<()> {

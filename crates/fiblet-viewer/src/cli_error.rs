@@ -39,8 +39,23 @@ impl fmt::Display for CliError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             CliError::Usage(msg) => write!(f, "{msg}"),
-            // `{:#}` prints the whole context chain on one line: "reading a.tck: byte 120: ..."
-            CliError::BadInput(err) | CliError::Environment(err) => write!(f, "{err:#}"),
+            // the whole context chain on one line, "reading a.tck: byte 120: ...", each cause
+            // once: an error whose message already holds its source's (an I/O error naming
+            // the file) does not repeat the OS text
+            CliError::BadInput(err) | CliError::Environment(err) => {
+                let mut text = String::new();
+                for cause in err.chain() {
+                    let c = cause.to_string();
+                    if text.contains(&c) {
+                        continue;
+                    }
+                    if !text.is_empty() {
+                        text.push_str(": ");
+                    }
+                    text.push_str(&c);
+                }
+                write!(f, "{text}")
+            }
         }
     }
 }

@@ -41,7 +41,7 @@ pub struct Args {
     pub beam: Option<u16>,
     /// Resample every streamline to this constant step (mm) before compressing; needed for
     /// tractograms whose step is not constant (iFOD2, resampled or compressed files).
-    #[arg(long, value_name = "MM")]
+    #[arg(long, value_name = "MM", allow_negative_numbers = true)]
     pub resample: Option<f32>,
     /// Write the encoder's error report (JSON) here.
     #[arg(long, value_name = "F.json")]
@@ -56,7 +56,7 @@ pub struct Args {
     pub device: Option<String>,
     /// zstd level (1-22) of a .fiblet.zst output, an archive of the .fiblet compressed at rest
     /// (read back like a .fiblet; 9 unless given).
-    #[arg(long, value_name = "LEVEL")]
+    #[arg(long, value_name = "LEVEL", allow_negative_numbers = true)]
     pub zstd_level: Option<i32>,
 }
 
@@ -78,24 +78,15 @@ pub fn run(args: Args) -> Result<(), CliError> {
             args.input.display()
         )));
     }
-    if args.output.exists() {
-        if !args.force {
-            return Err(CliError::usage(format!(
-                "output {} exists; pass -f to overwrite it",
-                args.output.display()
-            )));
-        }
-        let same = match (args.input.canonicalize(), args.output.canonicalize()) {
-            (Ok(a), Ok(b)) => a == b,
-            _ => false,
-        };
-        if same {
-            return Err(CliError::usage(
-                "input and output are the same file; the input is never overwritten",
-            ));
-        }
+    let mut outs = vec![("output", args.output.as_path())];
+    if let Some(report) = &args.report {
+        outs.push(("--report", report.as_path()));
     }
+    crate::outputs::check(&outs, &[args.input.as_path()], args.force)?;
     // checked before any encoding, which may take long
+    if let Some(step) = args.resample {
+        crate::args_check::positive("--resample", step)?;
+    }
     if let Some(level) = args.zstd_level {
         fiblet_format::fiblet_file::check_archive_level(&args.output, level)
             .map_err(|e| CliError::usage(format!("--zstd-level: {e}")))?;

@@ -157,9 +157,15 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         let (points, offsets, r) = fiblet_codec::resample(&t.points, &t.offsets, step)
             .map_err(|e| codec_error(&args.input, e))?;
         eprintln!(
-            "resampled to {step} mm: {} → {} points, resampling error mean {:.2} µm, max {:.2} µm \
-             (streamline {})",
-            r.points_in, r.points_out, r.mean_error_um, r.max_error_um, r.worst_fiber
+            "resampled to {step} mm (end points kept, each streamline's own step within {:.2} % \
+             of it): {} → {} points, resampling error (input points to the resampled \
+             polyline) mean {:.2} µm, max {:.2} µm (streamline {})",
+            100.0 * r.max_step_change,
+            r.points_in,
+            r.points_out,
+            r.mean_error_um,
+            r.max_error_um,
+            r.worst_fiber
         );
         if !t.point_data.is_empty() {
             eprintln!(
@@ -347,8 +353,7 @@ fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
     });
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-        std::fs::write(path, text + "\n")
-            .map_err(|e| CliError::environment(anyhow::anyhow!("{}: {e}", path.display())))?;
+        crate::outputs::write_bytes(path, (text + "\n").as_bytes())?;
     }
     if !args.quiet {
         eprintln!(

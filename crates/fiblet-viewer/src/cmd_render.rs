@@ -29,8 +29,8 @@ pub struct Args {
     /// Camera angle above the axial plane, degrees.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub elevation: f32,
-    /// Magnification (1: the whole tractogram fits the view).
-    #[arg(long, default_value_t = 1.0)]
+    /// Magnification (1: the whole tractogram fits the view); above 0.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub zoom: f32,
     /// solid, orientation (|t| → RGB) or fiber (a colour per fiber).
     #[arg(long, default_value = "orientation")]
@@ -65,18 +65,7 @@ pub struct Args {
 }
 
 pub fn parse_size(s: &str) -> Result<(u32, u32), CliError> {
-    let bad = || {
-        CliError::usage(format!(
-            "--size {s:?}: expected WIDTHxHEIGHT, e.g. 1920x1080"
-        ))
-    };
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let w: u32 = w.trim().parse().map_err(|_| bad())?;
-    let h: u32 = h.trim().parse().map_err(|_| bad())?;
-    if w == 0 || h == 0 || w > 16384 || h > 16384 {
-        return Err(bad());
-    }
-    Ok((w, h))
+    crate::args_check::image_size(s)
 }
 
 /// A pipeline of `--pipeline`: the hardware-raster ones or the compute rasterizer (issue 7).
@@ -290,7 +279,7 @@ pub fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     (lo, hi)
 }
 
-/// Writes `bytes` to a temporary file beside `path`, then renames it into place.
+/// Writes `bytes` through the output helper (committed with the command's other outputs).
 pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<(), CliError> {
     if path.exists() && !force {
         return Err(CliError::usage(format!(
@@ -298,23 +287,7 @@ pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<(), CliError
             path.display()
         )));
     }
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(CliError::environment(
-            anyhow::Error::new(e).context(format!("writing {}", path.display())),
-        ));
-    }
-    Ok(())
+    crate::outputs::write_bytes(path, bytes)
 }
 
 /// Little-endian u32 per pixel.
@@ -337,17 +310,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let kind = parse_pipeline(&args.pipeline)?;
     let culling = parse_culling(&args.culling)?;
     let shading = parse_shading(&args.shading)?;
-    for out in [Some(&args.output), args.ids.as_ref(), args.camera.as_ref()]
-        .into_iter()
-        .flatten()
-    {
-        if out.exists() && !args.force {
-            return Err(CliError::usage(format!(
-                "{} exists; pass -f to overwrite",
-                out.display()
-            )));
-        }
-    }
+    crate::args_check::render(&args)?;
     let source = load_source(
         args.input.as_deref(),
         kind == Pipe::Raster(PipelineKind::Lines),

@@ -24,11 +24,16 @@ pub struct Args {
     #[arg(long, value_name = "N", value_parser = parse_count)]
     pub segments: Option<u64>,
     /// Constant step between points, in mm (at most 2).
-    #[arg(long, value_name = "MM", default_value_t = 0.1)]
+    #[arg(
+        long,
+        value_name = "MM",
+        default_value_t = 0.1,
+        allow_negative_numbers = true
+    )]
     pub step: f64,
     /// Largest angle between consecutive segments, in degrees [default: 90 × step / 1.25, the
     /// MRtrix3 rule for 1.25 mm voxels, within 1°..60°].
-    #[arg(long = "max-angle", value_name = "DEG")]
+    #[arg(long = "max-angle", value_name = "DEG", allow_negative_numbers = true)]
     pub max_angle: Option<f64>,
     /// Tracker imitated: ifod (jitter within the angle bound every step) or sdstream (smooth).
     #[arg(long, value_name = "NAME", default_value = "ifod")]
@@ -75,12 +80,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             args.output.display()
         ))
     })?;
-    if args.output.exists() && !args.force {
-        return Err(CliError::usage(format!(
-            "{} exists; pass -f to overwrite it",
-            args.output.display()
-        )));
-    }
+    crate::outputs::check(&[("output", &args.output)], &[], args.force)?;
     let preset: Preset = args
         .preset
         .parse()

@@ -2,8 +2,11 @@
 //!
 //! Exit status: 0 success, 1 usage error (bad flags, refused overwrite), 2 bad input (a file
 //! that cannot be read as what it claims to be), 3 environment failure (no GPU, I/O error on
-//! output).
+//! output). Outputs are written all together once the command has succeeded, none on an error;
+//! on SIGINT, SIGTERM or SIGHUP the unfinished ones are removed and the status is 128 + the
+//! signal.
 
+mod args_check;
 mod cli_error;
 mod cmd_bench_codec;
 mod cmd_bench_encode;
@@ -14,6 +17,7 @@ mod cmd_convert_fiblet;
 mod cmd_info;
 mod cmd_render;
 mod cmd_synth;
+mod outputs;
 
 use clap::{Parser, Subcommand};
 use cli_error::CliError;
@@ -78,7 +82,8 @@ fn main() {
             std::process::exit(code);
         }
     };
-    if let Err(err) = run(cli) {
+    outputs::start();
+    if let Err(err) = outputs::finish(run(cli)) {
         eprintln!("fiblet: {err}");
         std::process::exit(err.exit_code());
     }

@@ -1,0 +1,102 @@
+//! Checks of option values and outputs that run before a command does any work: an invalid
+//! value is a usage error (exit 1) naming the option, never a silently odd result.
+
+use crate::cli_error::CliError;
+use crate::cmd_render;
+
+/// The largest image side `render` makes (Vulkan devices give at least 4096; lavapipe and most
+/// desktop GPUs 16384 or more).
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+
+/// `value` must be a finite number.
+pub fn finite(option: &str, value: f32) -> Result<(), CliError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(CliError::usage(format!(
+            "{option} {value}: give a finite number"
+        )))
+    }
+}
+
+/// `value` must be a finite number above zero.
+pub fn positive(option: &str, value: f32) -> Result<(), CliError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(CliError::usage(format!(
+            "{option} {value}: give a finite number above 0"
+        )))
+    }
+}
+
+/// `WIDTHxHEIGHT`, each side from 1 to [`MAX_IMAGE_SIDE`].
+pub fn image_size(s: &str) -> Result<(u32, u32), CliError> {
+    let bad = || {
+        CliError::usage(format!(
+            "--size {s:?}: expected WIDTHxHEIGHT, e.g. 1920x1080"
+        ))
+    };
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 {
+        return Err(CliError::usage(format!(
+            "--size {s}: width and height must be at least 1 pixel"
+        )));
+    }
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(CliError::usage(format!(
+            "--size {s}: at most {MAX_IMAGE_SIDE} pixels a side (the image size limit)"
+        )));
+    }
+    Ok((w, h))
+}
+
+/// Whether `path` ends in `.png` (any case).
+fn is_png(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+}
+
+/// Everything `render` can check before it reads its input or opens a device.
+pub fn render(args: &cmd_render::Args) -> Result<(), CliError> {
+    image_size(&args.size)?;
+    positive("--zoom", args.zoom)?;
+    finite("--azimuth", args.azimuth)?;
+    finite("--elevation", args.elevation)?;
+    if !is_png(&args.output) {
+        return Err(CliError::usage(format!(
+            "output {}: render writes PNG images; give a .png name",
+            args.output.display()
+        )));
+    }
+    let mut outs = vec![("output", args.output.as_path())];
+    if let Some(p) = &args.ids {
+        outs.push(("--ids", p.as_path()));
+    }
+    if let Some(p) = &args.camera {
+        outs.push(("--camera", p.as_path()));
+    }
+    let inputs: Vec<&std::path::Path> = args.input.as_deref().into_iter().collect();
+    crate::outputs::check(&outs, &inputs, args.force)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_numbers() {
+        assert_eq!(image_size("640x480").ok(), Some((640, 480)));
+        for bad in ["0x0", "0x10", "10x0", "16385x10", "axb", "10"] {
+            assert!(image_size(bad).is_err(), "{bad}");
+        }
+        for bad in [0.0, -2.0, f32::NAN, f32::INFINITY] {
+            assert!(positive("--zoom", bad).is_err(), "{bad}");
+        }
+        assert!(positive("--zoom", 0.5).is_ok());
+        assert!(finite("--azimuth", -30.0).is_ok());
+        assert!(finite("--azimuth", f32::NAN).is_err());
+    }
+}
