@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub elevation: f32,
     /// Magnification (1: the whole tractogram fits the view); above 0.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     pub zoom: f32,
     /// solid, orientation (|t| → RGB) or fiber (a colour per fiber).
     #[arg(long, default_value = "orientation")]
