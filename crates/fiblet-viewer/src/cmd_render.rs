@@ -204,9 +204,9 @@ pub enum Source {
 /// Reads `input` (none: the built-in demo). A `.fiblet` file stays compressed unless
 /// `polylines` asks for float32 points (the lines pipeline).
 pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliError> {
-    let is_fiblet = input
-        .and_then(|p| p.extension())
-        .is_some_and(|e| e.eq_ignore_ascii_case("fiblet"));
+    // a .fiblet.zst is the .fiblet it holds, never decoded and encoded again
+    let is_fiblet =
+        input.and_then(fiblet_format::Format::from_path) == Some(fiblet_format::Format::Fiblet);
     match input {
         Some(path) if is_fiblet => {
             let file = fiblet_format::fiblet_file::FibletFile::open(path)
