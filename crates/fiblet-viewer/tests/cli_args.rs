@@ -25,7 +25,7 @@ fn src() -> String {
 }
 
 fn usage_error(o: &Output, needle: &str) {
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(1), "{}", text(o));
     assert!(
         text(o).contains(needle),
         "expected {needle:?} in {}",
