@@ -27,6 +27,24 @@ impl FiberMeasure {
         }
         (self.max_step_mm - self.min_step_mm) / self.mean_step_mm
     }
+
+    /// [`FiberMeasure::spread`] once each segment length may be off by `slack_mm` (the
+    /// coordinates' precision): (max − min − 2·slack) / mean, at least 0.
+    pub fn spread_beyond(&self, slack_mm: f32) -> f32 {
+        let s = self.spread();
+        if !s.is_finite() || self.mean_step_mm <= 0.0 {
+            return s;
+        }
+        (s - 2.0 * slack_mm / self.mean_step_mm).max(0.0)
+    }
+}
+
+/// The slack of a segment length (mm) when each coordinate may be `precision_mm` off and the
+/// codec's anchors are on a 16-bit grid over a box of `box_mm`: both end points of a segment
+/// may move by √3 times each half-cell.
+pub fn step_slack_mm(precision_mm: f32, box_mm: f32) -> f32 {
+    let anchor_half_cell = 0.5 * box_mm / 65535.0;
+    2.0 * 3f32.sqrt() * (precision_mm.max(0.0) + anchor_half_cell)
 }
 
 /// Statistics of a whole tractogram.

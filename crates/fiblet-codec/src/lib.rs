@@ -44,7 +44,7 @@ pub use decode::{
     decode_sequential_into, propagate_frame, DecodeTables,
 };
 pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Encoder};
-pub use input::{measure, resample, FiberMeasure, InputMeasure, ResampleReport};
+pub use input::{measure, resample, step_slack_mm, FiberMeasure, InputMeasure, ResampleReport};
 pub use map::{
     cap_map, cap_unmap, octa_decode, octa_encode, rotation_for_direction, rotation_table,
 };
@@ -200,8 +200,14 @@ pub struct EncodeParams {
     pub points_per_fiblet: u16,
     /// `None` chooses per mode: paper `Global`, best `PerFiber`.
     pub step: Option<StepChoice>,
-    /// Allowed relative spread (max − min) / mean of a fiber's segment lengths.
+    /// Allowed relative spread (max − min) / mean of a fiber's segment lengths, beyond what
+    /// the coordinates' precision explains (see [`EncodeParams::coordinate_precision_mm`]).
     pub step_tolerance: f32,
+    /// How far (mm) each input coordinate may be from the point it stands for: half the
+    /// spacing of the grid it was rounded to (float16 positions; a decoded `.fiblet`'s
+    /// anchors and error). The step check lets each segment length be off by
+    /// 2·√3 times this, plus the same for this codec's own anchor grid; 0 for float32 data.
+    pub coordinate_precision_mm: f32,
     pub irregular: Irregular,
     /// Best mode: partial code sequences kept by the beam search (1 = greedy).
     pub beam_width: u16,
@@ -230,6 +236,7 @@ impl EncodeParams {
             points_per_fiblet: 60,
             step: None,
             step_tolerance: 0.02,
+            coordinate_precision_mm: 0.0,
             irregular: Irregular::Refuse,
             beam_width: 1,
             compander_gamma: 1.0,
@@ -245,6 +252,7 @@ impl EncodeParams {
             points_per_fiblet: 60,
             step: None,
             step_tolerance: 0.02,
+            coordinate_precision_mm: 0.0,
             irregular: Irregular::Refuse,
             beam_width: 4,
             compander_gamma: BEST_COMPANDER_GAMMA,
@@ -708,8 +716,8 @@ pub enum CodecError {
     /// A streamline's step is not constant; the worst one is named.
     #[error(
         "streamline {fiber} has segment lengths from {min_mm} to {max_mm} mm (spread {spread:.3} > \
-         tolerance {tolerance}); the codec needs a constant step: resample to one step (`resample`, \
-         CLI `--resample STEP`), or encode anyway with `Irregular::Encode` (larger error, reported)"
+         tolerance {tolerance}, beyond the coordinates' precision); the codec needs a constant \
+         step: resample to one step, or encode anyway (larger error, reported)"
     )]
     StepNotConstant {
         fiber: u64,

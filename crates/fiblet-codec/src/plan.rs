@@ -22,17 +22,24 @@ pub fn plan_stream(
         Mode::Best => StepChoice::PerFiber,
     });
     if params.irregular == Irregular::Refuse {
-        if let Some((fiber, spread)) = m.worst_spread {
-            if spread > params.step_tolerance {
-                let f = &m.fibers[fiber as usize];
-                return Err(CodecError::StepNotConstant {
-                    fiber,
-                    min_mm: f.min_step_mm,
-                    max_mm: f.max_step_mm,
-                    spread,
-                    tolerance: params.step_tolerance,
-                });
+        // the worst fiber beyond what the coordinates' precision explains
+        let slack = crate::step_slack_mm(params.coordinate_precision_mm, bx.scale_mm);
+        let mut worst: Option<(usize, f32)> = None;
+        for (i, f) in m.fibers.iter().enumerate() {
+            let s = f.spread_beyond(slack);
+            if s > params.step_tolerance && worst.is_none_or(|w| s > w.1) {
+                worst = Some((i, s));
             }
+        }
+        if let Some((i, _)) = worst {
+            let f = &m.fibers[i];
+            return Err(CodecError::StepNotConstant {
+                fiber: i as u64,
+                min_mm: f.min_step_mm,
+                max_mm: f.max_step_mm,
+                spread: f.spread(),
+                tolerance: params.step_tolerance,
+            });
         }
     }
     let global_mm = match step_choice {

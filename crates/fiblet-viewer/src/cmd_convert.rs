@@ -43,6 +43,11 @@ pub struct Args {
     /// tractograms whose step is not constant (iFOD2, resampled or compressed files).
     #[arg(long, value_name = "MM", allow_negative_numbers = true)]
     pub resample: Option<f32>,
+    /// A streamline whose step is not constant (beyond the tolerance and the coordinates'
+    /// precision): refuse (the default, naming it) or encode it as it is, its larger error
+    /// reported.
+    #[arg(long, value_name = "refuse|encode")]
+    pub irregular_step: Option<String>,
     /// Write the encoder's error report (JSON) here.
     #[arg(long, value_name = "F.json")]
     pub report: Option<PathBuf>,
@@ -124,6 +129,7 @@ impl Args {
             || self.points_per_fiblet.is_some()
             || self.beam.is_some()
             || self.resample.is_some()
+            || self.irregular_step.is_some()
             || self.report.is_some()
             || self.encoder != "cpu"
             || self.device.is_some()

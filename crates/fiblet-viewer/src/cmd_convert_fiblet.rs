@@ -39,7 +39,74 @@ pub(crate) fn codec_params(args: &Args) -> Result<EncodeParams, CliError> {
     if let Some(beam) = args.beam {
         p.beam_width = beam;
     }
+    p.irregular = match args.irregular_step.as_deref() {
+        None | Some("refuse") => fiblet_codec::Irregular::Refuse,
+        Some("encode") => fiblet_codec::Irregular::Encode,
+        Some(other) => {
+            return Err(CliError::usage(format!(
+                "--irregular-step {other:?}: expected refuse or encode"
+            )))
+        }
+    };
     Ok(p)
+}
+
+/// How finely the input's coordinates are known: every coordinate a float16 (a float16-position
+/// TRX, or a file made from one) or not (float32), and the largest magnitude.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Precision {
+    all_f16: bool,
+    max_abs: f32,
+}
+
+impl Default for Precision {
+    fn default() -> Self {
+        Precision {
+            all_f16: true,
+            max_abs: 0.0,
+        }
+    }
+}
+
+impl Precision {
+    pub(crate) fn add(&mut self, points: &[[f32; 3]]) {
+        for p in points {
+            for &x in p {
+                if !x.is_finite() {
+                    continue;
+                }
+                self.max_abs = self.max_abs.max(x.abs());
+                self.all_f16 &= is_f16(x);
+            }
+        }
+    }
+
+    /// Half the spacing of the grid the coordinates lie on (mm): float16's at the largest
+    /// magnitude, or 0 for float32 data.
+    pub(crate) fn half_cell_mm(&self) -> f32 {
+        if !self.all_f16 || self.max_abs == 0.0 {
+            return 0.0;
+        }
+        // float16: 11 significant bits
+        let e = self.max_abs.log2().floor();
+        0.5 * (e - 10.0).exp2()
+    }
+}
+
+/// Whether `x` is exactly a float16 value.
+fn is_f16(x: f32) -> bool {
+    let a = x.abs();
+    if a == 0.0 {
+        return true;
+    }
+    if a > 65504.0 {
+        return false;
+    }
+    if a < 6.103_515_6e-5 {
+        // float16 subnormals: multiples of 2^-24
+        return (a * 16_777_216.0).fract() == 0.0;
+    }
+    x.to_bits() & 0x1fff == 0
 }
 
 /// A codec error about the input names the input file; one about parameters is a usage error.
@@ -177,6 +244,12 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         t.points = points;
         t.offsets = offsets;
     }
+    let mut precision = Precision::default();
+    precision.add(&t.points);
+    let params = EncodeParams {
+        coordinate_precision_mm: precision.half_cell_mm(),
+        ..params
+    };
     let enc = encode_all(args, &backend, &params, &t.points, &t.offsets)?;
     let r = &enc.report;
     if enc.header.point_count != t.points.len() as u64 && !t.point_data.is_empty() {
@@ -204,12 +277,29 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
 
 fn plan_error(args: &Args, e: CodecError) -> CliError {
     match e {
-        CodecError::StepNotConstant { .. } | CodecError::MixedSteps { .. } => {
-            CliError::bad_input(anyhow::anyhow!(
-                "{}: {e}; pass --resample STEP to compress it anyway",
-                args.input.display()
-            ))
-        }
+        CodecError::StepNotConstant {
+            fiber,
+            min_mm,
+            max_mm,
+            spread,
+            tolerance,
+        } => CliError::bad_input(anyhow::anyhow!(
+            "{}: streamline {fiber} has segment lengths from {min_mm} to {max_mm} mm (spread \
+             {spread:.3}, beyond the tolerance {tolerance} and the coordinates' precision); the \
+             codec needs a constant step: pass --resample STEP to resample it, or \
+             --irregular-step encode to encode it as it is (larger error, reported)",
+            args.input.display()
+        )),
+        CodecError::MixedSteps {
+            fiber,
+            fiber_step_mm,
+            global_step_mm,
+        } => CliError::bad_input(anyhow::anyhow!(
+            "{}: paper mode needs one step for the whole tractogram, but streamline {fiber} has \
+             step {fiber_step_mm} mm against {global_step_mm} mm; use --mode best (a step per \
+             streamline), --resample STEP, or --irregular-step encode",
+            args.input.display()
+        )),
         other => codec_error(&args.input, other),
     }
 }
@@ -262,8 +352,10 @@ fn compress_streaming(
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     let mut parts = Vec::new();
+    let mut precision = Precision::default();
     bar.set_message("measuring");
     while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
+        precision.add(&chunk.points);
         for p in &chunk.points {
             for k in 0..3 {
                 if p[k].is_finite() {
@@ -289,7 +381,11 @@ fn compress_streaming(
     } else {
         Vec::new()
     };
-    let plan = fiblet_codec::plan_stream(params, &measured, BoxTransform::around(&bounds))
+    let params = EncodeParams {
+        coordinate_precision_mm: precision.half_cell_mm(),
+        ..params.clone()
+    };
+    let plan = fiblet_codec::plan_stream(&params, &measured, BoxTransform::around(&bounds))
         .map_err(|e| plan_error(args, e))?;
     drop(measured);
     let mut encoder = ChunkEncoder::new(args, backend, plan)?;
