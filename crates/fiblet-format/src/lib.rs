@@ -36,6 +36,7 @@ pub mod output;
 mod source;
 pub mod space;
 pub mod stats;
+pub mod surface;
 mod tck;
 mod tractogram;
 mod trk;

@@ -59,12 +59,17 @@ fn is_png(path: &std::path::Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("png"))
 }
 
-/// Everything `render` can check before it reads its input or opens a device.
-pub fn render(args: &cmd_render::Args) -> Result<(), CliError> {
+/// The values of `render`'s camera and image options, checked before any input is read.
+pub fn render_values(args: &cmd_render::Args) -> Result<(), CliError> {
     image_size(&args.size)?;
     positive("--zoom", args.zoom)?;
     finite("--azimuth", args.azimuth)?;
-    finite("--elevation", args.elevation)?;
+    finite("--elevation", args.elevation)
+}
+
+/// Everything `render` can check before it reads its input or opens a device.
+pub fn render_outputs(args: &cmd_render::Args) -> Result<(), CliError> {
+    render_values(args)?;
     if !is_png(&args.output) {
         return Err(CliError::usage(format!(
             "output {}: render writes PNG images; give a .png name",

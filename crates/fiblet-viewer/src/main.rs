@@ -17,6 +17,7 @@ mod cmd_convert_fiblet;
 mod cmd_info;
 mod cmd_render;
 mod cmd_synth;
+mod look;
 mod outputs;
 
 use clap::{Parser, Subcommand};
