@@ -1,6 +1,8 @@
 //! Checks of option values and outputs that run before a command does any work: an invalid
 //! value is a usage error (exit 1) naming the option, never a silently odd result.
 
+use std::path::Path;
+
 use crate::cli_error::CliError;
 use crate::cmd_render;
 
@@ -54,14 +56,50 @@ pub fn image_size(s: &str) -> Result<(u32, u32), CliError> {
 }
 
 /// Whether `path` ends in `.png` (any case).
-fn is_png(path: &std::path::Path) -> bool {
+fn is_png(path: &Path) -> bool {
     path.extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"))
 }
 
+/// An input file, checked the same way by every command: missing or a folder (other than a
+/// TRX directory) is bad input (exit 2), an extension we do not read a usage error (exit 1).
+pub fn input(path: &Path) -> Result<(), CliError> {
+    if !path.exists() {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "{}: no such file",
+            path.display()
+        )));
+    }
+    let format = fiblet_format::Format::from_path(path);
+    if path.is_dir() && format != Some(fiblet_format::Format::Trx) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "{} is a folder, not a tractogram file",
+            path.display()
+        )));
+    }
+    if format.is_none() {
+        return Err(CliError::usage(format!(
+            "input {}: unknown extension (expected .tck, .trk, .vtk, .trx, .fiblet, \
+             .fiblet.zst or .fft)",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
 /// The values of `render`'s camera and image options, checked before any input is read.
 pub fn render_values(args: &cmd_render::Args) -> Result<(), CliError> {
+    if let Some(p) = &args.input {
+        input(p)?;
+    }
     image_size(&args.size)?;
+    if args.pipeline.trim() == "lines" && args.culling.trim() != "frustum" {
+        return Err(CliError::usage(format!(
+            "--culling {} does not apply to --pipeline lines (float32 strips are drawn whole; \
+             culling is for the fiblet pipelines: mesh, mesh-serial, compute)",
+            args.culling.trim()
+        )));
+    }
     positive("--zoom", args.zoom)?;
     finite("--azimuth", args.azimuth)?;
     finite("--elevation", args.elevation)
@@ -83,7 +121,7 @@ pub fn render_outputs(args: &cmd_render::Args) -> Result<(), CliError> {
     if let Some(p) = &args.camera {
         outs.push(("--camera", p.as_path()));
     }
-    let inputs: Vec<&std::path::Path> = args.input.as_deref().into_iter().collect();
+    let inputs: Vec<&Path> = args.input.as_deref().into_iter().collect();
     crate::outputs::check(&outs, &inputs, args.force)
 }
 

@@ -229,6 +229,8 @@ fn compare_files(a: &Path, b: &Path) -> Result<Comparison, CliError> {
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {
+    crate::args_check::input(&args.a)?;
+    crate::args_check::input(&args.b)?;
     let c = compare_files(&args.a, &args.b)?;
     if args.json {
         let s = serde_json::to_string_pretty(&c).map_err(CliError::environment)?;

@@ -22,6 +22,10 @@ pub struct Args {
     /// a NIfTI image (.nii, .nii.gz) or a tractogram with a header (.trk, .trx).
     #[arg(long, value_name = "FILE")]
     pub reference: Option<PathBuf>,
+    /// With --reference: streamlines outside the reference's volume are an error (exit 2)
+    /// instead of a warning (DIPY refuses such files; scilpy warns).
+    #[arg(long)]
+    pub strict_reference: bool,
     /// Write .vtk as ASCII instead of BINARY.
     #[arg(long)]
     pub vtk_ascii: bool,
@@ -75,14 +79,9 @@ fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {
+    crate::args_check::input(&args.input)?;
     let in_fmt = format_arg(&args.input, "input")?;
     let out_fmt = format_arg(&args.output, "output")?;
-    if !args.input.exists() {
-        return Err(CliError::usage(format!(
-            "input {} does not exist",
-            args.input.display()
-        )));
-    }
     let mut outs = vec![("output", args.output.as_path())];
     if let Some(report) = &args.report {
         outs.push(("--report", report.as_path()));
@@ -96,6 +95,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         fiblet_format::fiblet_file::check_archive_level(&args.output, level)
             .map_err(|e| CliError::usage(format!("--zstd-level: {e}")))?;
     }
+    args.check_applicable(out_fmt)?;
     let reference = match &args.reference {
         Some(p) => Some(fiblet_format::read_reference(p).map_err(input_error)?),
         None => None,
@@ -121,6 +121,43 @@ impl Args {
     pub fn points_per_fiblet(&self) -> u16 {
         self.points_per_fiblet
             .unwrap_or(fiblet_codec::EncodeParams::default().points_per_fiblet)
+    }
+
+    /// An option that does not apply to the chosen output is a usage error, the same way for
+    /// each: the codec's options need a .fiblet output, --vtk-ascii a .vtk one, --reference a
+    /// .trk or .trx one.
+    fn check_applicable(&self, out: Format) -> Result<(), CliError> {
+        let na = |option: &str, needs: &str| {
+            Err(CliError::usage(format!(
+                "{option} does not apply to {} (it applies to {needs} outputs)",
+                self.output.display()
+            )))
+        };
+        if out != Format::Fiblet {
+            let codec = [
+                ("--mode", self.mode.is_some()),
+                ("--points-per-fiblet", self.points_per_fiblet.is_some()),
+                ("--beam", self.beam.is_some()),
+                ("--resample", self.resample.is_some()),
+                ("--irregular-step", self.irregular_step.is_some()),
+                ("--report", self.report.is_some()),
+                ("--encoder", self.encoder != "cpu"),
+                ("--device", self.device.is_some()),
+            ];
+            if let Some((option, _)) = codec.iter().find(|(_, given)| *given) {
+                return na(option, ".fiblet and .fiblet.zst");
+            }
+        }
+        if self.vtk_ascii && out != Format::Vtk {
+            return na("--vtk-ascii", ".vtk");
+        }
+        if self.strict_reference && self.reference.is_none() {
+            return Err(CliError::usage("--strict-reference needs --reference FILE"));
+        }
+        if self.reference.is_some() && !matches!(out, Format::Trk | Format::Trx) {
+            return na("--reference", ".trk and .trx");
+        }
+        Ok(())
     }
 
     /// Whether any option of the encoder was given (then a .fiblet input is re-encoded).
@@ -190,6 +227,11 @@ fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
     }
     let mut writer =
         TractogramWriter::create(&args.output, reader.meta(), opts).map_err(output_error)?;
+    // the reference is used: its volume should hold the streamlines
+    let mut in_volume = match (&opts.reference, reader.meta().spatial.is_some()) {
+        (Some(r), false) => VolumeCheck::new(r),
+        _ => None,
+    };
     let bar = byte_progress(
         args.quiet,
         reader.progress().1,
@@ -198,8 +240,18 @@ fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
     let mut streamlines = 0u64;
     while let Some(chunk) = reader.next_chunk().map_err(input_error)? {
         streamlines += chunk.n_streamlines() as u64;
+        if let Some(v) = &mut in_volume {
+            v.add(
+                &chunk.points,
+                &chunk.offsets,
+                streamlines - chunk.n_streamlines() as u64,
+            );
+        }
         writer.write_chunk(&chunk).map_err(output_error)?;
         bar.set_position(reader.progress().0);
+    }
+    if let Some(v) = &in_volume {
+        v.finish(args)?;
     }
     writer.set_groups(reader.groups());
     let mut warnings: Vec<String> = reader.warnings().iter().map(|w| w.to_string()).collect();
@@ -217,4 +269,76 @@ fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// Whether the streamlines lie inside a reference's volume: every point's voxel coordinates
+/// (voxel centres at integers) within [−0.5, dim − 0.5], as DIPY's bounding-box check has it.
+struct VolumeCheck {
+    ras_to_vox: [[f64; 4]; 4],
+    dims: [u32; 3],
+    outside_points: u64,
+    first_outside: Option<u64>,
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+impl VolumeCheck {
+    fn new(r: &fiblet_format::SpatialHeader) -> Option<Self> {
+        Some(VolumeCheck {
+            ras_to_vox: fiblet_format::space::invert_affine(&r.vox_to_ras)?,
+            dims: r.dimensions,
+            outside_points: 0,
+            first_outside: None,
+            lo: [f64::INFINITY; 3],
+            hi: [f64::NEG_INFINITY; 3],
+        })
+    }
+
+    fn add(&mut self, points: &[[f32; 3]], offsets: &[u64], first: u64) {
+        for (i, w) in offsets.windows(2).enumerate() {
+            for p in &points[w[0] as usize..w[1] as usize] {
+                let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+                let v = fiblet_format::space::apply(&self.ras_to_vox, q);
+                let mut outside = false;
+                for k in 0..3 {
+                    self.lo[k] = self.lo[k].min(v[k]);
+                    self.hi[k] = self.hi[k].max(v[k]);
+                    outside |= !(v[k] >= -0.5 - 1e-3 && v[k] <= self.dims[k] as f64 - 0.5 + 1e-3);
+                }
+                if outside {
+                    self.outside_points += 1;
+                    self.first_outside.get_or_insert(first + i as u64);
+                }
+            }
+        }
+    }
+
+    fn finish(&self, args: &Args) -> Result<(), CliError> {
+        let Some(first) = self.first_outside else {
+            return Ok(());
+        };
+        let r = args.reference.as_deref().unwrap_or(Path::new(""));
+        let msg = format!(
+            "{}: {} points (the first in streamline {first}) lie outside the volume of the \
+             reference {} (voxel coordinates from [{:.1}, {:.1}, {:.1}] to [{:.1}, {:.1}, {:.1}], \
+             dimensions {}×{}×{}); DIPY refuses such a file",
+            args.input.display(),
+            self.outside_points,
+            r.display(),
+            self.lo[0],
+            self.lo[1],
+            self.lo[2],
+            self.hi[0],
+            self.hi[1],
+            self.hi[2],
+            self.dims[0],
+            self.dims[1],
+            self.dims[2]
+        );
+        if args.strict_reference {
+            return Err(CliError::bad_input(anyhow::anyhow!("{msg}")));
+        }
+        eprintln!("warning: {msg} (--strict-reference makes this an error)");
+        Ok(())
+    }
 }

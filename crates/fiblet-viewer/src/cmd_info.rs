@@ -26,6 +26,7 @@ const CONSTANT_STEP_SPREAD: f64 = 1e-3;
 
 pub fn run(args: Args) -> Result<(), CliError> {
     let path = &args.file;
+    crate::args_check::input(path)?;
     let (s, meta, warnings, groups, codec) = match scan_file(path, &ScanOptions::default()) {
         Ok(Some(scan)) => (
             scan.stats,

@@ -81,3 +81,153 @@ fn negative_numbers_reach_the_value_check() {
         !n.to_string_lossy().starts_with('.')
     }));
 }
+
+/// The same fault gives the same exit status and one message in every command: a missing
+/// input and a folder given as input are bad input (2), an unknown extension a usage error.
+#[test]
+fn the_same_fault_has_the_same_exit_code_in_every_command() {
+    let d = scratch("args-faults");
+    let missing = d.join("nope.tck").display().to_string();
+    let folder = d.join("adir").display().to_string();
+    std::fs::create_dir(&folder).unwrap();
+    let png = d.join("x.png").display().to_string();
+    let out = d.join("x.tck").display().to_string();
+    let s = src();
+    for input in [&missing, &folder] {
+        for args in [
+            vec!["info", input.as_str()],
+            vec!["convert", input.as_str(), out.as_str()],
+            vec!["compare", input.as_str(), s.as_str()],
+            vec!["compare", s.as_str(), input.as_str()],
+            vec!["render", input.as_str(), "-o", png.as_str()],
+        ] {
+            let o = fiblet(&args);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+            let msg = String::from_utf8_lossy(&o.stderr).to_string();
+            assert_eq!(msg.lines().count(), 1, "{args:?}: {msg}");
+            assert_eq!(msg.matches(input.as_str()).count(), 1, "{args:?}: {msg}");
+            assert!(!msg.contains("os error"), "{args:?}: {msg}");
+        }
+    }
+    let o = fiblet(&["convert", &src(), &d.join("x.jpg").display().to_string()]);
+    usage_error(&o, "x.jpg");
+}
+
+/// An option that does not apply to the chosen output fails the same way for each.
+#[test]
+fn options_that_do_not_apply_are_usage_errors() {
+    let d = scratch("args-applicable");
+    let tck = d.join("x.tck").display().to_string();
+    let vtk = d.join("x.vtk").display().to_string();
+    let nii = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/peers/mask.nii.gz")
+        .display()
+        .to_string();
+    for (args, option) in [
+        (vec!["--mode", "paper"], "--mode"),
+        (vec!["--resample", "0.5"], "--resample"),
+        (vec!["--report", "r.json"], "--report"),
+        (vec!["--vtk-ascii"], "--vtk-ascii"),
+        (vec!["--reference", nii.as_str()], "--reference"),
+    ] {
+        let s = src();
+        let mut a = vec!["convert", s.as_str(), tck.as_str()];
+        a.extend(args);
+        let o = fiblet(&a);
+        usage_error(&o, option);
+    }
+    let o = fiblet(&["convert", &src(), &vtk, "--strict-reference"]);
+    usage_error(&o, "--strict-reference");
+    let o = fiblet(&[
+        "render",
+        &src(),
+        "-o",
+        &d.join("x.png").display().to_string(),
+        "--pipeline",
+        "lines",
+        "--culling",
+        "paper",
+    ]);
+    usage_error(&o, "--culling paper");
+    assert!(std::fs::read_dir(&d).unwrap().next().is_none());
+}
+
+/// A tiny NIfTI-1 image: `dims` voxels of 1 mm, voxel (0,0,0) at the origin.
+fn tiny_nifti(path: &Path, dims: [i16; 3]) {
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    let dim = [3i16, dims[0], dims[1], dims[2], 1, 1, 1, 1];
+    for (i, v) in dim.iter().enumerate() {
+        h[40 + 2 * i..42 + 2 * i].copy_from_slice(&v.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&2i16.to_le_bytes()); // uint8
+    h[72..74].copy_from_slice(&8i16.to_le_bytes());
+    for (i, v) in [1f32, 1.0, 1.0, 1.0].iter().enumerate() {
+        h[76 + 4 * i..80 + 4 * i].copy_from_slice(&v.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[254..256].copy_from_slice(&1i16.to_le_bytes()); // sform_code
+    let rows = [
+        [1f32, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ];
+    for (r, row) in rows.iter().enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            let at = 280 + 16 * r + 4 * c;
+            h[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    let n = (dims[0] as usize) * (dims[1] as usize) * (dims[2] as usize);
+    h.extend(std::iter::repeat(0u8).take(n));
+    std::fs::write(path, h).unwrap();
+}
+
+/// A --reference whose volume does not hold the streamlines is a warning (scilpy's), or an
+/// error with --strict-reference that leaves no output; one that holds them is silent.
+#[test]
+fn a_reference_that_does_not_contain_the_streamlines_is_named() {
+    let d = scratch("args-reference");
+    let small = d.join("small.nii");
+    tiny_nifti(&small, [2, 2, 2]);
+    let trk = d.join("x.trk").display().to_string();
+    let o = fiblet(&[
+        "convert",
+        &src(),
+        &trk,
+        "--reference",
+        small.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("outside the volume") && text(&o).contains("--strict-reference"),
+        "{}",
+        text(&o)
+    );
+    let trk2 = d.join("y.trk").display().to_string();
+    let o = fiblet(&[
+        "convert",
+        &src(),
+        &trk2,
+        "--reference",
+        small.to_str().unwrap(),
+        "--strict-reference",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(!Path::new(&trk2).exists());
+    let big = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/peers/mask.nii.gz")
+        .display()
+        .to_string();
+    let o = fiblet(&[
+        "convert",
+        &src(),
+        &trk2,
+        "--reference",
+        &big,
+        "--strict-reference",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!text(&o).contains("outside the volume"), "{}", text(&o));
+}
