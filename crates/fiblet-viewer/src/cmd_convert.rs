@@ -300,10 +300,11 @@ impl VolumeCheck {
                 let q = [p[0] as f64, p[1] as f64, p[2] as f64];
                 let v = fiblet_format::space::apply(&self.ras_to_vox, q);
                 let mut outside = false;
-                for k in 0..3 {
-                    self.lo[k] = self.lo[k].min(v[k]);
-                    self.hi[k] = self.hi[k].max(v[k]);
-                    outside |= !(v[k] >= -0.5 - 1e-3 && v[k] <= self.dims[k] as f64 - 0.5 + 1e-3);
+                for (k, &x) in v.iter().enumerate() {
+                    self.lo[k] = self.lo[k].min(x);
+                    self.hi[k] = self.hi[k].max(x);
+                    let top = self.dims[k] as f64 - 0.5 + 1e-3;
+                    outside |= x.is_nan() || x < -0.5 - 1e-3 || x > top;
                 }
                 if outside {
                     self.outside_points += 1;
