@@ -180,7 +180,7 @@ fn tiny_nifti(path: &Path, dims: [i16; 3]) {
     }
     h[344..348].copy_from_slice(b"n+1\0");
     let n = (dims[0] as usize) * (dims[1] as usize) * (dims[2] as usize);
-    h.extend(std::iter::repeat(0u8).take(n));
+    h.extend(std::iter::repeat_n(0u8, n));
     std::fs::write(path, h).unwrap();
 }
 
