@@ -27,6 +27,7 @@ use crate::layout::ShadeParams;
 use crate::limits::SCREEN_WORKGROUP;
 use crate::pipeline::{Binding, Descriptor, Pipeline};
 use crate::shaders;
+use crate::timestamps::Timestamps;
 
 /// Where a fiber pixel's base colour comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -104,6 +105,7 @@ pub struct Shader {
     antialiased: Image,
     width: u32,
     height: u32,
+    timestamps: Timestamps,
     ctx: Arc<Context>,
 }
 
@@ -158,8 +160,31 @@ impl Shader {
             antialiased: image("colour after FXAA")?,
             width,
             height,
+            timestamps: Timestamps::new(ctx, 2)?,
             ctx: ctx.clone(),
         })
+    }
+
+    /// Shades `gbuffer` between two timestamps and returns the GPU time in ms (benchmarks:
+    /// the picture stays on the GPU).
+    pub fn shade_timed(
+        &self,
+        gbuffer: &GBuffer,
+        camera: &Camera,
+        look: &ShadeOptions,
+        interaction: Option<&Interaction>,
+    ) -> Result<f64> {
+        command::submit(&self.ctx, |cmd| {
+            self.timestamps.reset(cmd);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::TOP_OF_PIPE, 0);
+            self.record(cmd, gbuffer, camera, look, interaction)?;
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::BOTTOM_OF_PIPE, 1);
+            Ok(())
+        })?;
+        let t = self.timestamps.read_ns()?;
+        Ok((t[1] - t[0]).max(0.0) / 1e6)
     }
 
     /// The parameter block for `camera` and `look` (public for tests of the host side).

@@ -452,8 +452,10 @@ mod tests {
         assert!(!m.contains([10.1, 0.0, 0.0]));
         let sdf = SurfaceSdf::build(&m, 64).unwrap();
         let mut wrong = 0;
-        for i in 0..2000 {
-            let h = |k: u32| ((i * 2654435761u32.wrapping_add(k * 40503)) % 10007) as f32 / 10007.0;
+        for i in 0..2000u32 {
+            let h = |k: u32| {
+                (i.wrapping_mul(2654435761u32.wrapping_add(k * 40503)) % 10007) as f32 / 10007.0
+            };
             let p = [h(1) * 30.0 - 15.0, h(2) * 30.0 - 15.0, h(3) * 30.0 - 15.0];
             let dist_to_surface = p
                 .iter()

@@ -8,6 +8,7 @@ mod cli_error;
 mod cmd_bench_codec;
 mod cmd_bench_encode;
 mod cmd_bench_render;
+mod cmd_bench_shade;
 mod cmd_compare;
 mod cmd_convert;
 mod cmd_convert_fiblet;
@@ -61,6 +62,8 @@ enum BenchCommand {
     Encode(cmd_bench_encode::Args),
     /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
     Render(Box<cmd_bench_render::Args>),
+    /// GPU time of each shading effect, a restrictive criterion and a cut over the orbit.
+    Shade(cmd_bench_shade::Args),
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
@@ -75,6 +78,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),
+        Command::Bench(BenchCommand::Shade(args)) => cmd_bench_shade::run(args),
     }
 }
 
