@@ -2,12 +2,16 @@
 //!
 //! Exit status: 0 success, 1 usage error (bad flags, refused overwrite), 2 bad input (a file
 //! that cannot be read as what it claims to be), 3 environment failure (no GPU, I/O error on
-//! output).
+//! output). Outputs are written all together once the command has succeeded, none on an error;
+//! on SIGINT, SIGTERM or SIGHUP the unfinished ones are removed and the status is 128 + the
+//! signal.
 
+mod args_check;
 mod cli_error;
 mod cmd_bench_codec;
 mod cmd_bench_encode;
 mod cmd_bench_render;
+mod cmd_bench_shade;
 mod cmd_compare;
 mod cmd_convert;
 mod cmd_convert_fiblet;
@@ -17,6 +21,7 @@ mod cmd_pick;
 mod cmd_render;
 mod cmd_synth;
 mod look;
+mod outputs;
 
 use clap::{Parser, Subcommand};
 use cli_error::CliError;
@@ -61,6 +66,8 @@ enum BenchCommand {
     Encode(cmd_bench_encode::Args),
     /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
     Render(Box<cmd_bench_render::Args>),
+    /// GPU time of each shading effect, a restrictive criterion and a cut over the orbit.
+    Shade(cmd_bench_shade::Args),
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
@@ -75,6 +82,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),
+        Command::Bench(BenchCommand::Shade(args)) => cmd_bench_shade::run(args),
     }
 }
 
@@ -87,7 +95,8 @@ fn main() {
             std::process::exit(code);
         }
     };
-    if let Err(err) = run(cli) {
+    outputs::start();
+    if let Err(err) = outputs::finish(run(cli)) {
         eprintln!("fiblet: {err}");
         std::process::exit(err.exit_code());
     }
