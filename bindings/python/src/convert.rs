@@ -210,17 +210,23 @@ pub fn from_py(d: &Bound<'_, PyDict>) -> PyResult<Tractogram> {
 pub fn load(py: Python<'_>, path: PathBuf, reference: Option<PathBuf>) -> PyResult<PyObject> {
     let format = Format::from_path(&path);
     let read = py.allow_threads(|| {
-        let (mut t, warnings) = fiblet_format::read_with_warnings(&path)?;
+        // a .fiblet (.zst: unpacked once) is opened here to keep its codec header and report
+        let (mut t, warnings, info) = match format {
+            Some(Format::Fiblet) => {
+                let f = fiblet_format::fiblet_file::FibletFile::open(&path)?;
+                let info = (f.header.clone(), f.report.clone());
+                (f.to_tractogram()?, Vec::new(), Some(info))
+            }
+            _ => {
+                let (t, w) = fiblet_format::read_with_warnings(&path)?;
+                (t, w, None)
+            }
+        };
         if t.spatial.is_none() {
             if let Some(r) = &reference {
                 t.spatial = Some(fiblet_format::read_reference(r)?);
             }
         }
-        let info = match format {
-            Some(Format::Fiblet) => Some(fiblet_format::fiblet_file::FibletFile::open(&path)?),
-            _ => None,
-        }
-        .map(|f| (f.header.clone(), f.report.clone()));
         Ok((t, warnings, info))
     });
     let (t, warnings, info) = read.map_err(format_error)?;
