@@ -17,6 +17,8 @@ layout(std430, binding = 4) readonly buffer Vis { uint64_t vis[]; };
 layout(std430, binding = 5) writeonly buffer Depth { float depth_out[]; };
 layout(binding = 6, r32ui) uniform writeonly uimage2D fiber_image;
 layout(binding = 7, r32ui) uniform writeonly uimage2D tangent_image; // common.glsl pack_direction
+// Index within its fiber of the segment's first point (every block but the last holds N).
+layout(binding = 8, r32ui) uniform writeonly uimage2D point_image;
 
 // Direction of segment k of fiblet f (box units = world directions: the box is a uniform scale).
 vec3 segment_tangent(uint f, uint k) {
@@ -52,6 +54,7 @@ void main() {
         depth_out[i] = 1.0;
         imageStore(fiber_image, ivec2(xy), uvec4(0u));
         imageStore(tangent_image, ivec2(xy), uvec4(0u));
+        imageStore(point_image, ivec2(xy), uvec4(0u));
         return;
     }
     uint id = uint(w & ((1ul << ID_BITS) - 1ul));
@@ -63,4 +66,6 @@ void main() {
     depth_out[i] = uintBitsToFloat(uint(w >> ID_BITS));
     imageStore(fiber_image, ivec2(xy), uvec4(fiber + 1u));
     imageStore(tangent_image, ivec2(xy), uvec4(pack_direction(t)));
+    uint first_block = fibers[fiber * 4u];
+    imageStore(point_image, ivec2(xy), uvec4((fiblet - first_block) * P.points_per_fiblet + segment));
 }

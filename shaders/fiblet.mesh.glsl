@@ -59,6 +59,8 @@ out gl_MeshPerVertexEXT {
 
 layout(location = 0) perprimitiveEXT flat out uint o_fiber[];
 layout(location = 1) perprimitiveEXT flat out uint o_tangent[];
+// Index within its fiber of the segment's first point (per-point colour maps).
+layout(location = 2) perprimitiveEXT flat out uint o_point[];
 
 // Row-major 3×3 matrices as 9 floats; products in the CPU decoder's order, never fused.
 #define MAT float[9]
@@ -145,6 +147,8 @@ MAT anchor_frame(uint mode, vec3 p0, vec3 p1) {
 
 // What every invocation knows about the fiblet (Private variables, set once in main).
 uint g_f;
+// Index within the fiber of the block's first point (every block but a fiber's last holds N).
+uint g_first_point;
 uint g_fiber;
 uint g_count;       // points of the block (2 for a far-LOD segment)
 bool g_end;         // last block of its fiber: no joining segment
@@ -298,6 +302,7 @@ void vertex(uint pass, uint v, vec3 q, bool has_next, vec3 next) {
         gl_PrimitiveLineIndicesEXT[v] = ends;
         vec3 d = next - q;
         o_fiber[v] = g_fiber + 1u;
+        o_point[v] = g_first_point + v;
         o_tangent[v] = pack_direction(dot(d, d) > 0.0 ? d : vec3(1.0, 0.0, 0.0));
     }
 }
@@ -426,6 +431,7 @@ void main() {
     }
     g_f = f;
     g_fiber = base.w[3];
+    g_first_point = (f - fibers[4u * g_fiber]) * frame.points_per_fiblet;
     g_count = count;
     g_end = is_end;
     g_verts = count + (is_end ? 0u : 1u);

@@ -18,9 +18,13 @@ layout(std430, binding = 11) readonly buffer Interact { InteractParams IP; };
 
 layout(location = 0) INPUT_QUALIFIER uint i_fiber;
 layout(location = 1) INPUT_QUALIFIER uint i_tangent;
+#ifdef PER_PRIMITIVE
+layout(location = 2) INPUT_QUALIFIER uint i_point;
+#endif
 
 layout(location = 0) out uint o_fiber;
 layout(location = 1) out uint o_tangent;
+layout(location = 2) out uint o_point;
 
 void main() {
 #ifdef PER_PRIMITIVE
@@ -30,4 +34,10 @@ void main() {
 #endif
     o_fiber = i_fiber;
     o_tangent = i_tangent;
+#ifdef PER_PRIMITIVE
+    o_point = i_point;
+#else
+    // Float32 line strips (the baseline) carry no point index.
+    o_point = 0u;
+#endif
 }

@@ -1,5 +1,7 @@
 #version 460
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 // Deferred shading of the G-buffer into an RGBA8 image (METHOD §5): a base colour (solid,
 // orientation of the segment, a colour per fiber id, or the fiber's own colour from its state
 // word: end-to-end direction, a colour map of a property), then illuminated lines (a per-pixel
@@ -17,11 +19,19 @@ layout(binding = 2, rgba8) uniform writeonly image2D colour;
 layout(std430, binding = 3) readonly buffer Depth { float depth[]; };
 // One word per fiber (interact.glsl): bit 1 selected, bits 8..31 its colour.
 layout(std430, binding = 4) readonly buffer States { uint states[]; };
+// Index within its fiber of the pixel's segment's first point (per-point colour maps).
+layout(binding = 6, r32ui) uniform readonly uimage2D point_ids;
+// Per-point values quantised to one byte (0: none), each fiber's first point, and the colour
+// of each byte (interact.rs PointColours).
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer PointBytes { uint w[]; };
+layout(buffer_reference, std430, buffer_reference_align = 8) readonly buffer FiberOffsets { uvec2 o[]; };
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer ByteColours { uint c[]; };
 
 #define COLOUR_SOLID 0u
 #define COLOUR_ORIENTATION 1u
 #define COLOUR_FIBER 2u
 #define COLOUR_STATE 3u
+#define COLOUR_POINT 4u
 #define FIBER_SELECTED 2u
 
 layout(std430, binding = 5) readonly buffer Params {
@@ -39,10 +49,15 @@ layout(std430, binding = 5) readonly buffer Params {
     uint ssao;
     uint depth_cue;
     uint fiber_count;
-    uint pad0;
-    uint pad1;
-    uint pad2;
+    uint points_on;           // 1: the three addresses below are valid
+    uvec2 point_bytes;
+    uvec2 fiber_offsets;
+    uvec2 byte_colours;
 } S;
+
+vec3 rgb_of(uint c) {
+    return vec3(float(c & 0xFFu), float((c >> 8) & 0xFFu), float((c >> 16) & 0xFFu)) / 255.0;
+}
 
 // A well-spread colour per fiber id (integer hash → hue).
 vec3 fiber_colour(uint id) {
@@ -109,6 +124,12 @@ void main() {
             c = abs(t);
         } else if (S.colour_mode == COLOUR_FIBER) {
             c = fiber_colour(id - 1u);
+        } else if (S.colour_mode == COLOUR_POINT && S.points_on != 0u && id - 1u < S.fiber_count) {
+            FiberOffsets offsets = FiberOffsets(packUint2x32(S.fiber_offsets));
+            uint64_t g = packUint2x32(offsets.o[id - 1u]) + uint64_t(imageLoad(point_ids, p).x);
+            PointBytes bytes = PointBytes(packUint2x32(S.point_bytes));
+            uint code = (bytes.w[uint(g >> 2)] >> (8u * uint(g & 3ul))) & 0xFFu;
+            c = rgb_of(ByteColours(packUint2x32(S.byte_colours)).c[code]);
         } else if (S.colour_mode == COLOUR_STATE) {
             c = vec3(float((st >> 8) & 0xFFu), float((st >> 16) & 0xFFu), float(st >> 24)) / 255.0;
         } else {

@@ -117,6 +117,49 @@ impl ColorScale {
     }
 }
 
+/// Per-point values as one byte each over `range` (None: the values' finite min and max):
+/// code 0 for NaN, 1..=255 for the range in 254 equal steps (values outside are clamped).
+/// Returns the codes, the range, and the largest error of an in-range value (half a step).
+pub fn quantise(values: &[f32], range: Option<(f32, f32)>) -> (Vec<u8>, (f32, f32), f32) {
+    let (lo, hi) = ColorScale {
+        range,
+        ..ColorScale::new(ColorMap::Grey)
+    }
+    .resolved_range(values);
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let codes = values
+        .iter()
+        .map(|&v| {
+            if v.is_nan() {
+                0
+            } else {
+                1 + (((v - lo) / span).clamp(0.0, 1.0) * 254.0).round() as u8
+            }
+        })
+        .collect();
+    (codes, (lo, hi), span / 508.0)
+}
+
+impl ColorScale {
+    /// The colour of every code of [`quantise`] over `range`: code 0 (NaN) and values under the
+    /// threshold in [`BELOW_THRESHOLD`].
+    pub fn code_colours(&self, range: (f32, f32)) -> [[u8; 3]; 256] {
+        let (lo, hi) = range;
+        let mut out = [BELOW_THRESHOLD; 256];
+        let values: Vec<f32> = (1..256)
+            .map(|c| lo + (c - 1) as f32 / 254.0 * (hi - lo))
+            .collect();
+        let scale = ColorScale {
+            range: Some(range),
+            ..*self
+        };
+        for (slot, c) in out[1..].iter_mut().zip(scale.colours(&values)) {
+            *slot = c;
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {

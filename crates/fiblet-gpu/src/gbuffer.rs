@@ -8,6 +8,8 @@
 //! - `fiber_id`: R32_UINT, 0 = background, else fiber index + 1.
 //! - `tangent`: R32_UINT, the unit segment direction in world space, octahedral-encoded as two
 //!   snorm16 (`pack_direction` in shaders/common.glsl; [`pack_direction`] here).
+//! - `point`: R32_UINT, the index within its fiber of the drawn segment's first point (per-point
+//!   colour maps; 0 where the backend has none: the float32 lines pipeline).
 
 use std::sync::Arc;
 
@@ -21,8 +23,10 @@ use crate::image::{Image, ImageDesc};
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 pub const FIBER_ID_FORMAT: vk::Format = vk::Format::R32_UINT;
 pub const TANGENT_FORMAT: vk::Format = vk::Format::R32_UINT;
-/// Colour attachment formats in attachment order (fiber id at location 0, tangent at 1).
-pub const COLOR_FORMATS: [vk::Format; 2] = [FIBER_ID_FORMAT, TANGENT_FORMAT];
+pub const POINT_FORMAT: vk::Format = vk::Format::R32_UINT;
+/// Colour attachment formats in attachment order (fiber id at location 0, tangent at 1, point
+/// at 2).
+pub const COLOR_FORMATS: [vk::Format; 3] = [FIBER_ID_FORMAT, TANGENT_FORMAT, POINT_FORMAT];
 /// The layout every G-buffer image is in between passes.
 pub const LAYOUT: vk::ImageLayout = vk::ImageLayout::GENERAL;
 
@@ -32,6 +36,7 @@ pub struct GBuffer {
     pub depth: Image,
     pub fiber_id: Image,
     pub tangent: Image,
+    pub point: Image,
     ctx: Arc<Context>,
 }
 
@@ -63,16 +68,18 @@ impl GBuffer {
         )?;
         let fiber_id = make("gbuffer fiber id", FIBER_ID_FORMAT, color_usage)?;
         let tangent = make("gbuffer tangent", TANGENT_FORMAT, color_usage)?;
+        let point = make("gbuffer point", POINT_FORMAT, color_usage)?;
         let g = GBuffer {
             width,
             height,
             depth,
             fiber_id,
             tangent,
+            point,
             ctx: ctx.clone(),
         };
         command::submit(ctx, |cmd| {
-            for img in [&g.depth, &g.fiber_id, &g.tangent] {
+            for img in [&g.depth, &g.fiber_id, &g.tangent, &g.point] {
                 command::image_barrier(
                     ctx,
                     cmd,
@@ -89,7 +96,7 @@ impl GBuffer {
 
     /// Device memory of the three images.
     pub fn bytes(&self) -> u64 {
-        self.depth.bytes + self.fiber_id.bytes + self.tangent.bytes
+        self.depth.bytes + self.fiber_id.bytes + self.tangent.bytes + self.point.bytes
     }
 
     /// Clears ids and tangents to 0 and depth to 1 (far).
@@ -116,13 +123,15 @@ impl GBuffer {
                 &zero,
                 &[range(vk::ImageAspectFlags::COLOR)],
             );
-            d.cmd_clear_color_image(
-                cmd,
-                self.tangent.raw,
-                LAYOUT,
-                &zero,
-                &[range(vk::ImageAspectFlags::COLOR)],
-            );
+            for img in [&self.tangent, &self.point] {
+                d.cmd_clear_color_image(
+                    cmd,
+                    img.raw,
+                    LAYOUT,
+                    &zero,
+                    &[range(vk::ImageAspectFlags::COLOR)],
+                );
+            }
             d.cmd_clear_depth_stencil_image(
                 cmd,
                 self.depth.raw,
@@ -145,6 +154,11 @@ impl GBuffer {
                 .store_op(vk::AttachmentStoreOp::STORE),
             vk::RenderingAttachmentInfo::default()
                 .image_view(self.tangent.view)
+                .image_layout(LAYOUT)
+                .load_op(vk::AttachmentLoadOp::LOAD)
+                .store_op(vk::AttachmentStoreOp::STORE),
+            vk::RenderingAttachmentInfo::default()
+                .image_view(self.point.view)
                 .image_layout(LAYOUT)
                 .load_op(vk::AttachmentLoadOp::LOAD)
                 .store_op(vk::AttachmentStoreOp::STORE),

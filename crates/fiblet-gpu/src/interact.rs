@@ -159,6 +159,8 @@ pub struct Interaction {
     /// GPU cuts in box units of the scene (origin, mm per unit) they were made for.
     cuts_gpu: Vec<CutGpu>,
     box_: [f32; 4],
+    /// Per-point colour map: one byte a point, each fiber's first point, a colour a byte.
+    point_colours: Option<[Buffer; 3]>,
 }
 
 impl Interaction {
@@ -182,6 +184,7 @@ impl Interaction {
             cuts: Vec::new(),
             cuts_gpu: Vec::new(),
             box_,
+            point_colours: None,
         })
     }
 
@@ -326,6 +329,66 @@ impl Interaction {
         self.upload_states()
     }
 
+    /// A colour map of per-point values: `bytes` one code a point (the tractogram's order),
+    /// `offsets` the fibers' first points (fibers + 1 entries), `colours` the colour of each
+    /// code (R, G, B). See [`crate::colormap::quantise`].
+    pub fn set_point_colours(
+        &mut self,
+        bytes: &[u8],
+        offsets: &[u64],
+        colours: &[[u8; 3]; 256],
+    ) -> Result<()> {
+        if offsets.len() != self.states_host.len() + 1
+            || offsets.last().copied() != Some(bytes.len() as u64)
+        {
+            return Err(GpuError::Parameter(format!(
+                "{} point values and {} offsets for {} fibers",
+                bytes.len(),
+                offsets.len(),
+                self.states_host.len()
+            )));
+        }
+        let usage =
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS;
+        let mut padded = bytes.to_vec();
+        padded.resize(bytes.len().div_ceil(4) * 4 + 4, 0);
+        let words: Vec<u32> = offsets
+            .iter()
+            .flat_map(|&o| [o as u32, (o >> 32) as u32])
+            .collect();
+        let lut: Vec<u32> = colours
+            .iter()
+            .map(|c| u32::from(c[0]) | (u32::from(c[1]) << 8) | (u32::from(c[2]) << 16))
+            .collect();
+        self.point_colours = Some([
+            Buffer::device_local_with_data(&self.ctx, "point values", usage, &padded)?,
+            Buffer::device_local_with_data(
+                &self.ctx,
+                "fiber first points",
+                usage,
+                bytemuck::cast_slice(&words),
+            )?,
+            Buffer::device_local_with_data(
+                &self.ctx,
+                "point colours",
+                usage,
+                bytemuck::cast_slice(&lut),
+            )?,
+        ]);
+        Ok(())
+    }
+
+    /// Device addresses of the per-point colour map's buffers, when set.
+    pub fn point_colour_addresses(&self) -> Option<[[u32; 2]; 3]> {
+        self.point_colours.as_ref().map(|b| {
+            [
+                b[0].device_address(),
+                b[1].device_address(),
+                b[2].device_address(),
+            ]
+        })
+    }
+
     fn upload_states(&mut self) -> Result<()> {
         self.hidden_any = self.states_host.iter().any(|s| s & FIBER_HIDDEN != 0);
         if self.states_host.is_empty() {
@@ -366,7 +429,13 @@ impl Interaction {
     }
 
     pub fn bytes(&self) -> u64 {
-        self.params.size + self.states.size + self.sdf.as_ref().map_or(0, |b| b.size)
+        self.params.size
+            + self.states.size
+            + self.sdf.as_ref().map_or(0, |b| b.size)
+            + self
+                .point_colours
+                .as_ref()
+                .map_or(0, |b| b.iter().map(|x| x.size).sum())
     }
 }
 

@@ -66,10 +66,13 @@ pub struct ShadeParams {
     pub ssao: u32,
     pub depth_cue: u32,
     pub fiber_count: u32,
-    pub pad: [u32; 3],
+    pub points_on: u32,
+    pub point_bytes: [u32; 2],
+    pub fiber_offsets: [u32; 2],
+    pub byte_colours: [u32; 2],
 }
 
-const _: () = assert!(std::mem::size_of::<ShadeParams>() == 272);
+const _: () = assert!(std::mem::size_of::<ShadeParams>() == 288);
 
 #[cfg(test)]
 mod tests {

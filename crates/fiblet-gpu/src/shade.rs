@@ -40,6 +40,9 @@ pub enum ColourBy {
     Orientation,
     /// A colour per fiber id (a hash).
     Fiber,
+    /// A colour map of a per-point value, one byte a point on the GPU
+    /// ([`Interaction::set_point_colours`]); the fiber's own colour where none was given.
+    PerPoint,
     /// Each fiber's colour from its state word ([`Interaction::set_colours`]): end-to-end
     /// direction ([`crate::criteria::endpoint_colours`]) or a colour map of a property
     /// ([`crate::colormap`]).
@@ -89,6 +92,7 @@ impl ColourBy {
             ColourBy::Orientation => 1,
             ColourBy::Fiber => 2,
             ColourBy::PerFiber => 3,
+            ColourBy::PerPoint => 4,
         }
     }
 }
@@ -121,6 +125,7 @@ impl Shader {
                 Binding::storage_buffer(3),
                 Binding::storage_buffer(4),
                 Binding::storage_buffer(5),
+                Binding::storage_image(6),
             ],
             0,
         )?;
@@ -188,7 +193,13 @@ impl Shader {
     }
 
     /// The parameter block for `camera` and `look` (public for tests of the host side).
-    pub fn params(camera: &Camera, look: &ShadeOptions, fiber_count: u32) -> ShadeParams {
+    pub fn params(
+        camera: &Camera,
+        look: &ShadeOptions,
+        interaction: Option<&Interaction>,
+    ) -> ShadeParams {
+        let fiber_count = interaction.map_or(0, |i| i.fiber_count() as u32);
+        let points = interaction.and_then(|i| i.point_colour_addresses());
         let rgba = |c: [f32; 3]| [c[0], c[1], c[2], 1.0];
         // Lines ~ 1 px wide at 1080 rows: the occlusion radius follows the image height.
         let ao_radius = (camera.height as f32 / 1080.0 * 14.0).max(4.0);
@@ -215,7 +226,10 @@ impl Shader {
             ssao: u32::from(look.ssao),
             depth_cue: u32::from(look.depth_cue),
             fiber_count,
-            pad: [0; 3],
+            points_on: u32::from(points.is_some()),
+            point_bytes: points.map_or([0; 2], |p| p[0]),
+            fiber_offsets: points.map_or([0; 2], |p| p[1]),
+            byte_colours: points.map_or([0; 2], |p| p[2]),
         }
     }
 
@@ -238,11 +252,8 @@ impl Shader {
                 camera.width, camera.height
             )));
         }
-        let (states, fiber_count) = match interaction {
-            Some(i) => (i.states_buffer(), i.fiber_count() as u32),
-            None => (&self.no_states, 0),
-        };
-        let p = Self::params(camera, look, fiber_count);
+        let states = interaction.map_or(&self.no_states, |i| i.states_buffer());
+        let p = Self::params(camera, look, interaction);
         let ctx = &self.ctx;
         command::update_buffer(ctx, cmd, self.params.raw, bytemuck::bytes_of(&p));
         gbuffer.record_depth_to_buffer(cmd, &self.depth);
@@ -267,6 +278,7 @@ impl Shader {
                 Descriptor::Buffer(3, &self.depth),
                 Descriptor::Buffer(4, states),
                 Descriptor::Buffer(5, &self.params),
+                Descriptor::Image(6, &gbuffer.point),
             ],
         );
         let groups = (w.div_ceil(SCREEN_WORKGROUP), h.div_ceil(SCREEN_WORKGROUP));

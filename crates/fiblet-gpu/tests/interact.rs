@@ -451,3 +451,103 @@ fn each_shading_option_changes_the_image_and_repeats_bit_for_bit() {
     testing::assert_no_validation_messages(&s.ctx);
     let _ = &s.enc;
 }
+
+#[test]
+fn per_point_colour_maps_follow_the_points_under_the_pixels() {
+    let Some(s) = setup() else { return };
+    // The value of every point is its x (mm): a grey map of x must brighten left to right
+    // whatever the G-buffer says.
+    let xs: Vec<f32> = s.decoded.0.iter().map(|p| p[0]).collect();
+    let (codes, range, error) = fiblet_gpu::colormap::quantise(&xs, None);
+    assert!(error > 0.0 && error < (range.1 - range.0) / 400.0);
+    let scale = fiblet_gpu::colormap::ColorScale::new(fiblet_gpu::colormap::ColorMap::Grey);
+    let mut backends: Vec<(&str, Vec<u32>, Vec<f32>, Vec<u32>)> = Vec::new();
+    let (ids, depth, _) = compute_frame(&s, &[], None, Culling::TwoPass);
+    let point = |g: &GBuffer| -> Vec<u32> {
+        g.point
+            .download(fiblet_gpu::gbuffer::LAYOUT)
+            .unwrap()
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    };
+    backends.push(("compute", ids, depth, point(&s.gbuffer)));
+    if s.ctx.info.mesh_shader {
+        let mut r = Renderer::new(&s.ctx, W, H).unwrap();
+        let opts = MeshOptions {
+            culling: fiblet_gpu::raster::Culling::Frustum,
+            prefix_width: 0,
+        };
+        r.draw_fiblets(&s.scene, &s.camera, PipelineKind::Mesh, opts, None)
+            .unwrap();
+        let (ids, depth) = (
+            r.gbuffer.read_fiber_ids().unwrap(),
+            r.gbuffer.read_depth().unwrap(),
+        );
+        backends.push(("mesh", ids, depth, point(&r.gbuffer)));
+    }
+    let (pts, offs) = (&s.decoded.0, &s.decoded.1);
+    for (name, ids, depth, points) in &backends {
+        // The point index names the segment the pixel lies on: the pixel centre is within a
+        // pixel of the screen projection of points i to i + 1 (the raster rule draws pixels
+        // whose diamond the segment crosses).
+        let vp = s.camera.view_proj();
+        let screen = |q: [f32; 3]| {
+            let c = vp.project_point3(glam::Vec3::from(q));
+            glam::Vec2::new((c.x + 1.0) * 0.5 * W as f32, (c.y + 1.0) * 0.5 * H as f32)
+        };
+        let mut checked = 0;
+        for (k, &id) in ids.iter().enumerate() {
+            if id == 0 {
+                continue;
+            }
+            let _ = depth;
+            let centre = glam::Vec2::new((k as u32 % W) as f32 + 0.5, (k as u32 / W) as f32 + 0.5);
+            let f = (id - 1) as usize;
+            let first = offs[f] as usize;
+            let n = (offs[f + 1] - offs[f]) as usize;
+            let i = points[k] as usize;
+            assert!(
+                i + 1 < n,
+                "{name}: segment from point {i} of a {n}-point fiber"
+            );
+            let (a, b) = (screen(pts[first + i]), screen(pts[first + i + 1]));
+            let t = ((centre - a).dot(b - a) / (b - a).length_squared().max(1e-12)).clamp(0.0, 1.0);
+            let off = (a + (b - a) * t - centre).length();
+            assert!(
+                off <= 1.0,
+                "{name}: pixel {centre} is {off} px from its segment {i}"
+            );
+            checked += 1;
+        }
+        assert!(checked > 500, "{name}: {checked}");
+    }
+    let mut i = Interaction::new(&s.ctx, s.scene.fiber_count, s.scene.box_).unwrap();
+    i.set_point_colours(&codes, offs, &scale.code_colours(range))
+        .unwrap();
+    let shader = Shader::new(&s.ctx, W, H).unwrap();
+    let look = ShadeOptions {
+        colour: ColourBy::PerPoint,
+        ..ShadeOptions::default()
+    };
+    let _ = compute_frame(&s, &[], None, Culling::TwoPass);
+    let rgba = shader
+        .shade(&s.gbuffer, &s.camera, &look, Some(&i))
+        .unwrap();
+    let ids = s.gbuffer.read_fiber_ids().unwrap();
+    let depth = s.gbuffer.read_depth().unwrap();
+    let mut worst = 0.0f32;
+    for (k, &id) in ids.iter().enumerate() {
+        if id == 0 {
+            continue;
+        }
+        let (x, y) = (k as u32 % W, k as u32 / W);
+        let px = fiblet_gpu::shade::unproject(&s.camera, x, y, depth[k]).x;
+        let want = (px - range.0) / (range.1 - range.0) * 255.0;
+        worst = worst.max((f32::from(rgba[4 * k]) - want).abs());
+    }
+    // A segment (0.5 mm) over the x range, plus rounding.
+    let slack = 0.5 / (range.1 - range.0) * 255.0 + 2.0;
+    assert!(worst <= slack, "grey level off by {worst} (slack {slack})");
+    testing::assert_no_validation_messages(&s.ctx);
+}

@@ -304,6 +304,8 @@ pub struct Drawn {
     /// The decoded tractogram, when an option needed it on the host.
     pub host: Option<fiblet_format::Tractogram>,
     pub pipeline: Pipe,
+    /// A per-point colour map was uploaded: its range and largest quantisation error.
+    pub point_colours: Option<((f32, f32), f32)>,
 }
 
 /// Loads `args.input`, uploads it and draws one frame with the camera, cuts and criteria of
@@ -350,6 +352,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         )
     };
     let mut interaction = None;
+    let mut point_colours = None;
     let (stats, camera): (FrameStats, Camera) = match (kind, source) {
         (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
             let camera = orbit(frame.unwrap_or_else(|| bounds(&points)));
@@ -378,6 +381,13 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                     .map_err(gpu_error)?;
             let states = states.unwrap_or_else(|| vec![0; scene.fiber_count as usize]);
             crate::look::apply(&mut made, &cuts, &states)?;
+            if let Some(t) = &host {
+                if let Some((codes, lut, range, error)) = args.look.point_colours(t)? {
+                    made.set_point_colours(&codes, &t.offsets, &lut)
+                        .map_err(gpu_error)?;
+                    point_colours = Some((range, error));
+                }
+            }
             let stats = match kind {
                 Pipe::Raster(raster) => {
                     let culling = culling.raster().ok_or_else(|| {
@@ -428,13 +438,21 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         interaction,
         host,
         pipeline: kind,
+        point_colours,
     })
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {
     crate::args_check::render_outputs(&args)?;
-    let look = args.look.options()?;
+    let mut look = args.look.options()?;
     let d = draw(&args, false)?;
+    if let Some(((lo, hi), error)) = d.point_colours {
+        look.colour = fiblet_gpu::shade::ColourBy::PerPoint;
+        eprintln!(
+            "{}: one byte a point on the GPU over {lo}..{hi}, quantisation error at most {error:.3e}",
+            args.look.color_by.as_deref().unwrap_or_default()
+        );
+    }
     let (width, height) = (d.camera.width, d.camera.height);
     let shader = Shader::new(&d.ctx, width, height).map_err(gpu_error)?;
     let rgba = shader

@@ -362,6 +362,60 @@ impl LookArgs {
         })
     }
 
+    /// The per-point array `--color-by` names, if it names one (then the colour map is per
+    /// point, one byte a point on the GPU).
+    pub fn point_array<'t>(&self, t: &'t Tractogram) -> Option<&'t fiblet_format::DataArray> {
+        if self.shading != "colormap" {
+            return None;
+        }
+        let name = self.color_by.as_deref()?;
+        t.point_data.iter().find(|d| d.name == name)
+    }
+
+    fn scale(&self) -> Result<ColorScale, CliError> {
+        let map = ColorMap::parse(&self.colormap).ok_or_else(|| {
+            CliError::usage(format!(
+                "--colormap {:?}: expected {}",
+                self.colormap,
+                ColorMap::NAMES
+            ))
+        })?;
+        let range = match &self.range {
+            Some(r) => {
+                let v = numbers(r, 2, "--range")?;
+                Some((v[0], v[1]))
+            }
+            None => None,
+        };
+        Ok(ColorScale {
+            map,
+            range,
+            threshold: self.threshold,
+            reversed: self.reverse,
+        })
+    }
+
+    /// A per-point colour map, quantised: (codes, fiber offsets, code colours, range, largest
+    /// quantisation error), or None when `--color-by` names no per-point array.
+    #[allow(clippy::type_complexity)]
+    pub fn point_colours(
+        &self,
+        t: &Tractogram,
+    ) -> Result<Option<(Vec<u8>, [[u8; 3]; 256], (f32, f32), f32)>, CliError> {
+        let Some(d) = self.point_array(t) else {
+            return Ok(None);
+        };
+        if d.columns != 1 {
+            return Err(CliError::usage(format!(
+                "per-point array {:?} has {} columns; a colour map needs one",
+                d.name, d.columns
+            )));
+        }
+        let scale = self.scale()?;
+        let (codes, range, error) = fiblet_gpu::colormap::quantise(&d.data, scale.range);
+        Ok(Some((codes, scale.code_colours(range), range, error)))
+    }
+
     /// Per-fiber colours for `endpoints` and `colormap`, None for the other modes.
     pub fn colours(
         &self,
@@ -370,14 +424,9 @@ impl LookArgs {
     ) -> Result<Option<Vec<[u8; 3]>>, CliError> {
         match self.shading.as_str() {
             "endpoints" => Ok(Some(criteria::endpoint_colours(&t.points, &t.offsets))),
+            "colormap" if self.point_array(t).is_some() => Ok(None),
             "colormap" => {
-                let map = ColorMap::parse(&self.colormap).ok_or_else(|| {
-                    CliError::usage(format!(
-                        "--colormap {:?}: expected {}",
-                        self.colormap,
-                        ColorMap::NAMES
-                    ))
-                })?;
+                let scale = self.scale()?;
                 let by = self.color_by.as_deref().unwrap_or("length");
                 let values = match by {
                     "length" => criteria::fiber_lengths(&t.points, &t.offsets),
@@ -391,19 +440,6 @@ impl LookArgs {
                         criteria::distances_to_point(&t.points, &t.offsets, [v[0], v[1], v[2]])
                     }
                     name => property(t, name)?,
-                };
-                let range = match &self.range {
-                    Some(r) => {
-                        let v = numbers(r, 2, "--range")?;
-                        Some((v[0], v[1]))
-                    }
-                    None => None,
-                };
-                let scale = ColorScale {
-                    map,
-                    range,
-                    threshold: self.threshold,
-                    reversed: self.reverse,
                 };
                 Ok(Some(scale.colours(&values)))
             }

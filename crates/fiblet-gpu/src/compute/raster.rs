@@ -292,6 +292,7 @@ impl ComputeRasterizer {
                 Binding::storage_buffer(5),
                 Binding::storage_image(6),
                 Binding::storage_image(7),
+                Binding::storage_image(8),
             ],
             0,
         )?;
@@ -534,6 +535,7 @@ impl ComputeRasterizer {
                 Descriptor::Buffer(5, &self.depth),
                 Descriptor::Image(6, &g.fiber_id),
                 Descriptor::Image(7, &g.tangent),
+                Descriptor::Image(8, &g.point),
             ],
         );
         let region = [crate::image::whole_image_copy(
