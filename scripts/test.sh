@@ -13,7 +13,7 @@ elif ! command -v glslangValidator >/dev/null || ! ldconfig -p | grep -q libvulk
 fi
 
 export FIBLET_VALIDATION=1   # any Vulkan validation message fails the GPU tests
-# bindings/python is its own workspace: point it at the root's target dir to share the build
+# where cargo builds (bindings/python is its own workspace: pointed at the same dir to share it)
 tgt=${CARGO_TARGET_DIR:-$PWD/target}
 cargo fmt --all -- --check
 cargo fmt --manifest-path bindings/python/Cargo.toml -- --check
@@ -27,7 +27,7 @@ if [ -f tests/crosscheck/requirements.txt ]; then
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   "$venv/bin/pip" install -q -r tests/crosscheck/requirements.txt
   cargo build --release -p fiblet-viewer
-  "$venv/bin/python" tests/crosscheck/check_written.py target/crosscheck --fiblet target/release/fiblet
+  "$venv/bin/python" tests/crosscheck/check_written.py target/crosscheck --fiblet "$tgt/release/fiblet"
 fi
 
 # The Python bindings: a fresh venv, one `pip install ./bindings/python` (maturin, the build
