@@ -267,7 +267,12 @@ pub fn save(
     })?;
     if format == Format::Fiblet {
         let opts = CodecOptions::parse(mode, points_per_fiblet, beam, irregular)?;
-        let out = py.allow_threads(|| write_fiblet(&path, &mut t, &opts, zstd_level))?;
+        let out = py.allow_threads(|| {
+            if let (None, Some(r)) = (&t.spatial, &reference) {
+                t.spatial = Some(fiblet_format::read_reference(r).map_err(format_error)?);
+            }
+            write_fiblet(&path, &mut t, &opts, zstd_level)
+        })?;
         let (warnings, report) = out;
         let r = codec::report_dict(py, &report, &opts)?;
         return Ok((warnings, r.into_any().unbind()));

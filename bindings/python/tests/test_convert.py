@@ -124,3 +124,12 @@ def test_save_nibabel_and_dipy_objects_directly(tmp_path):
     b = fiblets.load(tmp_path / "b.trk")
     assert_same_streamlines(a.points, a.offsets, list(ref.streamlines))
     assert_same_streamlines(b.points, b.offsets, list(ref.streamlines))
+
+
+def test_save_fiblet_with_a_reference_keeps_the_grid(tmp_path):
+    t = fiblets.load(PEERS / "mrtrix_sdstream_40.tck")
+    assert t.spatial is None
+    t.save(tmp_path / "o.fiblet", reference=PEERS / "mask.nii.gz")
+    back = fiblets.load(tmp_path / "o.fiblet")
+    np.testing.assert_allclose(back.affine, nib.load(str(PEERS / "mask.nii.gz")).affine,
+                               atol=1e-6)

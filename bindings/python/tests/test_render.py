@@ -93,6 +93,10 @@ def test_render_a_fiblet_path_as_stored(tmp_path):
     p = tmp_path / "c.fiblet"
     src.save(p)
     a = fiblets.render(p, size=(96, 64), camera=(90, 0, 1.0))
+    z = tmp_path / "c.fiblet.zst"
+    src.save(z)
+    np.testing.assert_array_equal(fiblets.render(z, size=(96, 64), camera=(90, 0, 1.0)).ids,
+                                  a.ids)
     b = fiblets.render(fiblets.load(p), size=(96, 64), camera=(90, 0, 1.0), pipeline="lines")
     assert (a.ids > 0).sum() > 50
     # the stored fiblets and the decoded line strips cover the same pixels within one

@@ -496,7 +496,7 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
     the flags of the same names (the CLI's ``endpoints`` / ``colormap`` shadings, cuts and
     criteria are not offered here).
 
-    A ``.fiblet`` path is drawn from its compressed blocks as stored; anything else is read
+    A ``.fiblet`` (or ``.fiblet.zst``) path is drawn from its compressed blocks as stored; anything else is read
     (paths), converted, and compressed on the fly (or drawn as line strips with
     ``pipeline="lines"``). Returns a :class:`Rendering` ``(rgba, ids, camera)``."""
     if not HAS_RENDER:
@@ -511,7 +511,7 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
         az, el, zoom = (float(v) for v in vals[:3])
     width, height = (int(x) for x in size)
     if isinstance(tractogram_or_path, (str, os.PathLike)) and \
-            os.fspath(tractogram_or_path).lower().endswith(".fiblet"):
+            os.fspath(tractogram_or_path).lower().endswith((".fiblet", ".fiblet.zst")):
         out = _fiblets.render(None, None, os.fspath(tractogram_or_path), width, height, az, el,
                               zoom, shading, pipeline, culling, lod, device, lighting, ssao, fxaa,
                               depth_cue, list(background))
