@@ -30,6 +30,7 @@
 mod error;
 pub mod fft;
 pub mod fiblet_file;
+mod mif;
 mod mmap;
 mod nifti;
 pub mod output;
@@ -300,18 +301,34 @@ pub(crate) fn names<'a>(it: impl Iterator<Item = &'a String>) -> String {
     it.map(|s| format!("`{s}`")).collect::<Vec<_>>().join(", ")
 }
 
-/// Reads the spatial header of a reference: a NIfTI-1 image (`.nii`, `.nii.gz`) or any
-/// tractogram that has one (`.trk`, `.trx`).
+/// The extensions [`read_reference`] accepts, as messages list them.
+pub const REFERENCE_EXTENSIONS: &str =
+    ".nii, .nii.gz (NIfTI-1), .mif, .mif.gz (MRtrix), .trk, .trx or a .fiblet that has one";
+
+/// Reads the spatial header of a reference: a NIfTI-1 image (`.nii`, `.nii.gz`), an MRtrix
+/// image (`.mif`, `.mif.gz`) or any tractogram that has one (`.trk`, `.trx`, `.fiblet`).
 pub fn read_reference(path: &Path) -> Result<SpatialHeader, FormatError> {
     let lower = path.to_string_lossy().to_ascii_lowercase();
     if lower.ends_with(".nii") || lower.ends_with(".nii.gz") {
         return nifti::read_spatial(path);
     }
+    if lower.ends_with(".mif") || lower.ends_with(".mif.gz") {
+        return mif::read_spatial(path);
+    }
+    if Format::from_path(path).is_none() {
+        return Err(FormatError::parameter(
+            path,
+            format!("not a reference this build reads; expected {REFERENCE_EXTENSIONS}"),
+        ));
+    }
     let r = TractogramReader::open(path)?;
     r.meta.spatial.clone().ok_or_else(|| {
         FormatError::parameter(
             path,
-            "this file has no spatial header (voxel-to-RAS affine, dimensions); use a .nii/.nii.gz image, .trk or .trx as reference",
+            format!(
+                "this file has no spatial header (voxel-to-RAS affine, dimensions); use as \
+                 reference {REFERENCE_EXTENSIONS}"
+            ),
         )
     })
 }

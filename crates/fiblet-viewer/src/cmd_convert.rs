@@ -19,7 +19,8 @@ pub struct Args {
     #[arg(short, long)]
     pub force: bool,
     /// Spatial reference for outputs that need one (.trk, .trx) when the input has none:
-    /// a NIfTI image (.nii, .nii.gz) or a tractogram with a header (.trk, .trx).
+    /// a NIfTI image (.nii, .nii.gz), an MRtrix image (.mif, .mif.gz) or a tractogram with a
+    /// header (.trk, .trx).
     #[arg(long, value_name = "FILE")]
     pub reference: Option<PathBuf>,
     /// With --reference: streamlines outside the reference's volume are an error (exit 2)

@@ -231,3 +231,46 @@ fn a_reference_that_does_not_contain_the_streamlines_is_named() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(!text(&o).contains("outside the volume"), "{}", text(&o));
 }
+
+/// `--reference` reads an MRtrix `.mif` header: the same `.trk` as with the NIfTI image it
+/// describes; an unknown reference lists every accepted extension.
+#[test]
+fn a_mif_reference_gives_the_same_header_as_the_nifti() {
+    let d = scratch("args-mif");
+    let mif = d.join("mask.mif");
+    std::fs::write(
+        &mif,
+        "mrtrix image\ndim: 64,48,40\nvox: 1,1,1\nlayout: +0,+1,+2\ndatatype: UInt8\n\
+         transform: 1,0,0,-32\ntransform: 0,1,0,-24\ntransform: 0,0,1,-20\nfile: . 256\nEND\n",
+    )
+    .unwrap();
+    let nii = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/peers/mask.nii.gz")
+        .display()
+        .to_string();
+    let (a, b) = (d.join("a.trk"), d.join("b.trk"));
+    let o = fiblet(&[
+        "convert",
+        &src(),
+        a.to_str().unwrap(),
+        "--reference",
+        mif.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = fiblet(&["convert", &src(), b.to_str().unwrap(), "--reference", &nii]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap());
+    let txt = d.join("ref.txt");
+    std::fs::write(&txt, "x").unwrap();
+    let o = fiblet(&[
+        "convert",
+        &src(),
+        d.join("c.trk").to_str().unwrap(),
+        "--reference",
+        txt.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    for ext in [".nii", ".nii.gz", ".mif", ".mif.gz", ".trk", ".trx"] {
+        assert!(text(&o).contains(ext), "{ext}: {}", text(&o));
+    }
+}
