@@ -515,7 +515,12 @@ impl TractogramWriter {
         meta: &Meta,
         opts: &WriteOptions,
     ) -> Result<TractogramWriter, FormatError> {
-        let format = format_of(path)?;
+        // `-`: a .tck on standard output (the one format written front to back but its count)
+        let format = if output::is_stdout(path) {
+            Format::Tck
+        } else {
+            format_of(path)?
+        };
         let mut warnings = Vec::new();
         let inner = match format {
             Format::Tck => WriterImpl::Tck(tck::TckWriter::create(path, meta, &mut warnings)?),

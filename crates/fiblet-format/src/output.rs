@@ -3,6 +3,8 @@
 //! the user makes, and renamed onto the target by [`OutputFile::commit`]. Dropped without a
 //! commit, it is removed.
 //!
+//! The target `-` is standard output: the finished file is copied there instead of renamed.
+//!
 //! Every temporary file is also registered process-wide, so that a program can
 //! - remove them all when it is interrupted ([`remove_all`], from a signal-handling thread),
 //! - make its outputs all-or-nothing: after [`defer_commits`], a commit only syncs the file and
@@ -55,6 +57,8 @@ impl OutputFile {
     /// Starts an output for `path` (nothing at `path` changes before [`OutputFile::commit`]).
     pub fn create(path: &Path) -> Result<OutputFile, FormatError> {
         let dir = match path.parent() {
+            // `-`: standard output, through a temporary file in the temporary folder
+            _ if is_stdout(path) => std::env::temp_dir(),
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => PathBuf::from("."),
         };
@@ -130,14 +134,7 @@ impl OutputFile {
             return Ok(());
         }
         unregister(&mut reg, &tmp_path);
-        let on_disk = tmp_path.to_path_buf();
-        if let Err(e) = tmp_path.persist(&path) {
-            // the temporary file is removed with `e.path`; say what failed about the target
-            drop(e.path);
-            let _ = std::fs::remove_file(&on_disk);
-            return Err(FormatError::io(&path, e.error));
-        }
-        Ok(())
+        land(tmp_path, &path)
     }
 }
 
@@ -186,19 +183,43 @@ pub fn commit_deferred() -> Result<(), FormatError> {
     let deferred = std::mem::take(&mut reg.deferred);
     let mut result = Ok(());
     for (tmp, path) in deferred {
-        let on_disk = tmp.to_path_buf();
-        unregister(&mut reg, &on_disk);
+        unregister(&mut reg, &tmp);
         if result.is_err() {
             drop(tmp);
             continue;
         }
-        if let Err(e) = tmp.persist(&path) {
-            drop(e.path);
-            let _ = std::fs::remove_file(&on_disk);
-            result = Err(FormatError::io(&path, e.error));
-        }
+        result = land(tmp, &path);
     }
     result
+}
+
+/// Whether `path` is `-`, standard output.
+pub fn is_stdout(path: &Path) -> bool {
+    path.as_os_str() == "-"
+}
+
+/// Renames a finished temporary file onto its target, or copies it to standard output (and
+/// removes it) when the target is `-`.
+fn land(tmp: tempfile::TempPath, path: &Path) -> Result<(), FormatError> {
+    if is_stdout(path) {
+        let what = Path::new("standard output");
+        let mut f = File::open(&tmp).map_err(|e| FormatError::io(what, e))?;
+        let out = std::io::stdout();
+        let mut out = out.lock();
+        std::io::copy(&mut f, &mut out)
+            .and_then(|_| out.flush())
+            .map_err(|e| FormatError::io(what, e))?;
+        drop(tmp);
+        return Ok(());
+    }
+    let on_disk = tmp.to_path_buf();
+    if let Err(e) = tmp.persist(path) {
+        // the temporary file is removed with `e.path`; say what failed about the target
+        drop(e.path);
+        let _ = std::fs::remove_file(&on_disk);
+        return Err(FormatError::io(path, e.error));
+    }
+    Ok(())
 }
 
 /// The registry, held: see [`remove_all`].

@@ -108,7 +108,7 @@ pub fn render_values(args: &cmd_render::Args) -> Result<(), CliError> {
 /// Everything `render` can check before it reads its input or opens a device.
 pub fn render_outputs(args: &cmd_render::Args) -> Result<(), CliError> {
     render_values(args)?;
-    if !is_png(&args.output) {
+    if !is_png(&args.output) && !crate::stdio::is_std(&args.output) {
         return Err(CliError::usage(format!(
             "output {}: render writes PNG images; give a .png name",
             args.output.display()

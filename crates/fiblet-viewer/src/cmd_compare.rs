@@ -228,7 +228,9 @@ fn compare_files(a: &Path, b: &Path) -> Result<Comparison, CliError> {
     }
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(mut args: Args) -> Result<(), CliError> {
+    crate::stdio::input(&mut args.a)?;
+    crate::stdio::input(&mut args.b)?;
     crate::args_check::input(&args.a)?;
     crate::args_check::input(&args.b)?;
     let c = compare_files(&args.a, &args.b)?;

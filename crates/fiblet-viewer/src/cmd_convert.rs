@@ -11,9 +11,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input tractogram (.tck, .trk, .vtk, .trx); never modified.
+    /// Input tractogram (.tck, .trk, .vtk, .trx, .fiblet, .fiblet.zst, .fft; `-`: a .tck on
+    /// standard input); never modified.
     pub input: PathBuf,
-    /// Output path; the extension picks the format.
+    /// Output path; the extension picks the format (`-`: a .tck on standard output).
     pub output: PathBuf,
     /// Overwrite OUT if it exists.
     #[arg(short, long)]
@@ -79,10 +80,16 @@ fn format_arg(p: &Path, role: &str) -> Result<Format, CliError> {
     })
 }
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(mut args: Args) -> Result<(), CliError> {
+    crate::stdio::input(&mut args.input)?;
     crate::args_check::input(&args.input)?;
     let in_fmt = format_arg(&args.input, "input")?;
-    let out_fmt = format_arg(&args.output, "output")?;
+    // `-`: a .tck on standard output
+    let out_fmt = if crate::stdio::is_std(&args.output) {
+        Format::Tck
+    } else {
+        format_arg(&args.output, "output")?
+    };
     let mut outs = vec![("output", args.output.as_path())];
     if let Some(report) = &args.report {
         outs.push(("--report", report.as_path()));

@@ -24,7 +24,8 @@ pub struct Args {
 /// float32 rounding of 0.5 mm steps in a 100 mm brain spreads them by ~1e-5 relative.
 const CONSTANT_STEP_SPREAD: f64 = 1e-3;
 
-pub fn run(args: Args) -> Result<(), CliError> {
+pub fn run(mut args: Args) -> Result<(), CliError> {
+    crate::stdio::input(&mut args.file)?;
     let path = &args.file;
     crate::args_check::input(path)?;
     let (s, meta, warnings, groups, codec) = match scan_file(path, &ScanOptions::default()) {
@@ -65,7 +66,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             })
         });
         let v = json!({
-            "file": path.display().to_string(),
+            "file": crate::stdio::describe(path.display().to_string()),
             "format": meta.format.name(),
             "streamlines": s.streamlines,
             "points": s.points,
@@ -92,7 +93,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
     let mut o = String::new();
     let mut line = |k: &str, v: String| o.push_str(&format!("{k:<18}{v}\n"));
-    line("file", path.display().to_string());
+    line("file", crate::stdio::describe(path.display().to_string()));
     line("format", meta.format.name().to_string());
     line("streamlines", s.streamlines.to_string());
     line("points", s.points.to_string());

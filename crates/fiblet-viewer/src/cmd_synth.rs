@@ -13,7 +13,8 @@ use crate::cli_error::CliError;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Output file; the format comes from the extension (.fiblet, .tck, .trk, .vtk, .trx).
+    /// Output file; the format comes from the extension (.fiblet, .fiblet.zst, .tck, .trk,
+    /// .vtk, .trx; `-`: a .tck on standard output).
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     pub output: PathBuf,
     /// Number of fibers [default: 100000].
@@ -74,12 +75,16 @@ fn parse_count(s: &str) -> Result<u64, String> {
 const DEFAULT_FIBERS: u64 = 100_000;
 
 pub fn run(args: Args) -> Result<(), CliError> {
-    let format = Format::from_path(&args.output).ok_or_else(|| {
-        CliError::usage(format!(
-            "{}: unknown extension; expected .fiblet, .tck, .trk, .vtk or .trx",
-            args.output.display()
-        ))
-    })?;
+    // `-`: a .tck on standard output
+    let stdout = crate::stdio::is_std(&args.output).then_some(Format::Tck);
+    let format = stdout
+        .or_else(|| Format::from_path(&args.output))
+        .ok_or_else(|| {
+            CliError::usage(format!(
+                "{}: unknown extension; expected .fiblet, .tck, .trk, .vtk or .trx",
+                args.output.display()
+            ))
+        })?;
     crate::outputs::check(&[("output", &args.output)], &[], args.force)?;
     let preset: Preset = args
         .preset

@@ -17,13 +17,25 @@ pub fn start() {
 
 /// Commits every output when the command succeeded, removes them all when it did not.
 pub fn finish(result: Result<(), CliError>) -> Result<(), CliError> {
-    match result {
+    let result = match result {
         Ok(()) => output::commit_deferred().map_err(CliError::environment),
         Err(e) => {
             let _ = output::remove_all();
             Err(e)
         }
-    }
+    };
+    // messages name standard input, not its scratch copy
+    let result = result.map_err(|e| {
+        let code = e.exit_code();
+        let text = crate::stdio::describe(e.to_string());
+        match code {
+            1 => CliError::usage(text),
+            2 => CliError::bad_input(anyhow::anyhow!("{text}")),
+            _ => CliError::environment(anyhow::anyhow!("{text}")),
+        }
+    });
+    crate::stdio::remove_scratch();
+    result
 }
 
 fn install_signal_cleanup() {
@@ -35,6 +47,7 @@ fn install_signal_cleanup() {
         if let Some(sig) = signals.forever().next() {
             // held until exit: no new output file can start
             let (removed, _held) = output::remove_all();
+            crate::stdio::remove_scratch();
             let name = match sig {
                 SIGINT => "SIGINT",
                 SIGTERM => "SIGTERM",
@@ -50,11 +63,21 @@ fn install_signal_cleanup() {
     });
 }
 
-/// Checks, before any work, that every output of a command can be written: not an existing
+/// Checks, before any work, that every output of a command can be written (`-`, standard
+/// output, only as the main output of a command that streams it): not an existing
 /// file without `-f`, not a folder, not one of the inputs, in a folder that exists and that
 /// we may create files in (a temporary file is made there and removed).
 pub fn check(outputs: &[(&str, &Path)], inputs: &[&Path], force: bool) -> Result<(), CliError> {
     for (i, &(role, path)) in outputs.iter().enumerate() {
+        if crate::stdio::is_std(path) {
+            // standard output: the main output of a command that can stream it
+            if role != "output" {
+                return Err(CliError::usage(format!(
+                    "{role} -: standard output is not supported here; give a file name"
+                )));
+            }
+            continue;
+        }
         if outputs[..i].iter().any(|(_, p)| *p == path) {
             return Err(CliError::usage(format!(
                 "{role} {}: the same path is given for two outputs",

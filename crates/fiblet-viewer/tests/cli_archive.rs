@@ -70,3 +70,32 @@ fn archive_renders_bit_for_bit_like_the_plain_file() {
         assert!(outs[0].0 == outs[1].0, "{pipeline}: PNGs differ");
     }
 }
+
+/// `render -o -` writes the PNG to standard output, the same bytes as the file.
+#[test]
+fn render_writes_the_png_to_standard_output() {
+    let d = scratch("render-stdout");
+    let p = |n: &str| d.join(n).display().to_string();
+    let o = fiblet(&["synth", "-o", &p("s.fiblet"), "--fibers", "50", "-q"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let args = ["render", "--size", "48x32", "--pipeline", "compute"];
+    let mut a = args.to_vec();
+    let (input, png) = (p("s.fiblet"), p("x.png"));
+    a.extend([input.as_str(), "-o", png.as_str()]);
+    let o = fiblet(&a);
+    if !gpu_ran(&o) {
+        return;
+    }
+    let mut a = args.to_vec();
+    a.extend([input.as_str(), "-o", "-"]);
+    let o = fiblet(&a);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        o.stdout == std::fs::read(&png).unwrap(),
+        "stdout differs from the PNG file"
+    );
+    let mut a = args.to_vec();
+    a.extend([input.as_str(), "-o", png.as_str(), "-f", "--ids", "-"]);
+    let o = fiblet(&a);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+}

@@ -216,3 +216,66 @@ fn a_signal_mid_write_leaves_no_file_and_says_so() {
         assert!(names(&d).is_empty(), "{ext}: left {:?}", names(&d));
     }
 }
+
+/// `-o -` / `-` streams a .tck to standard output (the same bytes as the file), `-` as input
+/// reads a .tck from standard input, and `-` where a format cannot be streamed is refused.
+#[test]
+fn dash_is_standard_output_and_input_for_tck() {
+    use std::io::Write;
+    let d = scratch("stdio");
+    let src = data("peers/mrtrix_sdstream_40.tck");
+    let file = d.join("x.tck");
+    let o = fiblet_umask(&[
+        "convert",
+        src.to_str().unwrap(),
+        file.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = fiblet_umask(&["convert", src.to_str().unwrap(), "-", "-q"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        o.stdout == std::fs::read(&file).unwrap(),
+        "stdout differs from the file"
+    );
+    let o = fiblet_umask(&["synth", "-o", "-", "--fibers", "5", "-q"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(o.stdout.starts_with(b"mrtrix tracks\n"));
+
+    let run_stdin = |args: &[&str], input: &[u8]| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_fiblet"))
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        child.stdin.take().unwrap().write_all(input).unwrap();
+        child.wait_with_output().unwrap()
+    };
+    let o = run_stdin(&["info", "-", "--json"], &std::fs::read(&src).unwrap());
+    assert!(o.status.success(), "{}", text(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["file"], "standard input");
+    let back = d.join("back.tck");
+    let o = run_stdin(
+        &["convert", "-", back.to_str().unwrap(), "-q"],
+        &std::fs::read(&src).unwrap(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(std::fs::read(&back).unwrap() == std::fs::read(&file).unwrap());
+    let o = run_stdin(&["info", "-"], b"not a tractogram");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("standard input"), "{}", text(&o));
+    assert!(!text(&o).contains(".fiblet-"), "{}", text(&o));
+    let o = fiblet_umask(&[
+        "convert",
+        src.to_str().unwrap(),
+        d.join("y.fiblet").to_str().unwrap(),
+        "--report",
+        "-",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("not supported"), "{}", text(&o));
+    assert!(!d.join("y.fiblet").exists());
+}
