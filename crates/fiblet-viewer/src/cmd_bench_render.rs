@@ -78,6 +78,7 @@ pub struct Args {
     /// adaptive (per batch, one lane a fiblet or the whole subgroup, whichever is cheaper).
     #[arg(long)]
     pub compute_lanes: Option<String>,
+    /// Use the first Vulkan device whose name contains this.
     #[arg(long)]
     pub device: Option<String>,
     /// Overwrite existing outputs.

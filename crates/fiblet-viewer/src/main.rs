@@ -63,7 +63,7 @@ enum Command {
 enum BenchCommand {
     /// Bytes per point, error and throughput of every codec mode and setting.
     Codec(cmd_bench_codec::Args),
-    /// Paper-mode encode throughput of the CPU encoder and of the GPU's closed loop.
+    /// Encode throughput of the CPU encoder and of the GPU's code search, per codec mode.
     Encode(cmd_bench_encode::Args),
     /// The paper's rotating-camera protocol: GPU time per frame and culling counters.
     Render(Box<cmd_bench_render::Args>),
