@@ -106,14 +106,26 @@ pub(crate) struct TrkHeader {
     pub n_scalars: usize,
     pub n_properties: usize,
     pub n_count: u64,
+    /// `image_orientation_patient` (6 floats at byte 956), when any is not zero: carried as a
+    /// header key of that name, written back to a `.trk`.
+    pub image_orientation_patient: Option<[f32; 6]>,
 }
+
+/// The header key that carries a `.trk`'s `image_orientation_patient` through other formats.
+pub(crate) const ORIENTATION_KEY: &str = "image_orientation_patient";
 
 impl TrkHeader {
     pub(crate) fn meta(&self) -> Meta {
         Meta {
             format: Format::Trk,
             spatial: Some(self.spatial.clone()),
-            header: Vec::new(),
+            header: self
+                .image_orientation_patient
+                .map(|v| {
+                    let text: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+                    vec![(ORIENTATION_KEY.to_string(), text.join(" "))]
+                })
+                .unwrap_or_default(),
             point_data: self.scalars.clone(),
             streamline_data: self.properties.clone(),
         }
@@ -296,7 +308,16 @@ pub(crate) fn parse_header(
             format!("negative streamline count n_count = {n_count}"),
         ));
     }
+    let mut iop = [0f32; 6];
+    for (i, v) in iop.iter_mut().enumerate() {
+        *v = rd.f32(956 + 4 * i);
+    }
+    let image_orientation_patient = iop
+        .iter()
+        .any(|&x| x != 0.0 && x.is_finite())
+        .then_some(iop);
     Ok(TrkHeader {
+        image_orientation_patient,
         be,
         spatial: SpatialHeader {
             vox_to_ras,
@@ -640,12 +661,35 @@ impl TrkWriter {
         hdr[948..948 + n].copy_from_slice(&vo[..n]);
         hdr[992..996].copy_from_slice(&2i32.to_le_bytes());
         hdr[996..1000].copy_from_slice(&1000i32.to_le_bytes());
-        if !meta.header.is_empty() {
+        // the orientation key of a .trk read earlier goes back to its field
+        if let Some((_, v)) = meta.header.iter().find(|(k, _)| k == ORIENTATION_KEY) {
+            let vals: Vec<f32> = v
+                .split_whitespace()
+                .filter_map(|x| x.parse::<f32>().ok())
+                .collect();
+            if vals.len() == 6 {
+                for (i, x) in vals.iter().enumerate() {
+                    hdr[956 + 4 * i..960 + 4 * i].copy_from_slice(&x.to_le_bytes());
+                }
+            } else {
+                warnings.push(Warning::new(
+                    path,
+                    format!("`{ORIENTATION_KEY}: {v}` is not 6 numbers; not written"),
+                ));
+            }
+        }
+        let dropped: Vec<&String> = meta
+            .header
+            .iter()
+            .map(|k| &k.0)
+            .filter(|k| *k != ORIENTATION_KEY)
+            .collect();
+        if !dropped.is_empty() {
             warnings.push(Warning::new(
                 path,
                 format!(
                     "trk cannot hold free-text header keys; dropped: {}",
-                    crate::names(meta.header.iter().map(|k| &k.0))
+                    crate::names(dropped.into_iter())
                 ),
             ));
         }

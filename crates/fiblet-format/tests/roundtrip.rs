@@ -331,3 +331,28 @@ fn dropped_writer_leaves_no_output() {
         "temp file removed"
     );
 }
+
+/// A `.trk`'s `image_orientation_patient` survives trk → trk and trk → tck → trk (carried as a
+/// header key), instead of being written as zeros.
+#[test]
+fn trk_keeps_image_orientation_patient() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/dipy/tracks300.trk");
+    let field = |p: &Path| std::fs::read(p).unwrap()[956..980].to_vec();
+    let want = field(&src);
+    assert!(want.iter().any(|&b| b != 0), "fixture has no orientation");
+    let dir = tempfile::tempdir().unwrap();
+    let t = fiblet_format::read(&src).unwrap();
+    let direct = dir.path().join("a.trk");
+    fiblet_format::write(&direct, &t, &WriteOptions::default()).unwrap();
+    assert_eq!(field(&direct), want, "trk → trk");
+    let tck = dir.path().join("b.tck");
+    fiblet_format::write(&tck, &t, &WriteOptions::default()).unwrap();
+    let back = fiblet_format::read(&tck).unwrap();
+    let again = dir.path().join("c.trk");
+    let opts = WriteOptions {
+        reference: t.spatial.clone(),
+        ..WriteOptions::default()
+    };
+    fiblet_format::write(&again, &back, &opts).unwrap();
+    assert_eq!(field(&again), want, "trk → tck → trk");
+}
