@@ -429,7 +429,13 @@ struct Attr {
     name: String,
     columns: usize,
     data: Vec<f32>,
+    /// Read from COLOR_SCALARS (values 0..255, written back as such).
+    color: bool,
 }
+
+/// The header key listing (VTK-encoded, space-separated) the arrays read from COLOR_SCALARS,
+/// so that a `.vtk` written from them stores them as colour scalars again.
+pub(crate) const COLOR_KEY: &str = "vtk_color_scalars";
 
 fn read_attrs(
     c: &mut Cur,
@@ -463,6 +469,7 @@ fn read_attrs(
                 name,
                 columns: k,
                 data,
+                color: false,
             });
         }
         "COLOR_SCALARS" => {
@@ -487,6 +494,7 @@ fn read_attrs(
                 name,
                 columns: k,
                 data,
+                color: true,
             });
         }
         "VECTORS" | "NORMALS" | "TENSORS" => {
@@ -498,6 +506,7 @@ fn read_attrs(
                 name,
                 columns: k,
                 data,
+                color: false,
             });
         }
         "TEXTURE_COORDINATES" => {
@@ -516,6 +525,7 @@ fn read_attrs(
                 name,
                 columns: k,
                 data,
+                color: false,
             });
         }
         "LOOKUP_TABLE" => {
@@ -560,6 +570,7 @@ fn read_attrs(
                         name,
                         columns: ncomp as usize,
                         data,
+                        color: false,
                     });
                 }
             }
@@ -752,6 +763,15 @@ pub(crate) fn parse(d: &[u8], path: &Path) -> Result<(Tractogram, Vec<Warning>),
     }
     t.offsets = offs.iter().map(|&o| o as u64).collect();
     let n_lines = t.n_streamlines() as u64;
+    let colors: Vec<String> = point_attrs
+        .iter()
+        .chain(&cell_attrs)
+        .filter(|a| a.color)
+        .map(|a| encode_name(&a.name))
+        .collect();
+    if !colors.is_empty() {
+        t.header.push((COLOR_KEY.to_string(), colors.join(" ")));
+    }
     for a in point_attrs {
         if n_pts.checked_mul(a.columns as u64) != Some(a.data.len() as u64) {
             return Err(FormatError::format(
@@ -843,6 +863,8 @@ pub(crate) struct VtkWriter {
     offsets: Vec<u64>,
     point_data: Vec<DataArray>,
     streamline_data: Vec<DataArray>,
+    /// Names of the arrays written as COLOR_SCALARS.
+    colors: Vec<String>,
     text: String,
 }
 
@@ -858,15 +880,28 @@ impl VtkWriter {
         if meta.spatial.is_some() {
             warnings.push(Warning::new(path, "vtk cannot hold the spatial header (voxel-to-RAS affine, dimensions, voxel sizes, voxel order); dropped (points stay in RAS+ mm)"));
         }
-        if !meta.header.is_empty() {
+        let dropped: Vec<&String> = meta
+            .header
+            .iter()
+            .map(|k| &k.0)
+            .filter(|k| *k != COLOR_KEY)
+            .collect();
+        if !dropped.is_empty() {
             warnings.push(Warning::new(
                 path,
                 format!(
                     "vtk cannot hold free-text header keys; dropped: {}",
-                    crate::names(meta.header.iter().map(|k| &k.0))
+                    crate::names(dropped.into_iter())
                 ),
             ));
         }
+        // arrays a .vtk read earlier held as COLOR_SCALARS are written as such again
+        let colors: Vec<String> = meta
+            .header
+            .iter()
+            .filter(|(k, _)| k == COLOR_KEY)
+            .flat_map(|(_, v)| v.split_whitespace().map(decode_name))
+            .collect();
         let ascii = opts.vtk_ascii;
         let head = format!(
             "# vtk DataFile Version 4.2\nfiblets tractogram\n{}\nDATASET POLYDATA\nPOINTS ",
@@ -895,6 +930,7 @@ impl VtkWriter {
             offsets: vec![0],
             point_data: mk(&meta.point_data),
             streamline_data: mk(&meta.streamline_data),
+            colors,
             text: String::new(),
         })
     }
@@ -968,8 +1004,37 @@ impl VtkWriter {
             if arrays.is_empty() {
                 continue;
             }
-            writeln!(o, "{kw} {rows}\nFIELD FieldData {}", arrays.len()).map_err(io)?;
-            for a in arrays {
+            writeln!(o, "{kw} {rows}").map_err(io)?;
+            let is_color = |a: &DataArray| {
+                (1..=4).contains(&a.columns)
+                    && self.colors.contains(&a.name)
+                    && a.data
+                        .iter()
+                        .all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0)
+            };
+            for a in arrays.iter().filter(|a| is_color(a)) {
+                writeln!(o, "COLOR_SCALARS {} {}", encode_name(&a.name), a.columns).map_err(io)?;
+                if ascii {
+                    write_floats(
+                        o,
+                        &mut self.text,
+                        true,
+                        &mut a.data.iter().map(|&v| v / 255.0),
+                        a.columns * 3,
+                    )
+                    .map_err(io)?;
+                } else {
+                    let bytes: Vec<u8> = a.data.iter().map(|&v| v as u8).collect();
+                    o.write_all(&bytes).map_err(io)?;
+                    o.write_all(b"\n").map_err(io)?;
+                }
+            }
+            let fields: Vec<&DataArray> = arrays.iter().filter(|a| !is_color(a)).collect();
+            if fields.is_empty() {
+                continue;
+            }
+            writeln!(o, "FIELD FieldData {}", fields.len()).map_err(io)?;
+            for a in fields {
                 writeln!(o, "{} {} {rows} float", encode_name(&a.name), a.columns).map_err(io)?;
                 write_floats(
                     o,

@@ -356,3 +356,38 @@ fn trk_keeps_image_orientation_patient() {
     fiblet_format::write(&again, &back, &opts).unwrap();
     assert_eq!(field(&again), want, "trk → tck → trk");
 }
+
+/// Unsigned-char COLOR_SCALARS (DIPY's colours) are written back as COLOR_SCALARS, binary and
+/// ASCII, with the same values, instead of becoming a float FIELD array.
+#[test]
+fn vtk_keeps_color_scalars() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/peers/dipy_det_40.vtk");
+    let t = read(&src).unwrap();
+    let colours = |t: &Tractogram| {
+        t.point_data
+            .iter()
+            .chain(&t.streamline_data)
+            .map(|a| (a.name.clone(), a.columns, a.data.clone()))
+            .collect::<Vec<_>>()
+    };
+    let want = colours(&t);
+    assert!(!want.is_empty(), "fixture has no colour scalars");
+    let dir = tempfile::tempdir().unwrap();
+    for (ascii, from) in [(false, &t), (true, &t)] {
+        let out = dir.path().join(format!("o{ascii}.vtk"));
+        let opts = WriteOptions {
+            vtk_ascii: ascii,
+            ..WriteOptions::default()
+        };
+        write(&out, from, &opts).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(
+            text.contains("COLOR_SCALARS"),
+            "ascii {ascii}: no COLOR_SCALARS; header {:?}",
+            from.header
+        );
+        let back = read(&out).unwrap();
+        assert_eq!(colours(&back), want, "ascii {ascii}");
+    }
+}
