@@ -21,6 +21,8 @@ layout(std430, binding = 3) readonly buffer Depth { float depth[]; };
 layout(std430, binding = 4) readonly buffer States { uint states[]; };
 // Index within its fiber of the pixel's segment's first point (per-point colour maps).
 layout(binding = 6, r32ui) uniform readonly uimage2D point_ids;
+// Fiber ids of a frame of the selection alone (highlight.w == 2: shown through occluders).
+layout(binding = 7, r32ui) uniform readonly uimage2D selection_ids;
 // Per-point values quantised to one byte (0: none), each fiber's first point, and the colour
 // of each byte (interact.rs PointColours).
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer PointBytes { uint w[]; };
@@ -158,6 +160,14 @@ void main() {
         }
         if (selected) {
             c = mix(c, S.highlight.rgb, 0.5) + 0.15;
+        }
+    }
+    if (S.highlight.w == 2.0 && !selected) {
+        // X-ray: a selected fiber hidden behind others shows through them, half blended.
+        uint sid = imageLoad(selection_ids, p).x;
+        if (sid != 0u && sid != id) {
+            c = mix(c, S.highlight.rgb, 0.6);
+            selected = true;
         }
     }
     if (S.highlight.w != 0.0 && !selected) {

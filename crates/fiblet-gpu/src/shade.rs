@@ -64,6 +64,9 @@ pub struct ShadeOptions {
     pub depth_cue: bool,
     /// Selected fibers drawn highlighted with a halo.
     pub highlight: bool,
+    /// With `highlight`: selected fibers also show through what hides them; needs the
+    /// selection's own frame ([`Shader::record`]'s `selection`).
+    pub x_ray: bool,
     pub solid: [f32; 3],
     pub background: [f32; 3],
     pub highlight_colour: [f32; 3],
@@ -78,6 +81,7 @@ impl Default for ShadeOptions {
             fxaa: false,
             depth_cue: false,
             highlight: false,
+            x_ray: false,
             solid: [0.92, 0.9, 0.85],
             background: [0.0, 0.0, 0.0],
             highlight_colour: [1.0, 0.85, 0.1],
@@ -126,6 +130,7 @@ impl Shader {
                 Binding::storage_buffer(4),
                 Binding::storage_buffer(5),
                 Binding::storage_image(6),
+                Binding::storage_image(7),
             ],
             0,
         )?;
@@ -215,7 +220,13 @@ impl Shader {
                 look.highlight_colour[0],
                 look.highlight_colour[1],
                 look.highlight_colour[2],
-                f32::from(u8::from(look.highlight)),
+                if !look.highlight {
+                    0.0
+                } else if look.x_ray {
+                    2.0
+                } else {
+                    1.0
+                },
             ],
             key_light: [key.x, key.y, key.z, 0.8],
             viewport: [camera.width as f32, camera.height as f32, 0.0, 0.0],
@@ -244,6 +255,26 @@ impl Shader {
         look: &ShadeOptions,
         interaction: Option<&Interaction>,
     ) -> Result<&Image> {
+        self.record_with_selection(cmd, gbuffer, camera, look, interaction, None)
+    }
+
+    /// [`Self::record`], with `selection`: a G-buffer of the same camera where only the
+    /// selected fibers were drawn (for `look.x_ray`).
+    pub fn record_with_selection(
+        &self,
+        cmd: vk::CommandBuffer,
+        gbuffer: &GBuffer,
+        camera: &Camera,
+        look: &ShadeOptions,
+        interaction: Option<&Interaction>,
+        selection: Option<&GBuffer>,
+    ) -> Result<&Image> {
+        if let Some(s) = selection {
+            s.check_size(self.width, self.height)?;
+        }
+        let mut look = *look;
+        look.x_ray &= selection.is_some();
+        let look = &look;
         let (w, h) = (self.width, self.height);
         gbuffer.check_size(w, h)?;
         if (camera.width, camera.height) != (w, h) {
@@ -279,6 +310,7 @@ impl Shader {
                 Descriptor::Buffer(4, states),
                 Descriptor::Buffer(5, &self.params),
                 Descriptor::Image(6, &gbuffer.point),
+                Descriptor::Image(7, &selection.unwrap_or(gbuffer).fiber_id),
             ],
         );
         let groups = (w.div_ceil(SCREEN_WORKGROUP), h.div_ceil(SCREEN_WORKGROUP));
@@ -309,9 +341,22 @@ impl Shader {
         look: &ShadeOptions,
         interaction: Option<&Interaction>,
     ) -> Result<Vec<u8>> {
+        self.shade_with_selection(gbuffer, camera, look, interaction, None)
+    }
+
+    /// [`Self::shade`] with the selection's own frame (x-ray highlight).
+    pub fn shade_with_selection(
+        &self,
+        gbuffer: &GBuffer,
+        camera: &Camera,
+        look: &ShadeOptions,
+        interaction: Option<&Interaction>,
+        selection: Option<&GBuffer>,
+    ) -> Result<Vec<u8>> {
         let mut fxaa_used = false;
         command::submit(&self.ctx, |cmd| {
-            let out = self.record(cmd, gbuffer, camera, look, interaction)?;
+            let out =
+                self.record_with_selection(cmd, gbuffer, camera, look, interaction, selection)?;
             fxaa_used = std::ptr::eq(out, &self.antialiased);
             Ok(())
         })?;

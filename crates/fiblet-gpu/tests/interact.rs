@@ -551,3 +551,84 @@ fn per_point_colour_maps_follow_the_points_under_the_pixels() {
     assert!(worst <= slack, "grey level off by {worst} (slack {slack})");
     testing::assert_no_validation_messages(&s.ctx);
 }
+
+#[test]
+fn x_ray_shows_the_selection_exactly_where_others_hide_it() {
+    let Some(s) = setup() else { return };
+    let n = s.scene.fiber_count as usize;
+    let selected = |f: usize| f % 7 == 3;
+    let states: Vec<u32> = (0..n)
+        .map(|f| {
+            if selected(f) {
+                fiblet_gpu::interact::FIBER_SELECTED
+            } else {
+                0
+            }
+        })
+        .collect();
+    let only: Vec<u32> = (0..n)
+        .map(|f| {
+            if selected(f) {
+                0
+            } else {
+                fiblet_gpu::interact::FIBER_HIDDEN
+            }
+        })
+        .collect();
+    let selection = GBuffer::new(&s.ctx, W, H).unwrap();
+    let mut r = ComputeRasterizer::new(&s.ctx, &s.scene, &s.gbuffer).unwrap();
+    r.interaction_mut().set_states(&only).unwrap();
+    r.render(
+        &s.scene,
+        &selection,
+        &s.camera.view_proj(),
+        Culling::Frustum,
+    )
+    .unwrap();
+    r.interaction_mut().set_states(&states).unwrap();
+    r.render(
+        &s.scene,
+        &s.gbuffer,
+        &s.camera.view_proj(),
+        Culling::Frustum,
+    )
+    .unwrap();
+    let main_ids = s.gbuffer.read_fiber_ids().unwrap();
+    let sel_ids = selection.read_fiber_ids().unwrap();
+    let shader = Shader::new(&s.ctx, W, H).unwrap();
+    let look = ShadeOptions {
+        highlight: true,
+        ..ShadeOptions::default()
+    };
+    let plain = shader
+        .shade(&s.gbuffer, &s.camera, &look, Some(r.interaction()))
+        .unwrap();
+    let xray = shader
+        .shade_with_selection(
+            &s.gbuffer,
+            &s.camera,
+            &ShadeOptions {
+                x_ray: true,
+                ..look
+            },
+            Some(r.interaction()),
+            Some(&selection),
+        )
+        .unwrap();
+    let mut shown = 0;
+    for k in 0..main_ids.len() {
+        let hidden_selected = sel_ids[k] != 0 && sel_ids[k] != main_ids[k];
+        let differs = plain[4 * k..4 * k + 4] != xray[4 * k..4 * k + 4];
+        // Halo pixels already draw the highlight; elsewhere x-ray changes exactly the pixels
+        // where a selected fiber lies behind another.
+        if differs {
+            assert!(
+                hidden_selected,
+                "pixel {k} changed without a hidden selected fiber"
+            );
+            shown += 1;
+        }
+    }
+    assert!(shown > 20, "{shown} pixels shown through");
+    testing::assert_no_validation_messages(&s.ctx);
+}

@@ -306,6 +306,23 @@ pub struct Drawn {
     pub pipeline: Pipe,
     /// A per-point colour map was uploaded: its range and largest quantisation error.
     pub point_colours: Option<((f32, f32), f32)>,
+    /// `--x-ray`: a frame of the selected fibers alone, in this renderer's G-buffer.
+    pub selection: Option<Renderer>,
+}
+
+/// The states that hide every fiber but the selected ones.
+fn selection_only(states: &[u32]) -> Vec<u32> {
+    use fiblet_gpu::interact::{FIBER_HIDDEN, FIBER_SELECTED};
+    states
+        .iter()
+        .map(|&s| {
+            if s & FIBER_SELECTED != 0 {
+                s & !FIBER_HIDDEN
+            } else {
+                s | FIBER_HIDDEN
+            }
+        })
+        .collect()
 }
 
 /// Loads `args.input`, uploads it and draws one frame with the camera, cuts and criteria of
@@ -353,6 +370,8 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
     };
     let mut interaction = None;
     let mut point_colours = None;
+    let mut selection = None;
+    let x_ray = args.look.x_ray && args.look.highlight && args.look.select.is_some();
     let (stats, camera): (FrameStats, Camera) = match (kind, source) {
         (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
             let camera = orbit(frame.unwrap_or_else(|| bounds(&points)));
@@ -401,6 +420,24 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                         culling,
                         prefix_width: 0,
                     };
+                    if x_ray {
+                        let mut only = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+                        let mut i = fiblet_gpu::interact::Interaction::new(
+                            &ctx,
+                            scene.fiber_count,
+                            scene.box_,
+                        )
+                        .map_err(gpu_error)?;
+                        crate::look::apply(&mut i, &cuts, &selection_only(made.states()))?;
+                        only.set_interaction(Some(i));
+                        let frustum = MeshOptions {
+                            culling: Culling::Frustum,
+                            prefix_width: 0,
+                        };
+                        only.draw_fiblets(&scene, &camera, raster, frustum, None)
+                            .map_err(gpu_error)?;
+                        selection = Some(only);
+                    }
                     renderer.set_interaction(Some(made));
                     let stats = renderer
                         .draw_fiblets(&scene, &camera, raster, options, None)
@@ -416,7 +453,27 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                     )
                     .map_err(gpu_error)?;
                     compute.set_far_lod(lod);
-                    *compute.interaction_mut() = made;
+                    if x_ray {
+                        let only = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
+                        let all = made.states().to_vec();
+                        made.set_states(&selection_only(&all)).map_err(gpu_error)?;
+                        *compute.interaction_mut() = made;
+                        compute
+                            .render(
+                                &scene,
+                                &only.gbuffer,
+                                &camera.view_proj(),
+                                fiblet_gpu::compute::Culling::Frustum,
+                            )
+                            .map_err(gpu_error)?;
+                        compute
+                            .interaction_mut()
+                            .set_states(&all)
+                            .map_err(gpu_error)?;
+                        selection = Some(only);
+                    } else {
+                        *compute.interaction_mut() = made;
+                    }
                     // One frame has no previous one: paper culling culls by the frustum only,
                     // as in the mesh pipelines.
                     let stats = compute
@@ -439,6 +496,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         host,
         pipeline: kind,
         point_colours,
+        selection,
     })
 }
 
@@ -456,11 +514,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let (width, height) = (d.camera.width, d.camera.height);
     let shader = Shader::new(&d.ctx, width, height).map_err(gpu_error)?;
     let rgba = shader
-        .shade(
+        .shade_with_selection(
             &d.renderer.gbuffer,
             &d.camera,
             &look,
             d.interaction.as_ref(),
+            d.selection.as_ref().map(|r| &r.gbuffer),
         )
         .map_err(gpu_error)?;
     let png = encode_png(width, height, &rgba).map_err(gpu_error)?;

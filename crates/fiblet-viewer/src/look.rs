@@ -90,6 +90,9 @@ pub struct LookArgs {
     /// Draws the selection highlighted with a halo.
     #[arg(long)]
     pub highlight: bool,
+    /// With --highlight: the selection also shows through the fibers that hide it.
+    #[arg(long = "x-ray")]
+    pub x_ray: bool,
 }
 
 fn numbers(s: &str, n: usize, what: &str) -> Result<Vec<f32>, CliError> {
@@ -318,6 +321,7 @@ impl LookArgs {
             background: "0,0,0".into(),
             select: None,
             highlight: false,
+            x_ray: false,
         }
     }
 
@@ -357,6 +361,7 @@ impl LookArgs {
             fxaa: self.fxaa,
             depth_cue: self.depth_cue,
             highlight: self.highlight,
+            x_ray: self.x_ray,
             background: [bg[0], bg[1], bg[2]],
             ..ShadeOptions::default()
         })
