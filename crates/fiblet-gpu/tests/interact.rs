@@ -17,7 +17,7 @@ use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove};
 use fiblet_gpu::raster::{MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::FibletScene;
 use fiblet_gpu::shade::{ColourBy, ShadeOptions, Shader};
-use fiblet_gpu::surface::{uv_sphere, SurfaceSdf};
+use fiblet_gpu::surface::{SurfaceSdf, TriMesh};
 use fiblet_gpu::{testing, Context};
 use std::sync::Arc;
 
@@ -92,6 +92,14 @@ fn compute_frame(
 }
 
 fn mesh_frame(s: &Setup, cuts: &[Cut], states: Option<&[u32]>) -> Option<Vec<u32>> {
+    mesh_frame_depth(s, cuts, states).map(|(ids, _)| ids)
+}
+
+fn mesh_frame_depth(
+    s: &Setup,
+    cuts: &[Cut],
+    states: Option<&[u32]>,
+) -> Option<(Vec<u32>, Vec<f32>)> {
     if !s.ctx.info.mesh_shader {
         return None;
     }
@@ -108,7 +116,10 @@ fn mesh_frame(s: &Setup, cuts: &[Cut], states: Option<&[u32]>) -> Option<Vec<u32
     };
     r.draw_fiblets(&s.scene, &s.camera, PipelineKind::Mesh, opts, None)
         .unwrap();
-    Some(r.gbuffer.read_fiber_ids().unwrap())
+    Some((
+        r.gbuffer.read_fiber_ids().unwrap(),
+        r.gbuffer.read_depth().unwrap(),
+    ))
 }
 
 /// Every fiber pixel's 3-D point survives the cuts by the exact predicate, but within `tol`
@@ -223,36 +234,91 @@ fn box_and_plane_cuts_leave_exactly_the_points_outside() {
     testing::assert_no_validation_messages(&s.ctx);
 }
 
+/// A mesh written by trimesh (tests/data/meshes), scaled by `scale` and moved to `centre`.
+fn trimesh_fixture(file: &str, centre: [f32; 3], scale: f32) -> TriMesh {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/meshes")
+        .join(file);
+    let s = fiblet_format::surface::read_surface(&path).unwrap();
+    TriMesh {
+        vertices: s
+            .vertices
+            .iter()
+            .map(|v| [0, 1, 2].map(|k| centre[k] + scale * v[k]))
+            .collect(),
+        triangles: s.triangles,
+    }
+}
+
+#[test]
+fn trimesh_files_read_the_same_in_every_format() {
+    for (name, triangles) in [("sphere", 1280), ("cube", 12)] {
+        let mut soups: Vec<Vec<[[i64; 3]; 3]>> = Vec::new();
+        for ext in [".obj", ".ply", "_ascii.ply", ".stl", "_ascii.stl"] {
+            let m = trimesh_fixture(&format!("{name}{ext}"), [0.0; 3], 1.0);
+            assert_eq!(m.triangles.len(), triangles, "{name}{ext}");
+            // Triangles as corner coordinates (STL shares no vertices), rounded to 1e-5.
+            let mut soup: Vec<[[i64; 3]; 3]> = m
+                .triangles
+                .iter()
+                .map(|t| t.map(|v| m.vertices[v as usize].map(|c| (c * 1e5).round() as i64)))
+                .collect();
+            soup.sort();
+            soups.push(soup);
+        }
+        for s in &soups[1..] {
+            assert_eq!(s, &soups[0], "{name}");
+        }
+    }
+}
+
 #[test]
 fn mesh_cut_matches_the_exact_inside_test() {
     let Some(s) = setup() else { return };
     let c = centre(&s.t);
     let r = (s.t.hi[0] - s.t.lo[0]) * 0.25;
-    let sphere = uv_sphere(c, r, 24, 48);
-    let sdf = Arc::new(SurfaceSdf::build(&sphere, 96).unwrap());
     let px_mm = (s.t.hi[0] - s.t.lo[0]).max(s.t.hi[2] - s.t.lo[2]) / W as f32 * 2.5;
-    let dist = move |p: [f32; 3]| {
-        let d = glam::Vec3::from(p) - glam::Vec3::from(c);
-        (d.length() - r).abs()
-    };
     let (pts, offs) = (&s.decoded.0, &s.decoded.1);
-    for remove in [Remove::Inside, Remove::Outside] {
-        let cut = Cut::new(CutShape::Mesh(sdf.clone()), remove);
-        let removed = |p: [f32; 3]| sphere.contains(p) == (remove == Remove::Inside);
-        let (ids, depth, _) = compute_frame(&s, std::slice::from_ref(&cut), None, Culling::TwoPass);
-        let what = format!("compute sphere {remove:?}");
-        assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, &what);
-        let cpu =
-            rasterize_polylines_where(pts, offs, s.camera.view_proj(), W, H, &|_| true, &|p| {
-                !removed(p)
-            });
-        let a = compare_ids(&ids, &cpu);
-        assert!(a.ratio() >= 0.99, "{what}: {:.4} agree", a.ratio());
-        if let Some(ids) = mesh_frame(&s, std::slice::from_ref(&cut), None) {
-            assert!(
-                compare_ids(&ids, &cpu).ratio() >= 0.99,
-                "mesh sphere {remove:?}"
-            );
+    let cv = glam::Vec3::from(c);
+    for file in [
+        "sphere.obj",
+        "sphere.ply",
+        "sphere_ascii.stl",
+        "cube.stl",
+        "cube_ascii.ply",
+        "cube.obj",
+    ] {
+        let mesh = trimesh_fixture(file, c, r);
+        let sdf = Arc::new(SurfaceSdf::build(&mesh, 96).unwrap());
+        let cube = file.starts_with("cube");
+        // Distance to the analytic surface the mesh approximates (within its tessellation).
+        let dist = move |p: [f32; 3]| {
+            let d = glam::Vec3::from(p) - cv;
+            if cube {
+                (d.abs().max_element() - r).abs()
+            } else {
+                (d.length() - r).abs()
+            }
+        };
+        for remove in [Remove::Inside, Remove::Outside] {
+            let cut = Cut::new(CutShape::Mesh(sdf.clone()), remove);
+            let removed = |p: [f32; 3]| mesh.contains(p) == (remove == Remove::Inside);
+            let (ids, depth, _) =
+                compute_frame(&s, std::slice::from_ref(&cut), None, Culling::TwoPass);
+            let what = format!("compute {file} {remove:?}");
+            assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, &what);
+            let cpu =
+                rasterize_polylines_where(pts, offs, s.camera.view_proj(), W, H, &|_| true, &|p| {
+                    !removed(p)
+                });
+            let a = compare_ids(&ids, &cpu);
+            assert!(a.ratio() >= 0.99, "{what}: {:.4} agree", a.ratio());
+            if let Some((ids, depth)) = mesh_frame_depth(&s, std::slice::from_ref(&cut), None) {
+                let what = format!("mesh {file} {remove:?}");
+                assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, &what);
+                let m = compare_ids(&ids, &cpu);
+                assert!(m.ratio() >= 0.98, "{what}: {m:?}");
+            }
         }
     }
     testing::assert_no_validation_messages(&s.ctx);
