@@ -331,3 +331,63 @@ fn dropped_writer_leaves_no_output() {
         "temp file removed"
     );
 }
+
+/// A `.trk`'s `image_orientation_patient` survives trk → trk and trk → tck → trk (carried as a
+/// header key), instead of being written as zeros.
+#[test]
+fn trk_keeps_image_orientation_patient() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/dipy/tracks300.trk");
+    let field = |p: &Path| std::fs::read(p).unwrap()[956..980].to_vec();
+    let want = field(&src);
+    assert!(want.iter().any(|&b| b != 0), "fixture has no orientation");
+    let dir = tempfile::tempdir().unwrap();
+    let t = fiblet_format::read(&src).unwrap();
+    let direct = dir.path().join("a.trk");
+    fiblet_format::write(&direct, &t, &WriteOptions::default()).unwrap();
+    assert_eq!(field(&direct), want, "trk → trk");
+    let tck = dir.path().join("b.tck");
+    fiblet_format::write(&tck, &t, &WriteOptions::default()).unwrap();
+    let back = fiblet_format::read(&tck).unwrap();
+    let again = dir.path().join("c.trk");
+    let opts = WriteOptions {
+        reference: t.spatial.clone(),
+        ..WriteOptions::default()
+    };
+    fiblet_format::write(&again, &back, &opts).unwrap();
+    assert_eq!(field(&again), want, "trk → tck → trk");
+}
+
+/// Unsigned-char COLOR_SCALARS (DIPY's colours) are written back as COLOR_SCALARS, binary and
+/// ASCII, with the same values, instead of becoming a float FIELD array.
+#[test]
+fn vtk_keeps_color_scalars() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/peers/dipy_det_40.vtk");
+    let t = read(&src).unwrap();
+    let colours = |t: &Tractogram| {
+        t.point_data
+            .iter()
+            .chain(&t.streamline_data)
+            .map(|a| (a.name.clone(), a.columns, a.data.clone()))
+            .collect::<Vec<_>>()
+    };
+    let want = colours(&t);
+    assert!(!want.is_empty(), "fixture has no colour scalars");
+    let dir = tempfile::tempdir().unwrap();
+    for (ascii, from) in [(false, &t), (true, &t)] {
+        let out = dir.path().join(format!("o{ascii}.vtk"));
+        let opts = WriteOptions {
+            vtk_ascii: ascii,
+            ..WriteOptions::default()
+        };
+        write(&out, from, &opts).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(
+            text.contains("COLOR_SCALARS"),
+            "ascii {ascii}: no COLOR_SCALARS; header {:?}",
+            from.header
+        );
+        let back = read(&out).unwrap();
+        assert_eq!(colours(&back), want, "ascii {ascii}");
+    }
+}
