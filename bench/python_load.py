@@ -14,6 +14,9 @@ LOADERS = {
     "fiblets.load": ("import fiblets", "t = fiblets.load(P); n = len(t.points)"),
     "nib.streamlines.load": ("import nibabel as nib",
                              "t = nib.streamlines.load(P); n = len(t.streamlines.get_data())"),
+    # bounded memory: whole streamlines by chunks of ~1 M points, none kept
+    "fiblets.open().chunks()": ("import fiblets",
+                                "n = sum(len(c.points) for c in fiblets.open(P).chunks())"),
     # trx-python's generic loader: .tck/.trk through DIPY's load_tractogram (a reference is
     # needed for .tck: "same" is not allowed there)
     "trx.io.load": ("from trx.io import load",
