@@ -98,6 +98,8 @@ impl Reader {
     fn take(&mut self, points: usize) -> Result<Option<Tractogram>, fiblet_format::FormatError> {
         while !self.done && (self.pending.points.len() as u64) < points as u64 {
             match self.inner.next_chunk()? {
+                // nothing pending: the chunk itself becomes the buffer (no copy)
+                Some(c) if self.pending.offsets.len() <= 1 => self.pending = c,
                 Some(c) => append(&mut self.pending, &c),
                 None => self.done = true,
             }
