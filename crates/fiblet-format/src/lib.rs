@@ -278,6 +278,10 @@ pub fn write(
         Format::Tck | Format::Trk => {
             let mut w = TractogramWriter::create(path, &Meta::of(format, t), opts)?;
             w.write_chunk(t)?;
+            if !t.group_data.is_empty() {
+                w.warnings
+                    .push(group_data_dropped(path, format.name(), &t.group_data));
+            }
             if !t.groups.is_empty() {
                 w.warnings.push(Warning::new(
                     path,
@@ -295,6 +299,21 @@ pub fn write(
         Format::Fiblet => Err(fiblet_unsupported(path)),
         Format::Fft => Err(fft_unsupported(path)),
     }
+}
+
+/// The warning of a format that cannot hold TRX per-group data.
+pub(crate) fn group_data_dropped(path: &Path, fmt: &str, data: &[(String, DataArray)]) -> Warning {
+    let what: Vec<String> = data
+        .iter()
+        .map(|(g, a)| format!("{g}/{}", a.name))
+        .collect();
+    Warning::new(
+        path,
+        format!(
+            "{fmt} cannot hold per-group data; dropped: {}",
+            names(what.iter())
+        ),
+    )
 }
 
 pub(crate) fn names<'a>(it: impl Iterator<Item = &'a String>) -> String {
@@ -434,6 +453,14 @@ impl TractogramReader {
         match &self.inner {
             ReaderImpl::Fiblet { chunks, .. } => Some(chunks.file()),
             _ => None,
+        }
+    }
+
+    /// Per-group data (TRX only) as read.
+    pub fn group_data(&self) -> &[(String, DataArray)] {
+        match &self.inner {
+            ReaderImpl::Whole { t, .. } => &t.group_data,
+            _ => &[],
         }
     }
 
@@ -603,6 +630,27 @@ impl TractogramWriter {
                         names(groups.iter().map(|g| &g.0))
                     ),
                 ))
+            }
+        }
+    }
+
+    /// Adds per-group data (only `.trx` keeps it; other formats warn).
+    pub fn set_group_data(&mut self, data: &[(String, DataArray)]) {
+        if data.is_empty() {
+            return;
+        }
+        match &mut self.inner {
+            WriterImpl::Whole {
+                format: Format::Trx,
+                t,
+                ..
+            } => t.group_data = data.to_vec(),
+            _ => {
+                let fmt = Format::from_path(&self.path)
+                    .map(|f| f.name())
+                    .unwrap_or("?");
+                self.warnings
+                    .push(group_data_dropped(&self.path, fmt, data));
             }
         }
     }

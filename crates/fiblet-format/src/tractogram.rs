@@ -59,6 +59,8 @@ pub struct Tractogram {
     pub streamline_data: Vec<DataArray>,
     /// Named lists of streamline indices (TRX groups).
     pub groups: Vec<(String, Vec<u32>)>,
+    /// Per-group data (TRX `dpg/GROUP/NAME`): the group's name and one row of `columns` values.
+    pub group_data: Vec<(String, DataArray)>,
     pub spatial: Option<SpatialHeader>,
     /// Free-text header keys in file order; a key may repeat.
     pub header: Vec<(String, String)>,
@@ -78,6 +80,7 @@ impl Tractogram {
             point_data: Vec::new(),
             streamline_data: Vec::new(),
             groups: Vec::new(),
+            group_data: Vec::new(),
             spatial: None,
             header: Vec::new(),
         }
@@ -207,6 +210,7 @@ impl Tractogram {
                 })
                 .collect(),
             groups: Vec::new(),
+            group_data: Vec::new(),
             spatial: None,
             header: Vec::new(),
         }

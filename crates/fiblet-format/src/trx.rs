@@ -380,16 +380,41 @@ fn parse(m: &Members<'_>, path: &Path) -> Result<(Tractogram, Vec<Warning>), For
         }
         t.groups.push((name, v));
     }
-    let dpg: Vec<_> = m
-        .iter()
-        .map(|x| &x.0)
-        .filter(|k| k.starts_with("dpg/"))
-        .cloned()
-        .collect();
-    if !dpg.is_empty() {
-        warnings.push(Warning::new(
-            path,
-            format!("per-group data ignored: {}", crate::names(dpg.iter())),
+    // per-group data: dpg/GROUP/NAME[.ncomp].dtype, one row per group
+    for (k, b) in m.iter().filter(|(k, _)| k.starts_with("dpg/")) {
+        let rest = &k["dpg/".len()..];
+        let Some((group, file)) = rest.split_once('/') else {
+            return Err(ferr(k, "expected dpg/GROUP/NAME.dtype".into()));
+        };
+        if !t.groups.iter().any(|(g, _)| g == group) {
+            warnings.push(Warning::new(
+                path,
+                format!(
+                    "member `{k}`: data of a group `{group}` that the file does not have; kept"
+                ),
+            ));
+        }
+        let (name, ncomp, dt) =
+            split_name(file).ok_or_else(|| ferr(k, "bad member name".into()))?;
+        let dt = Dt::parse(dt)
+            .ok_or_else(|| FormatError::unsupported(path, format!("member `{k}`: dtype `{dt}`")))?;
+        if ncomp == 0 || b.len() != ncomp * dt.size() {
+            return Err(ferr(
+                k,
+                format!(
+                    "{} bytes, expected one row of {ncomp} x {} bytes",
+                    b.len(),
+                    dt.size()
+                ),
+            ));
+        }
+        t.group_data.push((
+            group.to_string(),
+            DataArray {
+                name,
+                columns: ncomp,
+                data: to_f32(b, dt),
+            },
         ));
     }
     t.spatial = Some(SpatialHeader::from_affine(aff, dims));
@@ -519,6 +544,20 @@ pub(crate) fn write(
             }),
             4,
             idx.len(),
+        )?;
+    }
+    for (g, a) in &t.group_data {
+        let name = if a.columns == 1 {
+            format!("dpg/{}/{}.float32", clean(g), clean(&a.name))
+        } else {
+            format!("dpg/{}/{}.{}.float32", clean(g), clean(&a.name), a.columns)
+        };
+        add(
+            &mut z,
+            &name,
+            &mut a.data.iter().map(|&v| f4(v)),
+            4,
+            a.data.len(),
         )?;
     }
     let bw = z.finish().map_err(zerr)?;

@@ -831,6 +831,9 @@ pub(crate) fn write(
     opts: &WriteOptions,
 ) -> Result<Vec<Warning>, FormatError> {
     let mut warnings = Vec::new();
+    if !t.group_data.is_empty() {
+        warnings.push(crate::group_data_dropped(path, "vtk", &t.group_data));
+    }
     if !t.groups.is_empty() {
         warnings.push(Warning::new(
             path,

@@ -391,3 +391,59 @@ fn vtk_keeps_color_scalars() {
         assert_eq!(colours(&back), want, "ascii {ascii}");
     }
 }
+
+/// TRX per-group data (`dpg/GROUP/NAME`) is read and written back, instead of being dropped
+/// with a warning; a format without groups names what it drops.
+#[test]
+fn trx_keeps_per_group_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("g.trx");
+    std::fs::create_dir_all(src.join("groups")).unwrap();
+    std::fs::create_dir_all(src.join("dpg/left")).unwrap();
+    let pts: Vec<f32> = (0..12).map(|i| i as f32 * 0.5).collect();
+    std::fs::write(
+        src.join("header.json"),
+        r#"{"DIMENSIONS": [10, 10, 10], "VOXEL_TO_RASMM": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]],
+            "NB_VERTICES": 4, "NB_STREAMLINES": 2}"#,
+    )
+    .unwrap();
+    let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    std::fs::write(src.join("positions.3.float32"), bytes(&pts)).unwrap();
+    let offs: Vec<u8> = [0i64, 2].iter().flat_map(|o| o.to_le_bytes()).collect();
+    std::fs::write(src.join("offsets.int64"), offs).unwrap();
+    std::fs::write(src.join("groups/left.uint32"), 1u32.to_le_bytes()).unwrap();
+    std::fs::write(src.join("dpg/left/mean_fa.float32"), bytes(&[0.25])).unwrap();
+    std::fs::write(src.join("dpg/left/color.3.uint8"), [255u8, 0, 10]).unwrap();
+    let (t, warnings) = read_with_warnings(&src).unwrap();
+    assert!(warnings.is_empty(), "{warnings:?}");
+    let mut got: Vec<(String, String, Vec<f32>)> = t
+        .group_data
+        .iter()
+        .map(|(g, a)| (g.clone(), a.name.clone(), a.data.clone()))
+        .collect();
+    got.sort_by(|a, b| a.1.cmp(&b.1));
+    assert_eq!(
+        got,
+        vec![
+            ("left".into(), "color".into(), vec![255.0, 0.0, 10.0]),
+            ("left".into(), "mean_fa".into(), vec![0.25]),
+        ]
+    );
+    let out = dir.path().join("out.trx");
+    write(&out, &t, &WriteOptions::default()).unwrap();
+    let back = read(&out).unwrap();
+    let mut again: Vec<(String, String, Vec<f32>)> = back
+        .group_data
+        .iter()
+        .map(|(g, a)| (g.clone(), a.name.clone(), a.data.clone()))
+        .collect();
+    again.sort_by(|a, b| a.1.cmp(&b.1));
+    assert_eq!(again, got);
+    assert_eq!(back.groups, t.groups);
+    let tck = dir.path().join("out.tck");
+    let w = write(&tck, &t, &WriteOptions::default()).unwrap();
+    assert!(
+        w.iter().any(|w| w.to_string().contains("per-group data")),
+        "{w:?}"
+    );
+}

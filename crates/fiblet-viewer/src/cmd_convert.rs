@@ -262,6 +262,7 @@ fn convert_files(args: &Args, opts: &WriteOptions) -> Result<(), CliError> {
         v.finish(args)?;
     }
     writer.set_groups(reader.groups());
+    writer.set_group_data(reader.group_data());
     let mut warnings: Vec<String> = reader.warnings().iter().map(|w| w.to_string()).collect();
     let written = writer.finish().map_err(output_error)?;
     bar.finish_and_clear();

@@ -220,6 +220,18 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
     for w in &warnings {
         eprintln!("warning: {w}");
     }
+    if !t.group_data.is_empty() {
+        let what: Vec<String> = t
+            .group_data
+            .iter()
+            .map(|(g, a)| format!("{g}/{}", a.name))
+            .collect();
+        eprintln!(
+            "warning: {}: .fiblet cannot hold per-group data yet; dropped: {}",
+            args.output.display(),
+            what.join(", ")
+        );
+    }
     if let Some(step) = args.resample {
         let (points, offsets, r) = fiblet_codec::resample(&t.points, &t.offsets, step)
             .map_err(|e| codec_error(&args.input, e))?;
