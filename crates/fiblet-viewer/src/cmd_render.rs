@@ -246,7 +246,9 @@ pub fn compress(points: &[[f32; 3]], offsets: &[u64]) -> Result<fiblet_codec::En
         irregular: fiblet_codec::Irregular::Encode,
         ..Default::default()
     };
-    fiblet_codec::encode(points, offsets, &params)
+    // a progress bar on a terminal: large inputs take a while
+    let bar = crate::progress::points_bar(points.len() as u64, "encoding into fiblets");
+    crate::progress::encode(points, offsets, &params, &bar)
         .context("compressing the tractogram into fiblets")
         .map_err(CliError::bad_input)
 }

@@ -22,6 +22,7 @@ mod cmd_render;
 mod cmd_synth;
 mod look;
 mod outputs;
+mod progress;
 mod stdio;
 
 use clap::{Parser, Subcommand};

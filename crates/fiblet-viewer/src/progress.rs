@@ -1,0 +1,105 @@
+//! Encoding with a progress bar: what `render` (and the commands that draw through it) show
+//! while they compress a non-`.fiblet` input on the fly. The tractogram is encoded chunk by
+//! chunk through the streaming [`fiblet_codec::Encoder`] with the plan [`fiblet_codec::encode`]
+//! makes, so the result is the same stream bit for bit; the bar is drawn on a terminal only.
+
+use fiblet_codec::{BoxTransform, CodecError, EncodeParams, EncodeReport, Encoded, Encoder};
+
+/// Points per chunk between two updates of the bar.
+const CHUNK_POINTS: usize = 1 << 20;
+
+/// A bar over `total` points on standard error (indicatif draws it only on a terminal).
+pub fn points_bar(total: u64, msg: &str) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::with_draw_target(
+        Some(total),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {pos}/{len} points ({per_sec}, {eta})",
+    ) {
+        b.set_style(style.progress_chars("=> "));
+    }
+    b.set_message(msg.to_string());
+    b
+}
+
+/// [`fiblet_codec::encode`], chunk by chunk, moving `bar` by the points encoded.
+pub fn encode(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    params: &EncodeParams,
+    bar: &indicatif::ProgressBar,
+) -> Result<Encoded, CodecError> {
+    encode_in_chunks(points, offsets, params, bar, CHUNK_POINTS)
+}
+
+fn encode_in_chunks(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    params: &EncodeParams,
+    bar: &indicatif::ProgressBar,
+    chunk_points: usize,
+) -> Result<Encoded, CodecError> {
+    let m = fiblet_codec::measure(points, offsets)?;
+    let bx = params
+        .box_transform
+        .unwrap_or_else(|| BoxTransform::around(points));
+    let plan = fiblet_codec::plan_stream(params, &m, bx)?;
+    drop(m);
+    let mut enc = Encoder::new(plan)?;
+    let (mut blocks, mut fibers) = (Vec::new(), Vec::new());
+    let mut report = EncodeReport::default();
+    let nf = offsets.len() - 1;
+    let mut f = 0usize;
+    while f < nf {
+        // whole streamlines up to about chunk_points points (at least one)
+        let start = offsets[f];
+        let mut g = f + 1;
+        while g < nf && offsets[g + 1] - start <= chunk_points as u64 {
+            g += 1;
+        }
+        let pts = &points[start as usize..offsets[g] as usize];
+        let offs: Vec<u64> = offsets[f..=g].iter().map(|o| o - start).collect();
+        let chunk = enc.encode_fibers(pts, &offs, f as u64)?;
+        blocks.extend_from_slice(&chunk.blocks);
+        fibers.extend_from_slice(&chunk.fibers);
+        report.merge(&chunk.report);
+        bar.set_position(offsets[g]);
+        f = g;
+    }
+    bar.finish_and_clear();
+    Ok(Encoded {
+        header: enc.header().clone(),
+        blocks,
+        fibers,
+        report,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// The chunked encode is `encode`'s stream bit for bit, and the bar reaches every point.
+    #[test]
+    fn chunked_encode_equals_encode_and_counts_every_point() {
+        let params = fiblet_synth::SynthParams::new(300, 0.5);
+        let demo = fiblet_synth::generate_range(&params, 0..300).unwrap();
+        let (p, o) = (&demo.points, &demo.offsets);
+        let params = EncodeParams {
+            irregular: fiblet_codec::Irregular::Encode,
+            ..Default::default()
+        };
+        let whole = fiblet_codec::encode(p, o, &params).unwrap();
+        let bar = indicatif::ProgressBar::hidden();
+        bar.set_length(p.len() as u64);
+        // chunks of a few streamlines: many chunks
+        let chunked = encode_in_chunks(p, o, &params, &bar, 500).unwrap();
+        assert_eq!(bar.position(), p.len() as u64);
+        assert!(chunked.blocks == whole.blocks);
+        assert!(chunked.fibers == whole.fibers);
+        assert_eq!(chunked.header, whole.header);
+        assert_eq!(chunked.report.max_error_um, whole.report.max_error_um);
+    }
+}
