@@ -64,6 +64,13 @@ fn is_png(path: &Path) -> bool {
 /// An input file, checked the same way by every command: missing or a folder (other than a
 /// TRX directory) is bad input (exit 2), an extension we do not read a usage error (exit 1).
 pub fn input(path: &Path) -> Result<(), CliError> {
+    if crate::stdio::is_std(path) {
+        // the commands that read standard input replace `-` before this check
+        return Err(CliError::usage(
+            "-: standard input is not supported here (convert, info and compare read a .tck \
+             from it); give a file name",
+        ));
+    }
     if !path.exists() {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "{}: no such file",

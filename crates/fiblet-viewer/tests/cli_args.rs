@@ -111,6 +111,8 @@ fn the_same_fault_has_the_same_exit_code_in_every_command() {
     }
     let o = fiblet(&["convert", &src(), &d.join("x.jpg").display().to_string()]);
     usage_error(&o, "x.jpg");
+    let o = fiblet(&["render", "-", "-o", &png]);
+    usage_error(&o, "not supported");
 }
 
 /// An option that does not apply to the chosen output fails the same way for each.
