@@ -259,10 +259,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
             &args.mode,
             if want_lines { budget } else { 0 },
         )?,
+        // a .fiblet.zst is the .fiblet it holds
         (None, Some(path))
-            if path
-                .extension()
-                .is_some_and(|e| e.eq_ignore_ascii_case("fiblet")) =>
+            if fiblet_format::Format::from_path(path) == Some(fiblet_format::Format::Fiblet) =>
         {
             // fiblets as stored; float32 points only when lines are measured
             let Source::Fiblets(encoded) = load_source(Some(path), false)? else {

@@ -86,6 +86,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
             ))
         })?;
     crate::outputs::check(&[("output", &args.output)], &[], args.force)?;
+    if args.beam.is_some() && format != Format::Fiblet {
+        return Err(CliError::usage(format!(
+            "--beam does not apply to {} (it applies to .fiblet and .fiblet.zst outputs)",
+            args.output.display()
+        )));
+    }
     let preset: Preset = args
         .preset
         .parse()

@@ -151,6 +151,8 @@ fn options_that_do_not_apply_are_usage_errors() {
         "paper",
     ]);
     usage_error(&o, "--culling paper");
+    let o = fiblet(&["synth", "-o", &tck, "--beam", "2"]);
+    usage_error(&o, "--beam");
     assert!(std::fs::read_dir(&d).unwrap().next().is_none());
 }
 
