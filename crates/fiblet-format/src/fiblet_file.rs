@@ -41,6 +41,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{FormatError, Location};
 use crate::mmap::{map_file, Mapped};
+use crate::output::OutputFile;
 use crate::tractogram::{DataArray, SpatialHeader, Tractogram};
 
 const MAGIC: [u8; 8] = *b"FIBLETS\0";
@@ -295,7 +296,7 @@ struct Footer {
 /// the temporary file and leaves any existing target untouched.
 pub struct FibletWriter {
     path: PathBuf,
-    tmp: crate::output::OutputFile,
+    tmp: OutputFile,
     out: Option<BufWriter<File>>,
     blocks_offset: u64,
     blocks_len: u64,
@@ -317,7 +318,7 @@ impl FibletWriter {
         point_data: &[(String, usize)],
         streamline_data: &[(String, usize)],
     ) -> Result<FibletWriter, FormatError> {
-        let tmp = temp_beside(path, ".tmp")?;
+        let tmp = OutputFile::create(path)?;
         let file = tmp.reopen()?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         out.write_all(&[0u8; FIXED_HEADER_BYTES as usize])
@@ -503,18 +504,12 @@ impl FibletWriter {
     }
 }
 
-/// A temporary file in `path`'s folder (renamed onto `path` once complete, so that a rename
-/// never crosses file systems): the output helper every writer uses.
-fn temp_beside(path: &Path, _suffix: &str) -> Result<crate::output::OutputFile, FormatError> {
-    crate::output::OutputFile::create(path)
-}
-
 /// Compresses a finished container read from `plain` into a temporary file beside `path`, then
 /// renames that onto `path`. zstd runs on every core, in its multi-threaded mode even on one,
 /// whose output does not depend on the worker count.
 fn pack_archive(path: &Path, plain: impl Read, level: i32) -> Result<(), FormatError> {
     let io = |e| FormatError::io(path, e);
-    let packed = temp_beside(path, ".zst.tmp")?;
+    let packed = OutputFile::create(path)?;
     let mut src = BufReader::with_capacity(1 << 20, plain);
     let out = BufWriter::with_capacity(1 << 20, packed.reopen()?);
     let mut enc = zstd::stream::write::Encoder::new(out, level).map_err(io)?;
@@ -885,7 +880,7 @@ impl FibletFile {
             let level = archive_level.unwrap_or(ARCHIVE_LEVEL);
             return pack_archive(path, &self.bytes[..], level);
         }
-        let tmp = temp_beside(path, ".tmp")?;
+        let tmp = OutputFile::create(path)?;
         {
             let mut out = BufWriter::with_capacity(1 << 20, tmp.reopen()?);
             out.write_all(&self.bytes).map_err(io)?;
