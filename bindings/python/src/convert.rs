@@ -1,6 +1,6 @@
 //! Tractograms between Rust and Python: a [`Tractogram`] becomes a dict of numpy arrays
 //! (`points` (N, 3) float32 RAS+ mm, `offsets` uint64, `point_data` / `streamline_data` /
-//! `groups` dicts, `header` a list of (key, value), `spatial` the reference grid or `None`),
+//! `groups` dicts, `group_data` {group: {name: values}} (TRX `dpg`), `header` a list of (key, value), `spatial` the reference grid or `None`),
 //! and `load` / `save` read and write files with the GIL released.
 //!
 //! The points reach numpy without a copy: the reader's `Vec<[f32; 3]>` is reinterpreted as a
@@ -112,6 +112,19 @@ pub fn to_py<'py>(
         groups.set_item(name, PyArray1::from_vec(py, idx))?;
     }
     d.set_item("groups", groups)?;
+    let gd = PyDict::new(py);
+    for (group, a) in t.group_data {
+        let g = match gd.get_item(&group)? {
+            Some(g) => g.downcast_into::<PyDict>()?,
+            None => {
+                let g = PyDict::new(py);
+                gd.set_item(&group, &g)?;
+                g
+            }
+        };
+        g.set_item(a.name, PyArray1::from_vec(py, a.data))?;
+    }
+    d.set_item("group_data", gd)?;
     d.set_item("header", PyList::new(py, t.header)?)?;
     match &t.spatial {
         Some(s) => d.set_item("spatial", spatial_dict(py, s)?)?,
@@ -186,6 +199,24 @@ pub fn from_py(d: &Bound<'_, PyDict>) -> PyResult<Tractogram> {
         for (k, v) in g.downcast::<PyDict>()?.iter() {
             let idx: PyReadonlyArray1<u32> = v.extract()?;
             t.groups.push((k.extract()?, idx.as_array().to_vec()));
+        }
+    }
+    if let Some(gd) = d.get_item("group_data")? {
+        for (group, arrays) in gd.downcast::<PyDict>()?.iter() {
+            let group: String = group.extract()?;
+            for (name, v) in arrays.downcast::<PyDict>()?.iter() {
+                let a: PyReadonlyArrayDyn<f32> = v.extract()?;
+                let data: Vec<f32> = a.as_array().iter().copied().collect();
+                let name: String = name.extract()?;
+                t.group_data.push((
+                    group.clone(),
+                    DataArray {
+                        name,
+                        columns: data.len(),
+                        data,
+                    },
+                ));
+            }
         }
     }
     if let Some(h) = d.get_item("header")? {

@@ -133,3 +133,20 @@ def test_save_fiblet_with_a_reference_keeps_the_grid(tmp_path):
     back = fiblets.load(tmp_path / "o.fiblet")
     np.testing.assert_allclose(back.affine, nib.load(str(PEERS / "mask.nii.gz")).affine,
                                atol=1e-6)
+
+
+def test_trx_groups_and_group_data_round_trip(tmp_path):
+    t = fiblets.load(PEERS / "dipy_det_40.trk")
+    t.groups = {"left": np.arange(0, 20, dtype=np.uint32), "right": np.arange(20, 40)}
+    t.group_data = {"left": {"colour": np.array([1, 0, 0], np.float32)}}
+    t.save(tmp_path / "g.trx")
+    back = fiblets.load(tmp_path / "g.trx")
+    np.testing.assert_array_equal(back.groups["right"], np.arange(20, 40))
+    np.testing.assert_array_equal(back.group_data["left"]["colour"], [1, 0, 0])
+    import trx.trx_file_memmap as tmm
+
+    ref = tmm.load(str(tmp_path / "g.trx"))  # and trx-python reads them
+    np.testing.assert_array_equal(np.asarray(ref.groups["left"]), np.arange(20))
+    np.testing.assert_array_equal(np.asarray(ref.data_per_group["left"]["colour"]).ravel(),
+                                  [1, 0, 0])
+    ref.close()

@@ -123,6 +123,7 @@ class Tractogram:
         point_data: name → ``(N, columns)`` float32.
         streamline_data: name → ``(S, columns)`` float32.
         groups: name → uint32 streamline indices (TRX groups).
+        group_data: group → {name → float32 values} (TRX ``dpg``).
         header: the file's free-text header as (key, value) pairs, in order.
         spatial: the reference grid (``affine`` voxel → RAS+ mm, ``dimensions``,
             ``voxel_sizes``, ``voxel_order``) or None (e.g. a ``.tck`` without reference).
@@ -134,6 +135,7 @@ class Tractogram:
                  point_data: Optional[Dict[str, Any]] = None,
                  streamline_data: Optional[Dict[str, Any]] = None,
                  groups: Optional[Dict[str, Any]] = None,
+                 group_data: Optional[Dict[str, Dict[str, Any]]] = None,
                  header: Optional[Sequence[Tuple[str, str]]] = None,
                  spatial: Optional[Dict[str, Any]] = None,
                  affine: Any = None, dimensions: Any = None,
@@ -148,6 +150,9 @@ class Tractogram:
                                 for k, v in (streamline_data or {}).items()}
         self.groups = {k: np.ascontiguousarray(v, dtype=np.uint32)
                        for k, v in (groups or {}).items()}
+        self.group_data = {g: {k: np.ascontiguousarray(v, dtype=np.float32).reshape(-1)
+                               for k, v in arrays.items()}
+                           for g, arrays in (group_data or {}).items()}
         self.header: List[Tuple[str, str]] = [(str(k), str(v)) for k, v in (header or [])]
         if spatial is None and affine is not None:
             if dimensions is None:
@@ -165,6 +170,7 @@ class Tractogram:
         t.point_data = dict(d["point_data"])
         t.streamline_data = dict(d["streamline_data"])
         t.groups = dict(d["groups"])
+        t.group_data = {g: dict(a) for g, a in d.get("group_data", {}).items()}
         t.header = [tuple(kv) for kv in d["header"]]
         t.spatial = d["spatial"]
         t.format = d.get("format")
@@ -181,6 +187,9 @@ class Tractogram:
                                 for k, v in self.streamline_data.items()},
             "groups": {k: np.ascontiguousarray(v, dtype=np.uint32)
                        for k, v in self.groups.items()},
+            "group_data": {g: {k: np.ascontiguousarray(v, dtype=np.float32).reshape(-1)
+                               for k, v in a.items()}
+                           for g, a in getattr(self, "group_data", {}).items()},
             "header": list(self.header),
             "spatial": self.spatial,
         }

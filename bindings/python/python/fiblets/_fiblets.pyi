@@ -9,7 +9,8 @@ HAS_RENDER: bool
 CHUNK_POINTS: int
 
 # A tractogram dict: points (N, 3) float32, offsets (S+1,) uint64, point_data and
-# streamline_data {name: (rows, columns) float32}, groups {name: uint32}, header
+# streamline_data {name: (rows, columns) float32}, groups {name: uint32}, group_data
+# {group: {name: float32}}, header
 # [(key, value)], spatial {affine (4, 4) float64, dimensions, voxel_sizes, voxel_order} | None,
 # format str | None; load/decode add warnings [str] and, for a .fiblet, fiblet {...}.
 TractogramDict = Dict[str, Any]
