@@ -170,14 +170,26 @@ bool box_small_on_screen(vec3 c, vec3 r) {
 
 // ---- rasterization ----
 
+// Whether the fiblet being drawn may have fragments a cut removes (set per fiblet: false when
+// its box lies wholly in what every cut keeps, so its fragments skip the pixel test).
+bool g_pixel_test = false;
+// Some cut is a mesh (its fragments are tested per pixel; the other cuts clip segments).
+bool g_mesh_cuts = false;
+// A segment split into more pieces than raster_cut_segment holds: its fragments test every cut.
+bool g_test_all = false;
+
 void vis_write(uint x, uint y, uint64_t word) {
     uint i = y * uint(P.viewport.x) + x;
-    if (IP.cut_count > 0u) {
-        float z = uintBitsToFloat(uint(word >> ID_BITS));
-        if (point_removed(IP, pixel_point(IP, vec2(x, y) + 0.5, z))) return;
+    // The plain read skips the atomic (and the cut test) for most pixels once the near surface
+    // is drawn.
+    if (word < vis[i]) {
+        if (g_pixel_test && (g_mesh_cuts || g_test_all)) {
+            float z = uintBitsToFloat(uint(word >> ID_BITS));
+            vec3 q = pixel_point(IP, vec2(x, y) + 0.5, z);
+            if (g_test_all ? point_removed(IP, q) : point_removed_by_mesh(IP, q)) return;
+        }
+        atomicMin(vis[i], word);
     }
-    // The plain read skips the atomic for most pixels once the near surface is drawn.
-    if (word < vis[i]) atomicMin(vis[i], word);
 }
 
 // The rule of cpu_raster.rs (Vulkan's Bresenham "diamond-exit" rule), operation for operation:
@@ -263,10 +275,81 @@ void raster_window(vec3 pa, vec3 pb, uint fiblet, uint segment) {
 }
 
 // A segment in clip coordinates: Liang-Barsky clipping first (cpu_raster.rs).
-void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
+void raster_clipped(vec4 a, vec4 b, uint fiblet, uint segment) {
     if (!clip_segment(a, b)) return;
     if (!(a.w > 0.0 && b.w > 0.0)) return;
     raster_window(to_window(a), to_window(b), fiblet, segment);
+}
+
+const uint MAX_PIECES = 4u;
+
+// The parts of a segment the half-space, slab and box cuts keep, clipped in clip space (the
+// planes are linear there): the part inside every region kept, minus the part inside each
+// region removed. Mesh cuts are left to the pixel test.
+void raster_cut_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
+    float t0 = 0.0;
+    float t1 = 1.0;
+    for (uint i = 0u; i < IP.cut_count; i++) {
+        if (IP.cuts[i].kind == CUT_MESH || IP.cuts[i].remove_inside != 0u) continue;
+        float lo;
+        float hi;
+        convex_interval(IP.cuts[i], a, b, lo, hi);
+        t0 = max(t0, lo);
+        t1 = min(t1, hi);
+    }
+    if (!(t0 < t1)) return;
+    float plo[MAX_PIECES];
+    float phi[MAX_PIECES];
+    plo[0] = t0;
+    phi[0] = t1;
+    uint n = 1u;
+    g_test_all = false;
+    for (uint i = 0u; i < IP.cut_count; i++) {
+        if (IP.cuts[i].kind == CUT_MESH || IP.cuts[i].remove_inside == 0u) continue;
+        float lo;
+        float hi;
+        convex_interval(IP.cuts[i], a, b, lo, hi);
+        if (!(lo < hi)) continue;
+        uint m = n;
+        for (uint k = 0u; k < m; k++) {
+            float l = plo[k];
+            float h = phi[k];
+            if (hi <= l || lo >= h) continue;
+            bool left = lo > l;
+            bool right = hi < h;
+            if (left && right) {
+                if (n < MAX_PIECES) {
+                    phi[k] = lo;
+                    plo[n] = hi;
+                    phi[n] = h;
+                    n++;
+                } else {
+                    g_test_all = true;
+                }
+            } else if (left) {
+                phi[k] = lo;
+            } else if (right) {
+                plo[k] = hi;
+            } else {
+                plo[k] = 1.0;
+                phi[k] = 0.0;
+            }
+        }
+    }
+    for (uint k = 0u; k < n; k++) {
+        if (plo[k] < phi[k]) {
+            raster_clipped(a + (b - a) * plo[k], a + (b - a) * phi[k], fiblet, segment);
+        }
+    }
+    g_test_all = false;
+}
+
+void raster_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
+    if (g_pixel_test) {
+        raster_cut_segment(a, b, fiblet, segment);
+    } else {
+        raster_clipped(a, b, fiblet, segment);
+    }
 }
 
 vec4 clip_of(vec3 p) {
@@ -435,6 +518,9 @@ void main() {
         return;
     }
     uint lane = gl_SubgroupInvocationID;
+    for (uint i = 0u; i < IP.cut_count; i++) {
+        g_mesh_cuts = g_mesh_cuts || IP.cuts[i].kind == CUT_MESH;
+    }
     uint batch_size = gl_WorkGroupSize.x;
     uint batches = (P.fiblet_count + batch_size - 1u) / batch_size;
     // Counted per lane over the whole grid-stride loop, added to the global counters once:
@@ -474,6 +560,8 @@ void main() {
         bool draw = false;
         bool occluded = false;
         bool inside = false;
+        // Fragments of this fiblet need the cut's pixel test.
+        bool pixel_test = false;
         // Far level of detail: the lane draws its fiblet as one segment lod_a-lod_b itself.
         bool lod = false;
         vec3 lod_a = vec3(0.0);
@@ -498,6 +586,7 @@ void main() {
                 n_frustum += kept && !in_frustum ? 1u : 0u;
             }
             in_frustum = in_frustum && kept;
+            pixel_test = kept && IP.cut_count > 0u && !box_kept(IP, centre, extent);
             if (pc.pass_ == 0u) {
                 n_tested++;
                 draw = in_frustum;
@@ -520,7 +609,8 @@ void main() {
                 draw = !occluded && !(was_visible && in_frustum);
             }
             lod = draw && pc.lod != 0u && box_small_on_screen(centre, extent);
-            inside = draw && !lod && box_inside_frustum(centre, extent);
+            // Segments of fiblets a cut may split go through raster_segment, which clips them.
+            inside = draw && !lod && !pixel_test && box_inside_frustum(centre, extent);
             if (draw) {
                 n_draw++;
                 n_lod += lod ? 1u : 0u;
@@ -556,6 +646,7 @@ void main() {
         }
         // Each lane loads its own fiblet's step; each group of GROUP lanes takes the next
         // survivor, ROUND of them at a time.
+        g_pixel_test = pixel_test;
         if (lod && PROFILE == 0u) raster_segment(clip_of(lod_a), clip_of(lod_b), f, 0u);
         bool decode = draw && !lod;
         float step = decode ? uintBitsToFloat(fibers[w3 * 4u + 2u]) : 0.0;
@@ -586,6 +677,7 @@ void main() {
             float step_g = subgroupShuffle(step, src);
             vec3 next_p0 = anchor_of_words(subgroupShuffle(nw0, src), subgroupShuffle(nw1, src));
             bool inside_g = subgroupShuffle(inside, src);
+            g_pixel_test = subgroupShuffle(pixel_test, src);
             if (PROFILE != 2u) draw_fiblet_group(has_fiblet, g, b, step_g, next_p0, inside_g);
         }
     }

@@ -30,8 +30,9 @@ struct Cut {
     uvec4 grid;  // mesh: nodes in x, y, z, first value in the distance array
     uint kind;
     uint remove_inside; // 1: removes what is inside; 0: removes what is outside
+    uint plane_count;   // half-space, slab, box: the region as planes in clip space (1, 2, 6)
     uint pad0;
-    uint pad1;
+    vec4 planes[6];     // this frame's clip-space planes, inside: dot(plane, clip) >= 0
 };
 
 struct InteractParams {
@@ -97,6 +98,37 @@ bool point_removed(InteractParams ip, vec3 p) {
     return false;
 }
 
+// Only the mesh cuts (the compute rasterizer clips segments against the others).
+bool point_removed_by_mesh(InteractParams ip, vec3 p) {
+    for (uint i = 0u; i < ip.cut_count; i++) {
+        if (ip.cuts[i].kind != CUT_MESH) continue;
+        Cut c = ip.cuts[i];
+        if (mesh_inside(ip, c, p) == (c.remove_inside != 0u)) return true;
+    }
+    return false;
+}
+
+// The part [lo, hi] of the clip-space segment a + t (b - a), t in [0, 1], inside a convex cut's
+// region (Liang-Barsky against its planes); lo > hi when none.
+void convex_interval(Cut c, vec4 a, vec4 b, out float lo, out float hi) {
+    lo = 0.0;
+    hi = 1.0;
+    for (uint j = 0u; j < c.plane_count; j++) {
+        float da = dot(c.planes[j], a);
+        float db = dot(c.planes[j], b);
+        if (da < 0.0 && db < 0.0) {
+            lo = 1.0;
+            hi = 0.0;
+            return;
+        }
+        if (da < 0.0) {
+            lo = max(lo, da / (da - db));
+        } else if (db < 0.0) {
+            hi = min(hi, da / (da - db));
+        }
+    }
+}
+
 // Where the box centre +- extent lies against the cut's region: 1 wholly inside, -1 wholly
 // outside, 0 unknown. Margins of 1e-5 box units (about 0.01 grid steps of the anchors) keep
 // float rounding on the safe side.
@@ -128,6 +160,16 @@ int cut_box_class(InteractParams ip, Cut c, vec3 centre, vec3 extent) {
     float v = sdf_node(ip, c, q);
     float reach = length(centre - (c.a.xyz + vec3(q) * c.b.x)) + length(extent) + M;
     return v + reach < 0.0 ? 1 : (v - reach > 0.0 ? -1 : 0);
+}
+
+// No cut removes any point of the box: its fragments need no pixel test.
+bool box_kept(InteractParams ip, vec3 centre, vec3 extent) {
+    for (uint i = 0u; i < ip.cut_count; i++) {
+        Cut c = ip.cuts[i];
+        int k = cut_box_class(ip, c, centre, extent);
+        if (k != (c.remove_inside != 0u ? -1 : 1)) return false;
+    }
+    return true;
 }
 
 // The whole box is removed by one cut (so is every fiblet point inside it).

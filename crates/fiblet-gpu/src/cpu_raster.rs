@@ -38,6 +38,22 @@ pub fn rasterize_polylines_where(
     keep_fiber: &dyn Fn(usize) -> bool,
     keep_point: &dyn Fn([f32; 3]) -> bool,
 ) -> Vec<u32> {
+    rasterize_polylines_depth_where(
+        points, offsets, view_proj, width, height, keep_fiber, keep_point,
+    )
+    .0
+}
+
+/// [`rasterize_polylines_where`] with the window depth of every pixel (infinity: background).
+pub fn rasterize_polylines_depth_where(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    view_proj: Mat4,
+    width: u32,
+    height: u32,
+    keep_fiber: &dyn Fn(usize) -> bool,
+    keep_point: &dyn Fn([f32; 3]) -> bool,
+) -> (Vec<u32>, Vec<f32>) {
     let (w, h) = (width as usize, height as usize);
     let inverse = view_proj.inverse();
     let keep_pixel = |x: usize, y: usize, z: f32| {
@@ -81,7 +97,7 @@ pub fn rasterize_polylines_where(
             }
         }
     }
-    ids
+    (ids, depth)
 }
 
 /// Liang–Barsky clipping of the segment a–b (clip coordinates) against the view volume

@@ -125,7 +125,10 @@ pub struct CutGpu {
     pub grid: [u32; 4],
     pub kind: u32,
     pub remove_inside: u32,
-    pub pad: [u32; 2],
+    pub plane_count: u32,
+    pub pad0: u32,
+    /// The region's planes (box units, inside ≥ 0), made clip-space planes each frame.
+    pub planes: [[f32; 4]; 6],
 }
 
 /// `InteractParams` of interact.glsl (std430).
@@ -142,8 +145,8 @@ pub struct InteractParams {
     pub cuts: [CutGpu; MAX_CUTS],
 }
 
-const _: () = assert!(std::mem::size_of::<CutGpu>() == 96);
-const _: () = assert!(std::mem::size_of::<InteractParams>() == 112 + 96 * MAX_CUTS);
+const _: () = assert!(std::mem::size_of::<CutGpu>() == 192);
+const _: () = assert!(std::mem::size_of::<InteractParams>() == 112 + 192 * MAX_CUTS);
 
 /// The GPU side of the cuts and fiber states of one scene: a parameter block rewritten each
 /// frame (the camera's inverse for the pixel test), one state word per fiber, the meshes'
@@ -238,9 +241,16 @@ impl Interaction {
                     let nb = n * scale * k;
                     let db = (n.dot(origin) + offset) * k;
                     g.a = [nb.x, nb.y, nb.z, db];
+                    g.planes[0] = g.a;
+                    g.plane_count = 1;
                     if let CutShape::Slab { half_width, .. } = cut.shape {
                         g.kind = 1;
-                        g.b[0] = half_width / (scale * len);
+                        let h = half_width / (scale * len);
+                        g.b[0] = h;
+                        // h − (n·q + d) ≥ 0 and h + (n·q + d) ≥ 0.
+                        g.planes[0] = [-nb.x, -nb.y, -nb.z, h - db];
+                        g.planes[1] = [nb.x, nb.y, nb.z, h + db];
+                        g.plane_count = 2;
                     }
                 }
                 CutShape::Box { centre, axes, half } => {
@@ -256,6 +266,14 @@ impl Interaction {
                     g.b = rows[0];
                     g.c = rows[1];
                     g.d = rows[2];
+                    // 1 ∓ r·(q − c) ≥ 0 for each row r.
+                    for (i, r) in rows.iter().enumerate() {
+                        let rv = Vec3::new(r[0], r[1], r[2]);
+                        let rc = rv.dot(c);
+                        g.planes[2 * i] = [-rv.x, -rv.y, -rv.z, 1.0 + rc];
+                        g.planes[2 * i + 1] = [rv.x, rv.y, rv.z, 1.0 - rc];
+                    }
+                    g.plane_count = 6;
                 }
                 CutShape::Mesh(sdf) => {
                     g.kind = 3;
@@ -410,8 +428,13 @@ impl Interaction {
             .sdf
             .as_ref()
             .map_or(p.states_address, |b| b.device_address());
+        // A box-space plane P (P · [q, 1] ≥ 0) is M⁻ᵀ P in clip space (clip = M [q, 1]).
+        let to_clip = box_to_clip.inverse().transpose();
         for (slot, c) in p.cuts.iter_mut().zip(&self.cuts_gpu) {
             *slot = *c;
+            for plane in slot.planes.iter_mut().take(c.plane_count as usize) {
+                *plane = (to_clip * glam::Vec4::from(*plane)).to_array();
+            }
         }
         p
     }

@@ -10,7 +10,9 @@ mod common;
 use common::{tractogram, Tracts, H, W};
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::compute::{ComputeRasterizer, Culling};
-use fiblet_gpu::cpu_raster::{compare_ids, rasterize_polylines_where};
+use fiblet_gpu::cpu_raster::{
+    compare_ids, rasterize_polylines_depth_where, rasterize_polylines_where,
+};
 use fiblet_gpu::criteria::{self, Criteria};
 use fiblet_gpu::gbuffer::GBuffer;
 use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove};
@@ -122,6 +124,44 @@ fn mesh_frame_depth(
     ))
 }
 
+/// The GPU image and the CPU reference (`cpu`: ids and depths) differ only at the cut's
+/// boundary: a pixel that differs shows, in one of the two, a point within `tol` mm of it
+/// (the backend clips segments at planes, the reference tests pixel centres); a few interior
+/// pixels may differ by float32 ties.
+fn assert_differs_only_at_the_boundary(
+    s: &Setup,
+    ids: &[u32],
+    depth: &[f32],
+    cpu: &(Vec<u32>, Vec<f32>),
+    dist: &dyn Fn([f32; 3]) -> f32,
+    tol: f32,
+    what: &str,
+) {
+    // Lavapipe's line rasterizer (mesh pipeline) agrees with the reference less closely than
+    // the compute rasterizer, which follows it operation for operation.
+    let permille = if what.starts_with("mesh") { 10 } else { 3 };
+    let near = |x: u32, y: u32, z: f32| {
+        z.is_finite()
+            && z < 1.0
+            && dist(fiblet_gpu::shade::unproject(&s.camera, x, y, z).to_array()) <= tol
+    };
+    let (mut covered, mut interior) = (0usize, 0usize);
+    for k in 0..ids.len() {
+        let (x, y) = (k as u32 % W, k as u32 / W);
+        if ids[k] != 0 || cpu.0[k] != 0 {
+            covered += 1;
+        }
+        if ids[k] != cpu.0[k] && !near(x, y, depth[k]) && !near(x, y, cpu.1[k]) {
+            interior += 1;
+        }
+    }
+    assert!(covered > 500, "{what}: {covered} pixels");
+    assert!(
+        interior * 1000 <= covered * permille,
+        "{what}: {interior} of {covered} pixels differ from the CPU away from the cut"
+    );
+}
+
 /// Every fiber pixel's 3-D point survives the cuts by the exact predicate, but within `tol`
 /// mm of the cut surface (`dist`).
 fn assert_points_survive(
@@ -175,18 +215,13 @@ fn box_and_plane_cuts_leave_exactly_the_points_outside() {
     for remove in [Remove::Inside, Remove::Outside] {
         let cut = Cut::new(CutShape::aabb(lo, hi), remove);
         let removed = move |p: [f32; 3]| in_box(p) == (remove == Remove::Inside);
-        let cpu = rasterize_polylines_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
+        let cpu = rasterize_polylines_depth_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
         for culling in [Culling::None, Culling::Frustum, Culling::TwoPass] {
             let (ids, depth, n_removed) =
                 compute_frame(&s, std::slice::from_ref(&cut), None, culling);
             let what = format!("compute {culling:?} box {remove:?}");
             assert_points_survive(&s, &ids, &depth, &removed, &box_dist, px_mm, &what);
-            let a = compare_ids(&ids, &cpu);
-            assert!(
-                a.ratio() >= 0.995,
-                "{what}: {:.4} agree with the CPU",
-                a.ratio()
-            );
+            assert_differs_only_at_the_boundary(&s, &ids, &depth, &cpu, &box_dist, px_mm, &what);
             if remove == Remove::Outside {
                 assert!(
                     n_removed > 0,
@@ -194,13 +229,10 @@ fn box_and_plane_cuts_leave_exactly_the_points_outside() {
                 );
             }
         }
-        if let Some(ids) = mesh_frame(&s, std::slice::from_ref(&cut), None) {
-            let a = compare_ids(&ids, &cpu);
-            assert!(
-                a.ratio() >= 0.99,
-                "mesh box {remove:?}: {:.4} agree",
-                a.ratio()
-            );
+        if let Some((ids, depth)) = mesh_frame_depth(&s, std::slice::from_ref(&cut), None) {
+            let what = format!("mesh box {remove:?}");
+            assert_points_survive(&s, &ids, &depth, &removed, &box_dist, px_mm, &what);
+            assert_differs_only_at_the_boundary(&s, &ids, &depth, &cpu, &box_dist, px_mm, &what);
         }
     }
     // A clip plane x > centre and a slab in z: both keep their region.
@@ -229,8 +261,8 @@ fn box_and_plane_cuts_leave_exactly_the_points_outside() {
     };
     let (ids, depth, _) = compute_frame(&s, &cuts, None, Culling::TwoPass);
     assert_points_survive(&s, &ids, &depth, &removed, &dist, px_mm, "plane + slab");
-    let cpu = rasterize_polylines_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
-    assert!(compare_ids(&ids, &cpu).ratio() >= 0.995);
+    let cpu = rasterize_polylines_depth_where(pts, offs, vp, W, H, &|_| true, &|p| !removed(p));
+    assert_differs_only_at_the_boundary(&s, &ids, &depth, &cpu, &dist, px_mm, "plane + slab");
     testing::assert_no_validation_messages(&s.ctx);
 }
 
@@ -527,7 +559,8 @@ fn per_point_colour_maps_follow_the_points_under_the_pixels() {
     let (codes, range, error) = fiblet_gpu::colormap::quantise(&xs, None);
     assert!(error > 0.0 && error < (range.1 - range.0) / 400.0);
     let scale = fiblet_gpu::colormap::ColorScale::new(fiblet_gpu::colormap::ColorMap::Grey);
-    let mut backends: Vec<(&str, Vec<u32>, Vec<f32>, Vec<u32>)> = Vec::new();
+    type Frame = (&'static str, Vec<u32>, Vec<f32>, Vec<u32>);
+    let mut backends: Vec<Frame> = Vec::new();
     let (ids, depth, _) = compute_frame(&s, &[], None, Culling::TwoPass);
     let point = |g: &GBuffer| -> Vec<u32> {
         g.point

@@ -2,8 +2,8 @@
 //! backend over the paper's rotating camera. Benchmarks, not tests.
 //!
 //! Three orbits with two-pass culling: every fiber; a restrictive criterion (the longest tenth
-//! of the fibers, lengths from the fiber table); a restrictive cut (a 10 mm axial slab through
-//! the centre). After each frame of the first orbit the G-buffer is shaded with every effect
+//! of the fibers, lengths from the fiber table); two restrictive cuts (a 40 mm cube kept at the
+//! centre, and a 10 mm axial slab, which the orbit sees nearly edge-on). After each frame of the first orbit the G-buffer is shaded with every effect
 //! set in turn, each between its own timestamps. Medians over the frames after the first.
 
 use std::path::PathBuf;
@@ -112,9 +112,18 @@ pub fn run(args: Args) -> Result<(), CliError> {
         "{} segments, {}×{}, {} frames at {}° on {}",
         scene.segment_count, width, height, args.frames, args.step_deg, ctx.info.name
     );
-    let runs: [(&str, Vec<Cut>, bool); 3] = [
+    let c = [0, 1, 2].map(|k| (lo[k] + hi[k]) * 0.5);
+    let runs: [(&str, Vec<Cut>, bool); 4] = [
         ("all fibers", Vec::new(), false),
         ("length >= p90 (a tenth of the fibers)", Vec::new(), true),
+        (
+            "40 mm cube kept at the centre",
+            vec![Cut::new(
+                CutShape::aabb(c.map(|v| v - 20.0), c.map(|v| v + 20.0)),
+                Remove::Outside,
+            )],
+            false,
+        ),
         (
             "10 mm axial slab",
             vec![Cut::new(
