@@ -64,8 +64,8 @@ layout(std430, binding = 9) readonly buffer CoverageDepth { uint coverage[]; };
 
 // Cuts and per-fiber criteria (interact.glsl): fiblets removed before decode, then fragments
 // whose 3-D point a cut removes.
+#define INTERACT_BINDING 10
 #include "interact.glsl"
-layout(std430, binding = 10) readonly buffer Interact { InteractParams IP; };
 
 layout(push_constant) uniform Push {
     uint pass_;        // 0: one pass, everything that passes the frustum; 1, 2: two-pass culling;
@@ -185,8 +185,8 @@ void vis_write(uint x, uint y, uint64_t word) {
     if (word < vis[i]) {
         if (g_pixel_test && (g_mesh_cuts || g_test_all)) {
             float z = uintBitsToFloat(uint(word >> ID_BITS));
-            vec3 q = pixel_point(IP, vec2(x, y) + 0.5, z);
-            if (g_test_all ? point_removed(IP, q) : point_removed_by_mesh(IP, q)) return;
+            vec3 q = pixel_point(vec2(x, y) + 0.5, z);
+            if (g_test_all ? point_removed(q) : point_removed_by_mesh(q)) return;
         }
         atomicMin(vis[i], word);
     }
@@ -281,11 +281,10 @@ void raster_clipped(vec4 a, vec4 b, uint fiblet, uint segment) {
     raster_window(to_window(a), to_window(b), fiblet, segment);
 }
 
-const uint MAX_PIECES = 4u;
-
 // The parts of a segment the half-space, slab and box cuts keep, clipped in clip space (the
-// planes are linear there): the part inside every region kept, minus the part inside each
-// region removed. Mesh cuts are left to the pixel test.
+// planes are linear there): the part [t0, t1] inside every region kept, minus the part inside
+// each region removed, as at most two pieces (a third split tests every cut per pixel instead).
+// Mesh cuts are left to the pixel test.
 void raster_cut_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
     float t0 = 0.0;
     float t1 = 1.0;
@@ -293,54 +292,56 @@ void raster_cut_segment(vec4 a, vec4 b, uint fiblet, uint segment) {
         if (IP.cuts[i].kind == CUT_MESH || IP.cuts[i].remove_inside != 0u) continue;
         float lo;
         float hi;
-        convex_interval(IP.cuts[i], a, b, lo, hi);
+        convex_interval(i, a, b, lo, hi);
         t0 = max(t0, lo);
         t1 = min(t1, hi);
     }
     if (!(t0 < t1)) return;
-    float plo[MAX_PIECES];
-    float phi[MAX_PIECES];
-    plo[0] = t0;
-    phi[0] = t1;
-    uint n = 1u;
+    // Pieces [t0, t1] and [u0, u1] (empty while u0 >= u1).
+    float u0 = 1.0;
+    float u1 = 0.0;
     g_test_all = false;
     for (uint i = 0u; i < IP.cut_count; i++) {
         if (IP.cuts[i].kind == CUT_MESH || IP.cuts[i].remove_inside == 0u) continue;
         float lo;
         float hi;
-        convex_interval(IP.cuts[i], a, b, lo, hi);
+        convex_interval(i, a, b, lo, hi);
         if (!(lo < hi)) continue;
-        uint m = n;
-        for (uint k = 0u; k < m; k++) {
-            float l = plo[k];
-            float h = phi[k];
-            if (hi <= l || lo >= h) continue;
-            bool left = lo > l;
-            bool right = hi < h;
-            if (left && right) {
-                if (n < MAX_PIECES) {
-                    phi[k] = lo;
-                    plo[n] = hi;
-                    phi[n] = h;
-                    n++;
-                } else {
+        // First piece minus [lo, hi].
+        if (hi > t0 && lo < t1) {
+            if (lo > t0 && hi < t1) {
+                if (u0 < u1) {
                     g_test_all = true;
+                } else {
+                    u0 = hi;
+                    u1 = t1;
+                    t1 = lo;
                 }
-            } else if (left) {
-                phi[k] = lo;
-            } else if (right) {
-                plo[k] = hi;
+            } else if (lo > t0) {
+                t1 = lo;
+            } else if (hi < t1) {
+                t0 = hi;
             } else {
-                plo[k] = 1.0;
-                phi[k] = 0.0;
+                t0 = 1.0;
+                t1 = 0.0;
+            }
+        }
+        // Second piece minus [lo, hi].
+        if (u0 < u1 && hi > u0 && lo < u1) {
+            if (lo > u0 && hi < u1) {
+                g_test_all = true;
+            } else if (lo > u0) {
+                u1 = lo;
+            } else if (hi < u1) {
+                u0 = hi;
+            } else {
+                u0 = 1.0;
+                u1 = 0.0;
             }
         }
     }
-    for (uint k = 0u; k < n; k++) {
-        if (plo[k] < phi[k]) {
-            raster_clipped(a + (b - a) * plo[k], a + (b - a) * phi[k], fiblet, segment);
-        }
-    }
+    if (t0 < t1) raster_clipped(a + (b - a) * t0, a + (b - a) * t1, fiblet, segment);
+    if (u0 < u1) raster_clipped(a + (b - a) * u0, a + (b - a) * u1, fiblet, segment);
     g_test_all = false;
 }
 
@@ -579,14 +580,14 @@ void main() {
             fiblet_box(b, pn, centre, extent);
             bool in_frustum = pc.frustum_on == 0u || box_in_frustum(centre, extent);
             // Criteria (hidden fibers) and cuts remove whole fiblets before any other test.
-            bool kept = (fiber_state(IP, b.fiber) & FIBER_HIDDEN) == 0u
-                && (IP.cut_count == 0u || !box_removed(IP, centre, extent));
+            bool kept = (fiber_state(b.fiber) & FIBER_HIDDEN) == 0u
+                && (IP.cut_count == 0u || !box_removed(centre, extent));
             if (pc.pass_ != 1u) {
                 n_removed += kept ? 0u : 1u;
                 n_frustum += kept && !in_frustum ? 1u : 0u;
             }
             in_frustum = in_frustum && kept;
-            pixel_test = kept && IP.cut_count > 0u && !box_kept(IP, centre, extent);
+            pixel_test = kept && IP.cut_count > 0u && !box_kept(centre, extent);
             if (pc.pass_ == 0u) {
                 n_tested++;
                 draw = in_frustum;

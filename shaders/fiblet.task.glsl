@@ -108,13 +108,13 @@ bool box_occluded(vec3 c, vec3 r) {
 #include "coverage_lookup.glsl"
 
 // Cuts and per-fiber criteria (interact.glsl, in box units).
+#define INTERACT_BINDING 11
 #include "interact.glsl"
-layout(std430, binding = 11) readonly buffer Interact { InteractParams IP; };
 
 // A hidden fiber, or a box (mm) wholly removed by a cut.
 bool removed_by_interaction(uint f, vec3 p0) {
     Block base = block_at(f);
-    if ((fiber_state(IP, base.w[3]) & FIBER_HIDDEN) != 0u) return true;
+    if ((fiber_state(base.w[3]) & FIBER_HIDDEN) != 0u) return true;
     if (IP.cut_count == 0u) return false;
     uint meta = block_byte(base, 16u);
     uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
@@ -124,7 +124,7 @@ bool removed_by_interaction(uint f, vec3 p0) {
     vec3 be;
     spheroid_box(p0, pn, last, clamp(count, 1u, frame.points_per_fiblet),
                  frame.max_step_mm, frame.box.w / 65535.0, 2e-4, bc, be);
-    return box_removed(IP, (bc - frame.box.xyz) / frame.box.w, be / frame.box.w);
+    return box_removed((bc - frame.box.xyz) / frame.box.w, be / frame.box.w);
 }
 
 // A point (mm) behind the coverage (coverage_lookup.glsl).

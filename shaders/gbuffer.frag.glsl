@@ -10,8 +10,8 @@
 #define INPUT_QUALIFIER perprimitiveEXT flat in
 // The mesh pipeline's cuts: a fragment whose 3-D point a cut removes is discarded, so what lies
 // behind it shows (interact.glsl; the lines pipeline, float32 baseline, has no cuts).
+#define INTERACT_BINDING 11
 #include "interact.glsl"
-layout(std430, binding = 11) readonly buffer Interact { InteractParams IP; };
 #else
 #define INPUT_QUALIFIER flat in
 #endif
@@ -28,7 +28,7 @@ layout(location = 2) out uint o_point;
 
 void main() {
 #ifdef PER_PRIMITIVE
-    if (IP.cut_count > 0u && point_removed(IP, pixel_point(IP, gl_FragCoord.xy, gl_FragCoord.z))) {
+    if (IP.cut_count > 0u && point_removed(pixel_point(gl_FragCoord.xy, gl_FragCoord.z))) {
         discard;
     }
 #endif
