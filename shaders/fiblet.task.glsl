@@ -111,19 +111,24 @@ bool box_occluded(vec3 c, vec3 r) {
 #define INTERACT_BINDING 11
 #include "interact.glsl"
 
-// A hidden fiber, or a box (mm) wholly removed by a cut.
-bool removed_by_interaction(uint f, vec3 p0) {
+// The compute backend's box of fiblet f (common.glsl spheroid_box), in mm; p0: its first point.
+void fiblet_box_mm(uint f, vec3 p0, out vec3 bc, out vec3 be) {
     Block base = block_at(f);
-    if ((fiber_state(base.w[3]) & FIBER_HIDDEN) != 0u) return true;
-    if (IP.cut_count == 0u) return false;
     uint meta = block_byte(base, 16u);
     uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
     bool last = (meta & 0x40u) != 0u || f + 1u >= frame.fiblet_count;
     vec3 pn = last ? p0 : box_to_mm(anchor0(block_at(f + 1u)));
-    vec3 bc;
-    vec3 be;
     spheroid_box(p0, pn, last, clamp(count, 1u, frame.points_per_fiblet),
                  frame.max_step_mm, frame.box.w / 65535.0, 2e-4, bc, be);
+}
+
+// A hidden fiber, or a box (mm) wholly removed by a cut.
+bool removed_by_interaction(uint f, vec3 p0) {
+    if ((fiber_state(block_at(f).w[3]) & FIBER_HIDDEN) != 0u) return true;
+    if (IP.cut_count == 0u) return false;
+    vec3 bc;
+    vec3 be;
+    fiblet_box_mm(f, p0, bc, be);
     return box_removed((bc - frame.box.xyz) / frame.box.w, be / frame.box.w);
 }
 
@@ -165,16 +170,9 @@ void main() {
         } else if (pc.pass == 2u) {
             bool occluded = false;
             if (keep) {
-                Block base = block_at(f);
-                uint meta = block_byte(base, 16u);
-                uint count = (meta & 63u) | ((block_byte(base, 17u) >> 7) << 6);
-                bool last = (meta & 0x40u) != 0u || f + 1u >= frame.fiblet_count;
-                vec3 pn = last ? p0 : box_to_mm(anchor0(block_at(f + 1u)));
                 vec3 bc;
                 vec3 be;
-                // the compute backend's box (common.glsl), in mm
-                spheroid_box(p0, pn, last, clamp(count, 1u, frame.points_per_fiblet),
-                             frame.max_step_mm, frame.box.w / 65535.0, 2e-4, bc, be);
+                fiblet_box_mm(f, p0, bc, be);
                 occluded = box_occluded(bc, be);
             }
             bool now = keep && !occluded;

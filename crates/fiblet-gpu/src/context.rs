@@ -47,6 +47,8 @@ pub struct DeviceInfo {
     pub max_mesh_output_vertices: u32,
     pub max_mesh_output_primitives: u32,
     pub max_compute_workgroup_invocations: u32,
+    /// Largest width or height of a 2-D image (render targets).
+    pub max_image_dimension_2d: u32,
 }
 
 /// Validation messages gathered by the debug messenger callback.
@@ -405,6 +407,7 @@ impl Context {
                 max_mesh_output_vertices: mesh_p.max_mesh_output_vertices,
                 max_mesh_output_primitives: mesh_p.max_mesh_output_primitives,
                 max_compute_workgroup_invocations: props.limits.max_compute_work_group_invocations,
+                max_image_dimension_2d: props.limits.max_image_dimension2_d,
             };
 
             let allocator = Allocator::new(&AllocatorCreateDesc {

@@ -425,6 +425,35 @@ fn every_culling_scheme_draws_the_same_pixels() {
                 assert!(*a == 0 || a == b, "paper moved a pixel, {step}° frame {k}");
             }
         }
+        // The mesh pipeline decodes in one order whatever its culling, too.
+        if !s.ctx.info.mesh_shader {
+            continue;
+        }
+        use fiblet_gpu::raster::Culling as MeshCulling;
+        let mut mesh_frames: Vec<Vec<Vec<u32>>> = Vec::new();
+        for culling in [
+            MeshCulling::None,
+            MeshCulling::Frustum,
+            MeshCulling::TwoPass,
+        ] {
+            let mut m = Renderer::new(&s.ctx, W, H).unwrap();
+            let opts = MeshOptions {
+                culling,
+                prefix_width: 0,
+            };
+            let mut ids = Vec::new();
+            for k in 0..6 {
+                let cam = Camera::orbit(s.t.lo, s.t.hi, W, H, 30.0 + step * k as f32, 20.0, 1.3);
+                m.draw_fiblets(&s.scene, &cam, PipelineKind::Mesh, opts, None)
+                    .unwrap();
+                ids.push(m.gbuffer.read_fiber_ids().unwrap());
+            }
+            mesh_frames.push(ids);
+        }
+        for (k, f) in mesh_frames[0].iter().enumerate() {
+            assert_eq!(&mesh_frames[1][k], f, "mesh frustum, {step}° frame {k}");
+            assert_eq!(&mesh_frames[2][k], f, "mesh two-pass, {step}° frame {k}");
+        }
     }
     testing::assert_no_validation_messages(&s.ctx);
 }

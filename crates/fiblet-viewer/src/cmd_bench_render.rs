@@ -264,9 +264,17 @@ pub fn run(args: Args) -> Result<(), CliError> {
             if fiblet_format::Format::from_path(path) == Some(fiblet_format::Format::Fiblet) =>
         {
             // fiblets as stored; float32 points only when lines are measured
-            let Source::Fiblets(encoded) = load_source(Some(path), false)? else {
+            let Source::Fiblets(fiblets) = load_source(Some(path), false)? else {
                 unreachable!("load_source keeps a .fiblet compressed when not asked for points")
             };
+            // Owned: the benchmark keeps the stream next to its float32 copy.
+            let encoded = fiblet_codec::Encoded {
+                header: fiblets.header().clone(),
+                blocks: fiblets.blocks().into_owned(),
+                fibers: fiblets.fibers().into_owned(),
+                report: Default::default(),
+            };
+            drop(fiblets);
             let segments: u64 = encoded
                 .fibers
                 .iter()

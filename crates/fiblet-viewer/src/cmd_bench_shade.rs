@@ -12,7 +12,6 @@ use fiblet_gpu::camera::Camera;
 use fiblet_gpu::compute::{ComputeRasterizer, Culling};
 use fiblet_gpu::gbuffer::GBuffer;
 use fiblet_gpu::interact::{Cut, CutShape, Remove};
-use fiblet_gpu::scene::FibletScene;
 use fiblet_gpu::shade::{ShadeOptions, Shader};
 
 use crate::cli_error::CliError;
@@ -56,14 +55,13 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let Source::Fiblets(enc) = load_source(Some(&args.input), false)? else {
         return Err(CliError::usage("bench shade reads a .fiblet"));
     };
+    let fibers = enc.fibers().into_owned();
     let ctx = open_device(args.device.as_deref())?;
     let gbuffer = GBuffer::new(&ctx, width, height).map_err(gpu_error)?;
     let shader = Shader::new(&ctx, width, height).map_err(gpu_error)?;
-    let scene = FibletScene::new(&ctx, &enc.header, &enc.blocks, &enc.fibers, gbuffer.bytes())
-        .map_err(gpu_error)?;
-    let scale = enc.header.box_transform.scale_mm;
-    let lengths: Vec<f32> = enc
-        .fibers
+    let scene = enc.upload(&ctx, gbuffer.bytes())?;
+    let scale = enc.header().box_transform.scale_mm;
+    let lengths: Vec<f32> = fibers
         .iter()
         .map(|f| f.point_count.saturating_sub(1) as f32 * f.step * scale)
         .collect();

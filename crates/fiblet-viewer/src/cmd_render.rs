@@ -187,7 +187,43 @@ pub enum Source {
     /// frame the same file on (so that every pipeline shows one view of it).
     #[allow(clippy::type_complexity)]
     Polylines(Vec<[f32; 3]>, Vec<u64>, Option<([f32; 3], [f32; 3])>),
-    Fiblets(fiblet_codec::Encoded),
+    Fiblets(Fiblets),
+}
+
+/// A fiblet stream to upload: a `.fiblet` file (its block array borrowed from the map, not
+/// copied) or one encoded here.
+pub enum Fiblets {
+    File(Box<fiblet_format::fiblet_file::FibletFile>),
+    Encoded(fiblet_codec::Encoded),
+}
+
+impl Fiblets {
+    pub fn header(&self) -> &fiblet_codec::StreamHeader {
+        match self {
+            Fiblets::File(f) => &f.header,
+            Fiblets::Encoded(e) => &e.header,
+        }
+    }
+
+    pub fn blocks(&self) -> std::borrow::Cow<'_, [u32]> {
+        match self {
+            Fiblets::File(f) => f.block_words(),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.blocks),
+        }
+    }
+
+    pub fn fibers(&self) -> std::borrow::Cow<'_, [fiblet_codec::FiberEntry]> {
+        match self {
+            Fiblets::File(f) => std::borrow::Cow::Owned(f.fibers()),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.fibers),
+        }
+    }
+
+    /// Uploads the stream as it is; `reserved`: device bytes already taken.
+    pub fn upload(&self, ctx: &Arc<Context>, reserved: u64) -> Result<FibletScene, CliError> {
+        FibletScene::new(ctx, self.header(), &self.blocks(), &self.fibers(), reserved)
+            .map_err(gpu_error)
+    }
 }
 
 /// Reads `input` (none: the built-in demo). A `.fiblet` file stays compressed unless
@@ -209,12 +245,7 @@ pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliE
                 let frame = fiblet_codec::anchor_bounds_mm(&file.header, &file.blocks());
                 Ok(Source::Polylines(t.points, t.offsets, frame))
             } else {
-                Ok(Source::Fiblets(fiblet_codec::Encoded {
-                    header: file.header.clone(),
-                    blocks: file.blocks(),
-                    fibers: file.fibers(),
-                    report: Default::default(),
-                }))
+                Ok(Source::Fiblets(Fiblets::File(Box::new(file))))
             }
         }
         _ => {
@@ -227,14 +258,12 @@ pub fn load_source(input: Option<&Path>, polylines: bool) -> Result<Source, CliE
 impl Source {
     /// Fiblets (compressing polylines on the fly) and, when known, the points' bounding box.
     #[allow(clippy::type_complexity)]
-    pub fn into_fiblets(
-        self,
-    ) -> Result<(fiblet_codec::Encoded, Option<([f32; 3], [f32; 3])>), CliError> {
+    pub fn into_fiblets(self) -> Result<(Fiblets, Option<([f32; 3], [f32; 3])>), CliError> {
         match self {
-            Source::Fiblets(enc) => Ok((enc, None)),
+            Source::Fiblets(f) => Ok((f, None)),
             Source::Polylines(points, offsets, frame) => {
                 let b = frame.unwrap_or_else(|| bounds(&points));
-                Ok((compress(&points, &offsets)?, Some(b)))
+                Ok((Fiblets::Encoded(compress(&points, &offsets)?), Some(b)))
             }
         }
     }
@@ -357,6 +386,13 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         kind == Pipe::Raster(PipelineKind::Lines),
     )?;
     let ctx = open_device(args.device.as_deref())?;
+    let limit = ctx.info.max_image_dimension_2d;
+    if width > limit || height > limit {
+        return Err(CliError::usage(format!(
+            "--size {width}x{height}: {} draws images of at most {limit} pixels a side",
+            ctx.info.name
+        )));
+    }
     let mut renderer = Renderer::new(&ctx, width, height).map_err(gpu_error)?;
     renderer.set_far_lod(lod);
     let orbit = |(lo, hi): ([f32; 3], [f32; 3])| {
@@ -387,14 +423,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         }
         (_, source) => {
             let (enc, box_) = source.into_fiblets()?;
-            let scene = FibletScene::new(
-                &ctx,
-                &enc.header,
-                &enc.blocks,
-                &enc.fibers,
-                renderer.bytes(),
-            )
-            .map_err(gpu_error)?;
+            let scene = enc.upload(&ctx, renderer.bytes())?;
             drop(enc);
             let camera = orbit(box_.unwrap_or(scene.bounds));
             let mut made =
@@ -565,8 +594,9 @@ mod tests {
             .unwrap();
         match load_source(Some(&path), false).unwrap() {
             Source::Fiblets(read) => {
-                assert_eq!(read.blocks, enc.blocks);
-                assert_eq!(read.fibers, enc.fibers);
+                assert!(matches!(read.blocks(), std::borrow::Cow::Borrowed(_)));
+                assert_eq!(&read.blocks()[..], &enc.blocks[..]);
+                assert_eq!(&read.fibers()[..], &enc.fibers[..]);
             }
             Source::Polylines(..) => panic!("a .fiblet file should stay compressed"),
         }
