@@ -3,16 +3,21 @@
 //! (`crates/fiblet-viewer/src/cmd_render.rs`): a headless `Context`, a `Renderer` for the
 //! G-buffer, a `LinesScene` (float32 line strips) or a `FibletScene` (a `.fiblet` uploaded as
 //! stored, other inputs compressed on the fly), the orbit `Camera`, then `Shader::shade`
-//! (`ShadeOptions` from the options of `fiblet render --shading`) and the fiber-id buffer. The GIL is
-//! released for the whole render.
+//! (`ShadeOptions` from the options of `fiblet render --shading`) and the fiber-id buffer, with
+//! the same cuts, criteria, per-fiber colours and selection (fiblet-gpu's `interact`,
+//! `criteria`, `colormap`). The GIL is released for the whole render.
 
 use std::path::PathBuf;
 
 use fiblet_format::fiblet_file::FibletFile;
 use fiblet_gpu::camera::Camera;
+use fiblet_gpu::colormap::{ColorMap, ColorScale};
+use fiblet_gpu::criteria::{self, Criteria};
+use fiblet_gpu::interact::{self, Cut, CutShape, Interaction, FIBER_SELECTED};
 use fiblet_gpu::raster::{Culling, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
 use fiblet_gpu::shade::{ColourBy, ShadeOptions, Shader};
+use fiblet_gpu::surface::{SurfaceSdf, TriMesh, DEFAULT_SDF_NODES};
 use fiblet_gpu::{Context, ContextDesc, GpuError};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyRuntimeError;
@@ -34,6 +39,88 @@ struct Options {
     culling: Cull,
     lod: bool,
     device: Option<String>,
+    what: Select,
+}
+
+/// Cuts, criteria, colours and selection, as `fiblet render`'s options.
+#[derive(Default)]
+struct Select {
+    cuts: Vec<Cut>,
+    min_length: Option<f32>,
+    max_length: Option<f32>,
+    near: Vec<([f32; 3], f32)>,
+    /// One flag per streamline: false hides it (the Python side's own criteria).
+    keep: Option<Vec<bool>>,
+    /// `endpoints`, or a colour map of one value per streamline.
+    colours: Colours,
+    selected: Option<Vec<u32>>,
+}
+
+#[derive(Default)]
+enum Colours {
+    #[default]
+    None,
+    Endpoints,
+    Map(ColorScale, Vec<f32>),
+}
+
+impl Select {
+    fn is_empty(&self) -> bool {
+        self.cuts.is_empty()
+            && self.min_length.is_none()
+            && self.max_length.is_none()
+            && self.near.is_empty()
+            && self.keep.is_none()
+            && matches!(self.colours, Colours::None)
+            && self.selected.is_none()
+    }
+
+    /// The state word of every fiber of `points`/`offsets`.
+    fn states(&self, points: &[[f32; 3]], offsets: &[u64]) -> PyResult<Vec<u32>> {
+        let n = offsets.len().saturating_sub(1);
+        let crit = Criteria {
+            min_length: self.min_length,
+            max_length: self.max_length,
+            near: self.near.clone(),
+            ..Default::default()
+        };
+        let mut keep = crit.keep(points, offsets);
+        if let Some(k) = &self.keep {
+            if k.len() != n {
+                return Err(value_error(format!(
+                    "keep has {} flags for {n} streamlines",
+                    k.len()
+                )));
+            }
+            keep.iter_mut().zip(k).for_each(|(a, b)| *a &= *b);
+        }
+        let mut states = criteria::hidden_states(&keep);
+        let rgb = match &self.colours {
+            Colours::None => None,
+            Colours::Endpoints => Some(criteria::endpoint_colours(points, offsets)),
+            Colours::Map(scale, values) => {
+                if values.len() != n {
+                    return Err(value_error(format!(
+                        "color_by has {} values for {n} streamlines",
+                        values.len()
+                    )));
+                }
+                Some(scale.colours(values))
+            }
+        };
+        if let Some(rgb) = rgb {
+            for (s, c) in states.iter_mut().zip(rgb) {
+                *s |= (u32::from(c[0]) << 8) | (u32::from(c[1]) << 16) | (u32::from(c[2]) << 24);
+            }
+        }
+        for &i in self.selected.iter().flatten() {
+            let s = states
+                .get_mut(i as usize)
+                .ok_or_else(|| value_error(format!("select: streamline {i} of {n}")))?;
+            *s |= FIBER_SELECTED;
+        }
+        Ok(states)
+    }
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -89,7 +176,10 @@ enum Input<'a> {
 #[pyo3(signature = (points=None, offsets=None, fiblet_path=None, width=1920, height=1080,
     azimuth=0.0, elevation=0.0, zoom=1.0, shading="orientation", pipeline="mesh",
     culling="frustum", lod=false, device=None, lighting=false, ssao=false, fxaa=false,
-    depth_cue=false, background=[0.0, 0.0, 0.0]))]
+    depth_cue=false, background=[0.0, 0.0, 0.0], clip=vec![], slab=vec![], cut_box=vec![],
+    cut_mesh=vec![], min_length=None, max_length=None, near=vec![], keep=None, color_values=None,
+    colormap="viridis", color_range=None, threshold=None, reverse=false, select=None,
+    highlight=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn render<'py>(
     py: Python<'py>,
@@ -111,7 +201,82 @@ pub fn render<'py>(
     fxaa: bool,
     depth_cue: bool,
     background: [f32; 3],
+    clip: Vec<String>,
+    slab: Vec<String>,
+    cut_box: Vec<String>,
+    cut_mesh: Vec<String>,
+    min_length: Option<f32>,
+    max_length: Option<f32>,
+    near: Vec<[f32; 4]>,
+    keep: Option<Vec<bool>>,
+    color_values: Option<PyReadonlyArray1<'py, f32>>,
+    colormap: &str,
+    color_range: Option<[f32; 2]>,
+    threshold: Option<f32>,
+    reverse: bool,
+    select: Option<Vec<u32>>,
+    highlight: bool,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let mut cuts = Vec::new();
+    for s in &clip {
+        cuts.push(interact::parse_clip(s).map_err(value_error)?);
+    }
+    for s in &slab {
+        cuts.push(interact::parse_slab(s).map_err(value_error)?);
+    }
+    for s in &cut_box {
+        cuts.push(interact::parse_box(s).map_err(value_error)?);
+    }
+    for s in &cut_mesh {
+        let (file, remove) = interact::split_side(s);
+        let m = fiblet_format::surface::read_surface(std::path::Path::new(file))
+            .map_err(format_error)?;
+        let mesh = TriMesh {
+            vertices: m.vertices,
+            triangles: m.triangles,
+        };
+        let sdf = SurfaceSdf::build(&mesh, DEFAULT_SDF_NODES)
+            .map_err(|e| value_error(format!("{file}: {e}")))?;
+        cuts.push(Cut::new(CutShape::Mesh(std::sync::Arc::new(sdf)), remove));
+    }
+    if cuts.len() > interact::MAX_CUTS {
+        return Err(value_error(format!(
+            "{} cuts: at most {} at once",
+            cuts.len(),
+            interact::MAX_CUTS
+        )));
+    }
+    let colours = match (shading, color_values) {
+        ("endpoints", _) => Colours::Endpoints,
+        ("colormap", Some(v)) => {
+            let map = ColorMap::parse(colormap).ok_or_else(|| {
+                value_error(format!("colormap {colormap:?}: {}", ColorMap::NAMES))
+            })?;
+            let scale = ColorScale {
+                map,
+                range: color_range.map(|r| (r[0], r[1])),
+                threshold,
+                reversed: reverse,
+            };
+            Colours::Map(
+                scale,
+                v.as_slice()
+                    .map_err(|_| value_error("color_by must be contiguous"))?
+                    .to_vec(),
+            )
+        }
+        ("colormap", None) => return Err(value_error("shading colormap needs color_by")),
+        _ => Colours::None,
+    };
+    let what = Select {
+        cuts,
+        min_length,
+        max_length,
+        near: near.iter().map(|v| ([v[0], v[1], v[2]], v[3])).collect(),
+        keep,
+        colours,
+        selected: select,
+    };
     if width == 0 || height == 0 || width > 16384 || height > 16384 {
         return Err(value_error(format!(
             "size {width}x{height}: each side from 1 to 16384"
@@ -123,7 +288,10 @@ pub fn render<'py>(
         azimuth,
         elevation,
         zoom,
-        look: look(shading, lighting, ssao, fxaa, depth_cue, background)?,
+        look: ShadeOptions {
+            highlight,
+            ..look(shading, lighting, ssao, fxaa, depth_cue, background)?
+        },
         pipeline: match pipeline {
             "compute" => Pipe::Compute,
             o => Pipe::Raster(PipelineKind::parse(o).ok_or_else(|| {
@@ -145,6 +313,7 @@ pub fn render<'py>(
         },
         lod,
         device,
+        what,
     };
     let input = match (&points, &offsets, fiblet_path) {
         (_, _, Some(p)) => Input::Fiblet(p),
@@ -178,8 +347,7 @@ pub fn render<'py>(
     Ok((rgba, ids, cam))
 }
 
-/// The shading of `fiblet render --shading` (`crates/fiblet-viewer/src/look.rs`) without the
-/// modes that need per-fiber colours (endpoints, colormap).
+/// The shading of `fiblet render --shading` (`crates/fiblet-viewer/src/look.rs`).
 fn look(
     shading: &str,
     lighting: bool,
@@ -189,13 +357,14 @@ fn look(
     background: [f32; 3],
 ) -> PyResult<ShadeOptions> {
     let (colour, lit) = match shading {
+        "endpoints" | "colormap" => (ColourBy::PerFiber, false),
         "illuminated" => (ColourBy::Orientation, true),
         "orientation" => (ColourBy::Orientation, false),
         "fiber" => (ColourBy::Fiber, false),
         "solid" => (ColourBy::Solid, false),
         o => {
             return Err(value_error(format!(
-                "shading {o:?}: illuminated, orientation, fiber or solid"
+                "shading {o:?}: illuminated, orientation, endpoints, fiber, solid or colormap"
             )))
         }
     };
@@ -244,6 +413,26 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
         Camera::orbit(lo, hi, o.width, o.height, o.azimuth, o.elevation, o.zoom)
     };
     let lines = o.pipeline == Pipe::Raster(PipelineKind::Lines);
+    if lines && !o.what.is_empty() {
+        return Err(value_error(
+            "cuts, criteria, per-fiber colours and selections need the mesh or compute pipeline",
+        ));
+    }
+    // The host's points for criteria and colours: the input's, or the .fiblet decoded.
+    let states = if o.what.is_empty() {
+        None
+    } else {
+        match &input {
+            Input::Polylines(points, offsets) => Some(o.what.states(points, offsets)?),
+            Input::Fiblet(path) => {
+                let t = FibletFile::open(path)
+                    .and_then(|f| f.to_tractogram())
+                    .map_err(format_error)?;
+                Some(o.what.states(&t.points, &t.offsets)?)
+            }
+        }
+    };
+    let mut interaction = None;
     // a .fiblet stays compressed unless the lines pipeline needs float32 points
     let (encoded, frame, decoded) = match input {
         Input::Fiblet(path) => {
@@ -295,15 +484,30 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
             )
             .map_err(gpu_error)?;
             let camera = orbit(frame.unwrap_or(scene.bounds));
+            let mut made =
+                Interaction::new(&ctx, scene.fiber_count, scene.box_).map_err(gpu_error)?;
+            made.set_cuts(&o.what.cuts).map_err(gpu_error)?;
+            if let Some(s) = &states {
+                if s.len() as u64 != scene.fiber_count {
+                    return Err(value_error(format!(
+                        "{} streamlines but the stream holds {} fibers",
+                        s.len(),
+                        scene.fiber_count
+                    )));
+                }
+                made.set_states(s).map_err(gpu_error)?;
+            }
             match o.pipeline {
                 Pipe::Raster(kind) => {
                     let options = MeshOptions {
                         culling: o.culling.raster(),
                         prefix_width: 0,
                     };
+                    renderer.set_interaction(Some(made));
                     renderer
                         .draw_fiblets(&scene, &camera, kind, options, None)
                         .map_err(gpu_error)?;
+                    interaction = renderer.take_interaction();
                 }
                 Pipe::Compute => {
                     let mut compute = fiblet_gpu::compute::ComputeRasterizer::new(
@@ -313,9 +517,11 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
                     )
                     .map_err(gpu_error)?;
                     compute.set_far_lod(o.lod);
+                    *compute.interaction_mut() = made;
                     compute
                         .render_camera(&scene, &renderer.gbuffer, &camera, o.culling.compute())
                         .map_err(gpu_error)?;
+                    interaction = Some(compute.into_interaction());
                 }
             }
             camera
@@ -324,7 +530,7 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
     };
     let shader = Shader::new(&ctx, o.width, o.height).map_err(gpu_error)?;
     let rgba = shader
-        .shade(&renderer.gbuffer, &camera, &o.look, None)
+        .shade(&renderer.gbuffer, &camera, &o.look, interaction.as_ref())
         .map_err(gpu_error)?;
     let ids = renderer.gbuffer.read_fiber_ids().map_err(gpu_error)?;
     Ok((rgba, ids, camera))

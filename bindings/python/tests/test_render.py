@@ -124,3 +124,49 @@ def test_background_and_lit_shading():
     np.testing.assert_array_equal(flat.ids, r.ids)  # shading does not move lines
     with pytest.raises(ValueError, match="background"):
         fiblets.render(t, size=(8, 8), background=(2, 0, 0))
+
+
+def test_criteria_and_keep_leave_only_the_kept_streamlines():
+    t = helices()
+    lengths = np.array([np.linalg.norm(np.diff(s, axis=0), axis=1).sum() for s in t])
+    keep = np.arange(len(lengths)) % 3 == 0
+    r = fiblets.render(t, size=(240, 180), camera={"azimuth": 30, "elevation": 20},
+                       pipeline="compute", keep=keep)
+    drawn = set(np.unique(r.ids)) - {0}
+    assert drawn and all(keep[i - 1] for i in drawn)
+    r = fiblets.render(t, size=(240, 180), camera={"azimuth": 30, "elevation": 20},
+                       pipeline="mesh", near=(0.0, 0.0, 0.0, 1e6), max_length=0.0)
+    assert not r.ids.any()
+
+
+def test_box_kept_shows_only_streamlines_with_points_inside():
+    t = helices()
+    lo, hi = np.array([-20.0, -20.0, -20.0]), np.array([10.0, 10.0, 40.0])
+    inside = [bool(np.all((s >= lo) & (s <= hi), axis=1).any()) for s in t]
+    spec = ",".join(str(v) for v in [*lo, *hi]) + ":outside"
+    for pipeline in ["compute", "mesh"]:
+        r = fiblets.render(t, size=(240, 180), camera={"azimuth": 30, "elevation": 20},
+                           pipeline=pipeline, cut_box=spec)
+        drawn = set(np.unique(r.ids)) - {0}
+        assert drawn, pipeline
+        assert all(inside[i - 1] for i in drawn), pipeline
+
+
+def test_colormap_colours_each_streamline_by_its_value():
+    t = helices()
+    values = np.linspace(0.0, 1.0, t.n_streamlines, dtype=np.float32)
+    r = fiblets.render(t, size=(240, 180), camera={"azimuth": 30, "elevation": 20},
+                       shading="colormap", color_by=values, colormap="grey", range=(0, 1),
+                       pipeline="compute")
+    ids = r.ids
+    grey = r.rgba[..., 0].astype(int)
+    fib = ids > 0
+    want = np.round(values[ids[fib] - 1] * 255).astype(int)
+    assert np.abs(grey[fib] - want).max() <= 1
+    e = fiblets.render(t, size=(240, 180), camera={"azimuth": 30, "elevation": 20},
+                       shading="endpoints", pipeline="compute")
+    assert (e.rgba != r.rgba).any()
+    with pytest.raises(ValueError):
+        fiblets.render(t, size=(64, 48), clip="w>3")
+    with pytest.raises(ValueError):
+        fiblets.render(t, size=(64, 48), pipeline="lines", min_length=3.0)

@@ -109,6 +109,90 @@ impl Cut {
     }
 }
 
+fn numbers(s: &str, n: usize) -> Option<Vec<f32>> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<std::result::Result<_, _>>()
+        .ok()?;
+    (v.len() == n && v.iter().all(|x| x.is_finite())).then_some(v)
+}
+
+fn axis(s: &str) -> Option<[f32; 3]> {
+    match s.trim() {
+        "x" | "X" => Some([1.0, 0.0, 0.0]),
+        "y" | "Y" => Some([0.0, 1.0, 0.0]),
+        "z" | "Z" => Some([0.0, 0.0, 1.0]),
+        _ => None,
+    }
+}
+
+/// `x>10` (also `>=`, `<`, `<=`): keeps one side of an axis-aligned plane (`fiblet render --clip`).
+pub fn parse_clip(s: &str) -> std::result::Result<Cut, String> {
+    let bad = || format!("clip {s:?}: expected AXIS>V or AXIS<V, e.g. x>10");
+    let (name, sign, rest) = ["<=", ">=", "<", ">"]
+        .iter()
+        .find_map(|op| {
+            s.split_once(op)
+                .map(|(a, b)| (a, if op.starts_with('>') { 1.0 } else { -1.0 }, b))
+        })
+        .ok_or_else(bad)?;
+    let n = axis(name).ok_or_else(bad)?;
+    let v: f32 = rest
+        .trim()
+        .parse()
+        .ok()
+        .filter(|v: &f32| v.is_finite())
+        .ok_or_else(bad)?;
+    Ok(Cut::new(
+        CutShape::HalfSpace {
+            normal: n.map(|c| c * sign),
+            offset: -v * sign,
+        },
+        Remove::Outside,
+    ))
+}
+
+/// `z,-5,5`: keeps a slab AXIS,FROM,TO (`fiblet render --slab`).
+pub fn parse_slab(s: &str) -> std::result::Result<Cut, String> {
+    let bad = || format!("slab {s:?}: expected AXIS,FROM,TO, e.g. z,-5,5");
+    let (a, rest) = s.split_once(',').ok_or_else(bad)?;
+    let n = axis(a).ok_or_else(bad)?;
+    let v = numbers(rest, 2).ok_or_else(bad)?;
+    let (lo, hi) = (v[0].min(v[1]), v[0].max(v[1]));
+    Ok(Cut::new(
+        CutShape::Slab {
+            normal: n,
+            offset: -(lo + hi) * 0.5,
+            half_width: (hi - lo) * 0.5,
+        },
+        Remove::Outside,
+    ))
+}
+
+/// `SPEC:outside` → (SPEC, keep only the inside); `SPEC` or `SPEC:inside` → (SPEC, remove
+/// the inside).
+pub fn split_side(s: &str) -> (&str, Remove) {
+    match s.rsplit_once(':') {
+        Some((head, "outside")) => (head, Remove::Outside),
+        Some((head, "inside")) => (head, Remove::Inside),
+        _ => (s, Remove::Inside),
+    }
+}
+
+/// `x0,y0,z0,x1,y1,z1[:outside]`: removes the inside of a box, or its outside
+/// (`fiblet render --cut-box`).
+pub fn parse_box(s: &str) -> std::result::Result<Cut, String> {
+    let (body, remove) = split_side(s);
+    let v = numbers(body, 6).ok_or_else(|| {
+        format!("box {s:?}: expected x0,y0,z0,x1,y1,z1 (mm), then :outside to keep the inside")
+    })?;
+    Ok(Cut::new(
+        CutShape::aabb([v[0], v[1], v[2]], [v[3], v[4], v[5]]),
+        remove,
+    ))
+}
+
 /// Whether any cut removes `p` (mm).
 pub fn removes(cuts: &[Cut], p: [f32; 3]) -> bool {
     cuts.iter().any(|c| c.removes(p))

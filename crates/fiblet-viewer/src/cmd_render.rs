@@ -194,7 +194,7 @@ pub enum Source {
 /// copied) or one encoded here.
 pub enum Fiblets {
     File(Box<fiblet_format::fiblet_file::FibletFile>),
-    Encoded(fiblet_codec::Encoded),
+    Encoded(Box<fiblet_codec::Encoded>),
 }
 
 impl Fiblets {
@@ -263,7 +263,10 @@ impl Source {
             Source::Fiblets(f) => Ok((f, None)),
             Source::Polylines(points, offsets, frame) => {
                 let b = frame.unwrap_or_else(|| bounds(&points));
-                Ok((Fiblets::Encoded(compress(&points, &offsets)?), Some(b)))
+                Ok((
+                    Fiblets::Encoded(Box::new(compress(&points, &offsets)?)),
+                    Some(b),
+                ))
             }
         }
     }

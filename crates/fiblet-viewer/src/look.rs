@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use fiblet_format::Tractogram;
 use fiblet_gpu::colormap::{ColorMap, ColorScale};
 use fiblet_gpu::criteria::{self, Compare, Criteria};
-use fiblet_gpu::interact::{Cut, CutShape, Interaction, Remove, FIBER_SELECTED};
+use fiblet_gpu::interact::{self, Cut, CutShape, Interaction, FIBER_SELECTED};
 use fiblet_gpu::shade::{ColourBy, ShadeOptions};
 use fiblet_gpu::surface::{SurfaceSdf, TriMesh, DEFAULT_SDF_NODES};
 
@@ -113,71 +113,6 @@ fn numbers(s: &str, n: usize, what: &str) -> Result<Vec<f32>, CliError> {
     Ok(v)
 }
 
-fn axis(s: &str) -> Option<[f32; 3]> {
-    match s.trim() {
-        "x" | "X" => Some([1.0, 0.0, 0.0]),
-        "y" | "Y" => Some([0.0, 1.0, 0.0]),
-        "z" | "Z" => Some([0.0, 0.0, 1.0]),
-        _ => None,
-    }
-}
-
-/// `x>10` → the half-space kept; `<` flips the normal.
-fn parse_clip(s: &str) -> Result<Cut, CliError> {
-    let bad = || {
-        CliError::usage(format!(
-            "--clip {s:?}: expected AXIS>V or AXIS<V, e.g. x>10"
-        ))
-    };
-    let (name, cmp, v) = Compare::parse_condition(s).ok_or_else(bad)?;
-    let n = axis(&name).ok_or_else(bad)?;
-    let (sign, _) = match cmp {
-        Compare::Greater | Compare::GreaterEqual => (1.0, ()),
-        Compare::Less | Compare::LessEqual => (-1.0, ()),
-        Compare::Equal => return Err(bad()),
-    };
-    Ok(Cut::new(
-        CutShape::HalfSpace {
-            normal: n.map(|c| c * sign),
-            offset: -v * sign,
-        },
-        Remove::Outside,
-    ))
-}
-
-fn parse_slab(s: &str) -> Result<Cut, CliError> {
-    let bad = || CliError::usage(format!("--slab {s:?}: expected AXIS,FROM,TO, e.g. z,-5,5"));
-    let (a, rest) = s.split_once(',').ok_or_else(bad)?;
-    let n = axis(a).ok_or_else(bad)?;
-    let v = numbers(rest, 2, "--slab")?;
-    let (lo, hi) = (v[0].min(v[1]), v[0].max(v[1]));
-    Ok(Cut::new(
-        CutShape::Slab {
-            normal: n,
-            offset: -(lo + hi) * 0.5,
-            half_width: (hi - lo) * 0.5,
-        },
-        Remove::Outside,
-    ))
-}
-
-fn side(s: &str) -> Result<(&str, Remove), CliError> {
-    match s.rsplit_once(':') {
-        Some((head, "outside")) => Ok((head, Remove::Outside)),
-        Some((head, "inside")) => Ok((head, Remove::Inside)),
-        _ => Ok((s, Remove::Inside)),
-    }
-}
-
-fn parse_box(s: &str) -> Result<Cut, CliError> {
-    let (body, remove) = side(s)?;
-    let v = numbers(body, 6, "--cut-box")?;
-    Ok(Cut::new(
-        CutShape::aabb([v[0], v[1], v[2]], [v[3], v[4], v[5]]),
-        remove,
-    ))
-}
-
 /// A closed mesh file as a signed distance grid.
 pub fn load_sdf(path: &Path) -> Result<Arc<SurfaceSdf>, CliError> {
     let s = fiblet_format::surface::read_surface(path).map_err(CliError::bad_input)?;
@@ -193,17 +128,18 @@ pub fn load_sdf(path: &Path) -> Result<Arc<SurfaceSdf>, CliError> {
 impl SelectArgs {
     pub fn cuts(&self) -> Result<Vec<Cut>, CliError> {
         let mut cuts = Vec::new();
+        let usage = |e: String| CliError::usage(format!("--{e}"));
         for s in &self.clip {
-            cuts.push(parse_clip(s)?);
+            cuts.push(interact::parse_clip(s).map_err(usage)?);
         }
         for s in &self.slab {
-            cuts.push(parse_slab(s)?);
+            cuts.push(interact::parse_slab(s).map_err(usage)?);
         }
         for s in &self.cut_box {
-            cuts.push(parse_box(s)?);
+            cuts.push(interact::parse_box(s).map_err(|e| usage(format!("cut-{e}")))?);
         }
         for s in &self.cut_mesh {
-            let (file, remove) = side(s)?;
+            let (file, remove) = interact::split_side(s);
             cuts.push(Cut::new(CutShape::Mesh(load_sdf(Path::new(file))?), remove));
         }
         if cuts.len() > fiblet_gpu::interact::MAX_CUTS {

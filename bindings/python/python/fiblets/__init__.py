@@ -494,16 +494,31 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
            culling: str = "frustum", lod: bool = False, lighting: bool = False,
            ssao: bool = False, fxaa: bool = False, depth_cue: bool = False,
            background: Tuple[float, float, float] = (0.0, 0.0, 0.0),
+           clip: Any = (), slab: Any = (), cut_box: Any = (), cut_mesh: Any = (),
+           min_length: Optional[float] = None, max_length: Optional[float] = None,
+           near: Any = (), keep: Any = None, color_by: Any = None, colormap: str = "viridis",
+           range: Optional[Tuple[float, float]] = None, threshold: Optional[float] = None,
+           reverse: bool = False, select: Any = None, highlight: bool = False,
            device: Optional[str] = None) -> Rendering:
     """Draws a tractogram headless on the GPU (Vulkan; lavapipe works), with the options of
     ``fiblet render``: ``size`` (width, height); ``camera`` a dict (or tuple) of
     ``azimuth`` and ``elevation`` in degrees and ``zoom`` (default 0, 0, 1: the whole
     tractogram seen from the left); ``shading`` ``"orientation"``, ``"illuminated"``,
-    ``"fiber"`` or ``"solid"``; ``pipeline`` ``"mesh"``, ``"mesh-serial"``, ``"lines"`` or
-    ``"compute"``; ``culling`` ``"none"``, ``"frustum"``, ``"two-pass"`` or ``"paper"``;
-    ``lighting``, ``ssao``, ``fxaa``, ``depth_cue`` and ``background`` (RGB in [0, 1]) as
-    the flags of the same names (the CLI's ``endpoints`` / ``colormap`` shadings, cuts and
-    criteria are not offered here).
+    ``"endpoints"``, ``"fiber"``, ``"solid"`` or ``"colormap"``; ``pipeline`` ``"mesh"``,
+    ``"mesh-serial"``, ``"lines"`` or ``"compute"``; ``culling`` ``"none"``, ``"frustum"``,
+    ``"two-pass"`` or ``"paper"``; ``lighting``, ``ssao``, ``fxaa``, ``depth_cue`` and
+    ``background`` (RGB in [0, 1]) as the flags of the same names.
+
+    Cuts, as the CLI writes them (a string or a list of strings, RAS+ mm): ``clip="x>10"``
+    keeps one side of a plane, ``slab="z,-5,5"`` keeps a slab, ``cut_box="x0,y0,z0,x1,y1,z1"``
+    removes a box's inside (``…:outside`` keeps only it), ``cut_mesh="tumour.ply"`` the same
+    for a closed ``.obj``/``.ply``/``.stl`` mesh. Criteria: ``min_length``, ``max_length``
+    (mm), ``near`` ((x, y, z, r) or a list of them: passes within r mm), ``keep`` (one bool a
+    streamline, e.g. a numpy filter of your own). ``shading="colormap"`` colours by
+    ``color_by``: ``"length"``, the name of a per-streamline array, or one value a streamline,
+    through ``colormap`` (viridis, magma, grey, coolwarm) with ``range``, ``threshold``,
+    ``reverse``. ``select`` (streamline indices) with ``highlight=True`` draws them highlighted.
+    Not with ``pipeline="lines"``.
 
     A ``.fiblet`` (or ``.fiblet.zst``) path is drawn from its compressed blocks as stored; anything else is read
     (paths), converted, and compressed on the fly (or drawn as line strips with
@@ -519,14 +534,39 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
         vals = list(camera) + [0.0, 0.0, 1.0][len(list(camera)):]
         az, el, zoom = (float(v) for v in vals[:3])
     width, height = (int(x) for x in size)
-    if isinstance(tractogram_or_path, (str, os.PathLike)) and \
-            os.fspath(tractogram_or_path).lower().endswith((".fiblet", ".fiblet.zst")):
+
+    def strings(v: Any) -> List[str]:
+        return [os.fspath(v)] if isinstance(v, (str, os.PathLike)) else [os.fspath(x) for x in v]
+
+    near_list = [near] if len(near) and np.isscalar(near[0]) else list(near)
+    is_fiblet = isinstance(tractogram_or_path, (str, os.PathLike)) and \
+        os.fspath(tractogram_or_path).lower().endswith((".fiblet", ".fiblet.zst"))
+    t = None if is_fiblet else _as_tractogram(tractogram_or_path)
+    values = None
+    if shading == "colormap":
+        if color_by is None or (isinstance(color_by, str) and color_by == "length"):
+            tt = t if t is not None else load(tractogram_or_path)
+            values = np.array([np.linalg.norm(np.diff(s, axis=0), axis=1).sum() for s in tt],
+                              dtype=np.float32)
+        elif isinstance(color_by, str):
+            tt = t if t is not None else load(tractogram_or_path)
+            if color_by not in tt.streamline_data:
+                raise ValueError(f"no per-streamline array {color_by!r}: "
+                                 f"it has {sorted(tt.streamline_data)}")
+            values = np.ascontiguousarray(tt.streamline_data[color_by][:, 0], dtype=np.float32)
+        else:
+            values = np.ascontiguousarray(color_by, dtype=np.float32).reshape(-1)
+    rest = (strings(clip), strings(slab), strings(cut_box), strings(cut_mesh), min_length,
+            max_length, [[float(x) for x in v] for v in near_list],
+            None if keep is None else [bool(k) for k in np.asarray(keep).reshape(-1)],
+            values, colormap, None if range is None else [float(range[0]), float(range[1])],
+            threshold, reverse, None if select is None else [int(i) for i in select], highlight)
+    if is_fiblet:
         out = _fiblets.render(None, None, os.fspath(tractogram_or_path), width, height, az, el,
                               zoom, shading, pipeline, culling, lod, device, lighting, ssao, fxaa,
-                              depth_cue, list(background))
+                              depth_cue, list(background), *rest)
     else:
-        t = _as_tractogram(tractogram_or_path)
         out = _fiblets.render(t.points, t.offsets, None, width, height, az, el, zoom, shading,
                               pipeline, culling, lod, device, lighting, ssao, fxaa, depth_cue,
-                              list(background))
+                              list(background), *rest)
     return Rendering(*out)

@@ -63,6 +63,21 @@ def render(
     fxaa: bool = False,
     depth_cue: bool = False,
     background: List[float] = ...,
+    clip: List[str] = ...,
+    slab: List[str] = ...,
+    cut_box: List[str] = ...,
+    cut_mesh: List[str] = ...,
+    min_length: Optional[float] = None,
+    max_length: Optional[float] = None,
+    near: List[List[float]] = ...,
+    keep: Optional[List[bool]] = None,
+    color_values: Optional[npt.NDArray[np.float32]] = None,
+    colormap: str = "viridis",
+    color_range: Optional[List[float]] = None,
+    threshold: Optional[float] = None,
+    reverse: bool = False,
+    select: Optional[List[int]] = None,
+    highlight: bool = False,
 ) -> Tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint32], Dict[str, Any]]: ...
 
 class Reader:
