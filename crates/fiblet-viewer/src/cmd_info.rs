@@ -56,6 +56,11 @@ pub fn run(mut args: Args) -> Result<(), CliError> {
         0.0
     };
     let has_points = s.points > 0;
+    let byte_maps = if meta.point_data.iter().any(|(_, c)| *c == 1) {
+        point_ranges(path)?
+    } else {
+        Vec::new()
+    };
     if args.json {
         let spatial = meta.spatial.as_ref().map(|sp| {
             json!({
@@ -80,7 +85,12 @@ pub fn run(mut args: Args) -> Result<(), CliError> {
             } else { serde_json::Value::Null },
             "constant_step": constant,
             "max_turn_deg": max_angle,
-            "point_data": meta.point_data.iter().map(|(n, c)| json!({"name": n, "columns": c})).collect::<Vec<_>>(),
+            "point_data": meta.point_data.iter().map(|(n, c)| {
+                match byte_maps.iter().find(|m| &m.0 == n) {
+                    Some((_, lo, hi, err)) => json!({"name": n, "columns": c, "range": [lo, hi], "gpu_colour_map_error": err}),
+                    None => json!({"name": n, "columns": c}),
+                }
+            }).collect::<Vec<_>>(),
             "streamline_data": meta.streamline_data.iter().map(|(n, c)| json!({"name": n, "columns": c})).collect::<Vec<_>>(),
             "groups": groups.iter().map(|(n, v)| json!({"name": n, "streamlines": v})).collect::<Vec<_>>(),
             "spatial": spatial,
@@ -151,6 +161,12 @@ pub fn run(mut args: Args) -> Result<(), CliError> {
     };
     if !meta.point_data.is_empty() {
         line("point data", list(&meta.point_data));
+    }
+    for (name, lo, hi, err) in &byte_maps {
+        line(
+            "colour map",
+            format!("{name}: one byte a point on the GPU over {lo}..{hi}, error at most {err:.3e}"),
+        );
     }
     if !meta.streamline_data.is_empty() {
         line("streamline data", list(&meta.streamline_data));
@@ -394,6 +410,40 @@ fn read_chunks(path: &Path) -> Result<ChunkedInfo, CliError> {
         .map(|(n, v)| (n.clone(), v.len()))
         .collect();
     Ok((s, r.meta().clone(), warnings, groups, codec))
+}
+
+/// The range of every one-column per-point array and the largest error of its one-byte
+/// quantisation for GPU colour maps (fiblet-gpu `colormap::quantise`: half of range / 254),
+/// read chunk by chunk.
+fn point_ranges(path: &Path) -> Result<Vec<(String, f32, f32, f32)>, CliError> {
+    let mut r = TractogramReader::open(path).map_err(input_error)?;
+    let mut ranges: Vec<(String, f32, f32)> = Vec::new();
+    while let Some(chunk) = r.next_chunk().map_err(input_error)? {
+        for d in chunk.point_data.iter().filter(|d| d.columns == 1) {
+            let (lo, hi) = d
+                .data
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            match ranges.iter_mut().find(|e| e.0 == d.name) {
+                Some(e) => {
+                    e.1 = e.1.min(lo);
+                    e.2 = e.2.max(hi);
+                }
+                None => ranges.push((d.name.clone(), lo, hi)),
+            }
+        }
+    }
+    Ok(ranges
+        .into_iter()
+        .filter(|(_, lo, hi)| lo <= hi)
+        .map(|(n, lo, hi)| {
+            let (_, _, err) = fiblet_gpu::colormap::quantise(&[lo, hi], Some((lo, hi)));
+            (n, lo, hi, err)
+        })
+        .collect())
 }
 
 /// Writes to stdout; a closed pipe (`fiblet info x | head`) is not an error.

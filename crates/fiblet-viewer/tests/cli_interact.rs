@@ -155,3 +155,24 @@ fn pick_names_the_fiber_of_the_id_buffer() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("null"));
 }
+
+#[test]
+fn info_states_the_one_byte_error_of_per_point_colour_maps() {
+    let src = data("nibabel/complex.trk");
+    let t = fiblet_format::read(Path::new(&src)).unwrap();
+    let fa = t.point_data.iter().find(|d| d.name == "fa").unwrap();
+    let lo = fa.data.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = fa.data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let o = fiblet(&["info", &src, "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let arrays = v["point_data"].as_array().unwrap();
+    let entry = arrays.iter().find(|a| a["name"] == "fa").unwrap();
+    assert_eq!(entry["range"][0].as_f64().unwrap() as f32, lo);
+    assert_eq!(entry["range"][1].as_f64().unwrap() as f32, hi);
+    let err = entry["gpu_colour_map_error"].as_f64().unwrap();
+    assert!((err - f64::from(hi - lo) / 508.0).abs() < 1e-6, "{err}");
+    // Three-column arrays (colours) have no one-byte map.
+    let colors = arrays.iter().find(|a| a["name"] == "colors").unwrap();
+    assert!(colors.get("range").is_none());
+}
