@@ -36,6 +36,20 @@ pub fn distances_to_point(points: &[[f32; 3]], offsets: &[u64], centre: [f32; 3]
         .collect()
 }
 
+/// The smallest distance (mm) from any point of each fiber to a closed mesh's surface, 0 for
+/// a fiber with a point inside (the grid's trilinear distance, as the GPU's cut test).
+pub fn distances_to_mesh(points: &[[f32; 3]], offsets: &[u64], sdf: &SurfaceSdf) -> Vec<f32> {
+    offsets
+        .windows(2)
+        .map(|w| {
+            points[w[0] as usize..w[1] as usize]
+                .iter()
+                .map(|p| sdf.distance(*p).max(0.0))
+                .fold(f32::INFINITY, f32::min)
+        })
+        .collect()
+}
+
 /// Whether each fiber has a point inside the closed mesh.
 pub fn touches_mesh(points: &[[f32; 3]], offsets: &[u64], sdf: &SurfaceSdf) -> Vec<bool> {
     offsets
@@ -237,5 +251,20 @@ mod tests {
             endpoint_colours(&pts, &offs),
             vec![[255, 0, 0], [0, 255, 0]]
         );
+        // A sphere of 4 mm around (50, 51, 0): fiber 1 passes through it; fiber 0's nearest
+        // point (10, 0, 0) is about 60.8 mm from its surface (outside the grid, through the
+        // grid's box).
+        let sphere = crate::surface::uv_sphere([50.0, 51.0, 0.0], 4.0, 24, 48);
+        let sdf = SurfaceSdf::build(&sphere, 64).unwrap();
+        let d = distances_to_mesh(&pts, &offs, &sdf);
+        let want = (40.0f32.powi(2) + 51.0f32.powi(2)).sqrt() - 4.0;
+        assert!(
+            d[0] <= want + 0.05 && d[0] > want - 5.0,
+            "{d:?} against {want}"
+        );
+        assert_eq!(d[1], 0.0);
+        // Inside the grid the distance is the trilinear one: 1 mm off the surface.
+        let near = distances_to_mesh(&[[55.0, 51.0, 0.0]], &[0, 1], &sdf)[0];
+        assert!((near - 1.0).abs() < 0.05, "{near}");
     }
 }

@@ -4,6 +4,12 @@
 //! the shared [`gbuffer::GBuffer`] with one of the pipelines in [`raster`], shade it with
 //! [`shade`], read back the fiber ids or the colours.
 //!
+//! What a person does with the picture works on that G-buffer, in both fiblet backends:
+//! [`interact`] holds cuts (planes, slabs, boxes, closed meshes from [`surface`]) and one state
+//! word per fiber (hidden by a [`criteria`] filter, selected, its colour from [`colormap`]);
+//! [`shade::Shader`] lights, occludes, anti-aliases and highlights; [`pick`] names the fiber
+//! under a pixel.
+//!
 //! [`encode`] runs the codec's paper-mode closed loop on the GPU, one block a thread.
 //!
 //! Layout: the thin `unsafe` layer over ash lives in `context`, `buffer`, `image`, `pipeline`,

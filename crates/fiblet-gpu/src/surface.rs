@@ -329,6 +329,37 @@ impl SurfaceSdf {
         })
     }
 
+    /// The signed distance (mm) at `p`: trilinear inside the grid; outside it, the distance
+    /// to the grid's box plus the distance at the nearest point of the box (the surface lies
+    /// inside the grid, so this is within the box's distance of the true value, and exact
+    /// where the nearest surface point lies straight behind that point).
+    pub fn distance(&self, p: [f32; 3]) -> f32 {
+        let d = glam::UVec3::from(self.dims);
+        let origin = Vec3::from(self.origin_mm);
+        let top = origin + (d - 1).as_vec3() * self.spacing_mm;
+        let q = Vec3::from(p);
+        let clamped = q.clamp(origin, top);
+        let outside = (q - clamped).length();
+        let g = (clamped - origin) / self.spacing_mm;
+        let i = g.as_uvec3().min(d - 2);
+        let f = g - i.as_vec3();
+        let at = |dx: u32, dy: u32, dz: u32| {
+            self.values[(((i.z + dz) * d.y + i.y + dy) * d.x + i.x + dx) as usize]
+        };
+        let x00 = at(0, 0, 0) + (at(1, 0, 0) - at(0, 0, 0)) * f.x;
+        let x10 = at(0, 1, 0) + (at(1, 1, 0) - at(0, 1, 0)) * f.x;
+        let x01 = at(0, 0, 1) + (at(1, 0, 1) - at(0, 0, 1)) * f.x;
+        let x11 = at(0, 1, 1) + (at(1, 1, 1) - at(0, 1, 1)) * f.x;
+        let y0 = x00 + (x10 - x00) * f.y;
+        let y1 = x01 + (x11 - x01) * f.y;
+        let v = y0 + (y1 - y0) * f.z;
+        if outside > 0.0 {
+            outside + v.max(0.0)
+        } else {
+            v
+        }
+    }
+
     /// The trilinear distance's sign, operation for operation as `mesh_inside` in
     /// shaders/interact.glsl (in mm here; the GPU works in box units).
     pub fn inside(&self, p: [f32; 3]) -> bool {

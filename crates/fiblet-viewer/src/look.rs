@@ -60,6 +60,10 @@ pub struct LookArgs {
     /// first `--near` point).
     #[arg(long = "color-by")]
     pub color_by: Option<String>,
+    /// The closed mesh (.obj, .ply, .stl) `--color-by distance` measures each fiber's distance
+    /// to (0 inside); without it, the first `--near` point.
+    #[arg(long = "distance-to")]
+    pub distance_to: Option<PathBuf>,
     /// Values mapped to the ends of the colour map, A,B (default: the data's range).
     #[arg(long, allow_hyphen_values = true)]
     pub range: Option<String>,
@@ -247,6 +251,7 @@ impl LookArgs {
             shading: "orientation".into(),
             colormap: "viridis".into(),
             color_by: None,
+            distance_to: None,
             range: None,
             threshold: None,
             reverse: false,
@@ -371,15 +376,21 @@ impl LookArgs {
                 let by = self.color_by.as_deref().unwrap_or("length");
                 let values = match by {
                     "length" => criteria::fiber_lengths(&t.points, &t.offsets),
-                    "distance" => {
-                        let first = select.near.first().ok_or_else(|| {
-                            CliError::usage(
-                                "--color-by distance measures to the first --near X,Y,Z,R point",
-                            )
-                        })?;
-                        let v = numbers(first, 4, "--near")?;
-                        criteria::distances_to_point(&t.points, &t.offsets, [v[0], v[1], v[2]])
-                    }
+                    "distance" => match (&self.distance_to, select.near.first()) {
+                        (Some(mesh), _) => {
+                            criteria::distances_to_mesh(&t.points, &t.offsets, &*load_sdf(mesh)?)
+                        }
+                        (None, Some(first)) => {
+                            let v = numbers(first, 4, "--near")?;
+                            criteria::distances_to_point(&t.points, &t.offsets, [v[0], v[1], v[2]])
+                        }
+                        (None, None) => {
+                            return Err(CliError::usage(
+                                "--color-by distance measures to --distance-to MESH, or else to \
+                                 the first --near X,Y,Z,R point",
+                            ))
+                        }
+                    },
                     name => property(t, name)?,
                 };
                 Ok(Some(scale.colours(&values)))

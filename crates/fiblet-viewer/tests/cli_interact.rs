@@ -176,3 +176,65 @@ fn info_states_the_one_byte_error_of_per_point_colour_maps() {
     let colors = arrays.iter().find(|a| a["name"] == "colors").unwrap();
     assert!(colors.get("range").is_none());
 }
+
+#[test]
+fn colour_by_distance_needs_a_zone_and_follows_it() {
+    if std::env::var("CI").is_err() && fiblet_gpu::testing::context().is_none() {
+        return;
+    }
+    let d = scratch("distance");
+    let src = data("peers/mrtrix_sdstream_40.tck");
+    let t = fiblet_format::read(Path::new(&src)).unwrap();
+    let mut c = [0f64; 3];
+    for p in &t.points {
+        (0..3).for_each(|k| c[k] += f64::from(p[k]) / t.points.len() as f64);
+    }
+    // trimesh's unit sphere, 10 mm around the data's mean point.
+    let sphere = std::fs::read_to_string(data("meshes/sphere.obj")).unwrap();
+    let moved: String = sphere
+        .lines()
+        .map(|l| match l.strip_prefix("v ") {
+            Some(v) => {
+                let x: Vec<f64> = v.split_whitespace().map(|s| s.parse().unwrap()).collect();
+                format!(
+                    "v {} {} {}\n",
+                    c[0] + 10.0 * x[0],
+                    c[1] + 10.0 * x[1],
+                    c[2] + 10.0 * x[2]
+                )
+            }
+            None => format!("{l}\n"),
+        })
+        .collect();
+    let mesh = d.join("sphere.obj");
+    std::fs::write(&mesh, moved).unwrap();
+    let mesh = mesh.display().to_string();
+    // Every fiber passes within 1e6 mm: the criterion keeps all, the distance is to the point.
+    let near = format!("{},{},{},1e6", c[0], c[1], c[2]);
+    let png = |name: &str, by: &str, extra: &[&str]| {
+        let out = d.join(name).display().to_string();
+        let mut a = vec!["render", &src, "-o", &out, "-f", "--size", "160x120"];
+        a.extend([
+            "--pipeline",
+            "compute",
+            "--shading",
+            "colormap",
+            "--color-by",
+            by,
+        ]);
+        a.extend(extra);
+        let o = fiblet(&a);
+        (o, out)
+    };
+    let (o, _) = png("none.png", "distance", &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let (o, mesh_png) = png("mesh.png", "distance", &["--distance-to", &mesh]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (o, point_png) = png("point.png", "distance", &["--near", &near]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (o, len_png) = png("length.png", "length", &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let bytes = |p: &str| std::fs::read(p).unwrap();
+    assert_ne!(bytes(&mesh_png), bytes(&len_png));
+    assert_ne!(bytes(&point_png), bytes(&len_png));
+}
