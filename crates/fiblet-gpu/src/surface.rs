@@ -340,19 +340,7 @@ impl SurfaceSdf {
         let q = Vec3::from(p);
         let clamped = q.clamp(origin, top);
         let outside = (q - clamped).length();
-        let g = (clamped - origin) / self.spacing_mm;
-        let i = g.as_uvec3().min(d - 2);
-        let f = g - i.as_vec3();
-        let at = |dx: u32, dy: u32, dz: u32| {
-            self.values[(((i.z + dz) * d.y + i.y + dy) * d.x + i.x + dx) as usize]
-        };
-        let x00 = at(0, 0, 0) + (at(1, 0, 0) - at(0, 0, 0)) * f.x;
-        let x10 = at(0, 1, 0) + (at(1, 1, 0) - at(0, 1, 0)) * f.x;
-        let x01 = at(0, 0, 1) + (at(1, 0, 1) - at(0, 0, 1)) * f.x;
-        let x11 = at(0, 1, 1) + (at(1, 1, 1) - at(0, 1, 1)) * f.x;
-        let y0 = x00 + (x10 - x00) * f.y;
-        let y1 = x01 + (x11 - x01) * f.y;
-        let v = y0 + (y1 - y0) * f.z;
+        let v = self.trilinear((clamped - origin) / self.spacing_mm);
         if outside > 0.0 {
             outside + v.max(0.0)
         } else {
@@ -370,6 +358,13 @@ impl SurfaceSdf {
         if g.cmplt(Vec3::ZERO).any() || g.cmpgt(top).any() {
             return false;
         }
+        self.trilinear(g) < 0.0
+    }
+
+    /// The distance at grid coordinates `g` (each within [0, nodes − 1]), interpolated as
+    /// `mesh_inside` in shaders/interact.glsl does.
+    fn trilinear(&self, g: Vec3) -> f32 {
+        let d = glam::UVec3::from(self.dims);
         let q = g.as_uvec3().min(d - 2);
         let f = g - q.as_vec3();
         let at = |dx: u32, dy: u32, dz: u32| {
@@ -381,7 +376,7 @@ impl SurfaceSdf {
         let x11 = at(0, 1, 1) + (at(1, 1, 1) - at(0, 1, 1)) * f.x;
         let y0 = x00 + (x10 - x00) * f.y;
         let y1 = x01 + (x11 - x01) * f.y;
-        y0 + (y1 - y0) * f.z < 0.0
+        y0 + (y1 - y0) * f.z
     }
 }
 
