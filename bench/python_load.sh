@@ -15,7 +15,7 @@ RUNS="${RUNS:-3}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
 mkdir -p "$WORK"
 cd "$ROOT"
-cargo build --release -q -p fiblet-viewer
+cargo build --release -q -p fiblet-cli
 cargo build --release -q -p fiblet-format --example make_big
 VENV="$WORK/venv"
 [ -x "$VENV/bin/python" ] || "${PYTHON:-python3}" -m venv "$VENV"

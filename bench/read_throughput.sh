@@ -16,7 +16,7 @@ RUNS="${RUNS:-3}"
 TARGET="${CARGO_TARGET_DIR:-$ROOT/target}"
 mkdir -p "$WORK"
 cd "$ROOT"
-cargo build --release -q -p fiblet-viewer
+cargo build --release -q -p fiblet-cli
 cargo build --release -q -p fiblet-format --example make_big
 FIBLET="$TARGET/release/fiblet"
 TCK="$WORK/big.tck"

@@ -8,7 +8,7 @@
 # table.
 #
 # On the GPU machine (see ../shared/gpu/README.md):
-#   cargo build --release -p fiblet-viewer && strip … && ../shared/gpu/prepare-carry.sh <binary>
+#   cargo build --release -p fiblet-cli && strip … && ../shared/gpu/prepare-carry.sh <binary>
 #   device run, carry [".gpu"]:  . .gpu/env.sh && FIBLET=.gpu/fiblet bench/render.sh
 #
 # The next tractogram is made (on the CPU) while the current one is measured (on the GPU), so

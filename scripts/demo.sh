@@ -14,7 +14,7 @@ if ! ldconfig -p 2>/dev/null | grep -q libvulkan.so.1; then
     exit 3
   fi
 fi
-cargo build --release -p fiblet-viewer
+cargo build --release -p fiblet-cli
 fiblet=target/release/fiblet
 out=${OUT_DIR:-.}
 if [ $# -ge 1 ]; then

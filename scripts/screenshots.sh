@@ -4,7 +4,7 @@
 # docs/img/ (or $OUT_DIR). Runs anywhere `fiblet render` does (lavapipe included).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -p fiblet-viewer
+cargo build --release -p fiblet-cli
 fiblet=target/release/fiblet
 out=${OUT_DIR:-docs/img}
 mkdir -p "$out"

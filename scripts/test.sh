@@ -26,7 +26,7 @@ if [ -f tests/crosscheck/requirements.txt ]; then
   venv=${FIBLET_VENV:-target/crosscheck-venv}
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   "$venv/bin/pip" install -q -r tests/crosscheck/requirements.txt
-  cargo build --release -p fiblet-viewer
+  cargo build --release -p fiblet-cli
   "$venv/bin/python" tests/crosscheck/check_written.py target/crosscheck --fiblet "$tgt/release/fiblet"
 fi
 
@@ -38,7 +38,7 @@ rm -rf "$pyvenv"
 python3 -m venv "$pyvenv"
 "$pyvenv/bin/pip" install -q -r bindings/python/requirements-test.txt
 CARGO_TARGET_DIR="$tgt" "$pyvenv/bin/pip" install -q ./bindings/python
-cargo build --release -p fiblet-viewer
+cargo build --release -p fiblet-cli
 py="$PWD/$pyvenv/bin/python"
 (cd bindings/python/tests && CI=${CI:-1} FIBLET_BIN="$tgt/release/fiblet" \
   "$py" -m pytest -q -p no:cacheprovider .)

@@ -1,6 +1,6 @@
 //! `fiblets.render`: the glue to `fiblet-gpu`, kept in this one file so that it follows that
 //! crate's API alone. It drives the library the way `fiblet render` does
-//! (`crates/fiblet-viewer/src/cmd_render.rs`): a headless `Context`, a `Renderer` for the
+//! (`crates/fiblet-cli/src/cmd_render.rs`): a headless `Context`, a `Renderer` for the
 //! G-buffer, a `LinesScene` (float32 line strips) or a `FibletScene` (a `.fiblet` uploaded as
 //! stored, other inputs compressed on the fly), the orbit `Camera`, then `Shader::shade`
 //! (`ShadeOptions` from the options of `fiblet render --shading`) and the fiber-id buffer, with
@@ -347,7 +347,7 @@ pub fn render<'py>(
     Ok((rgba, ids, cam))
 }
 
-/// The shading of `fiblet render --shading` (`crates/fiblet-viewer/src/look.rs`).
+/// The shading of `fiblet render --shading` (`crates/fiblet-cli/src/look.rs`).
 fn look(
     shading: &str,
     lighting: bool,
