@@ -10,6 +10,7 @@
 use std::path::PathBuf;
 
 use fiblet_format::fiblet_file::FibletFile;
+use fiblet_gpu::backend::Backend;
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::colormap::{ColorMap, ColorScale};
 use fiblet_gpu::criteria::{self, Criteria};
@@ -35,8 +36,9 @@ struct Options {
     elevation: f32,
     zoom: f32,
     look: ShadeOptions,
-    pipeline: Pipe,
-    culling: Cull,
+    /// `None`: the fastest on the device ([`Backend::fastest_for`]).
+    pipeline: Option<Backend>,
+    culling: Culling,
     lod: bool,
     device: Option<String>,
     what: Select,
@@ -123,39 +125,6 @@ impl Select {
     }
 }
 
-#[derive(Clone, Copy, PartialEq)]
-enum Pipe {
-    Raster(PipelineKind),
-    Compute,
-}
-
-#[derive(Clone, Copy)]
-enum Cull {
-    None,
-    Frustum,
-    TwoPass,
-    Paper,
-}
-
-impl Cull {
-    fn raster(self) -> Culling {
-        match self {
-            Cull::None => Culling::None,
-            Cull::Frustum => Culling::Frustum,
-            Cull::TwoPass => Culling::TwoPass,
-            Cull::Paper => Culling::Paper,
-        }
-    }
-    fn compute(self) -> fiblet_gpu::compute::Culling {
-        match self {
-            Cull::None => fiblet_gpu::compute::Culling::None,
-            Cull::Frustum => fiblet_gpu::compute::Culling::Frustum,
-            Cull::TwoPass => fiblet_gpu::compute::Culling::TwoPass,
-            Cull::Paper => fiblet_gpu::compute::Culling::Paper,
-        }
-    }
-}
-
 fn gpu_error(e: GpuError) -> PyErr {
     match e {
         GpuError::Scene(_) => value_error(e.to_string()),
@@ -174,7 +143,7 @@ enum Input<'a> {
 /// clip, applied to column vectors).
 #[pyfunction]
 #[pyo3(signature = (points=None, offsets=None, fiblet_path=None, width=1920, height=1080,
-    azimuth=0.0, elevation=0.0, zoom=1.0, shading="orientation", pipeline="mesh",
+    azimuth=0.0, elevation=0.0, zoom=1.0, shading="orientation", pipeline="auto",
     culling="frustum", lod=false, device=None, lighting=false, ssao=false, fxaa=false,
     depth_cue=false, background=[0.0, 0.0, 0.0], clip=vec![], slab=vec![], cut_box=vec![],
     cut_mesh=vec![], min_length=None, max_length=None, near=vec![], keep=None, color_values=None,
@@ -293,24 +262,18 @@ pub fn render<'py>(
             ..look(shading, lighting, ssao, fxaa, depth_cue, background)?
         },
         pipeline: match pipeline {
-            "compute" => Pipe::Compute,
-            o => Pipe::Raster(PipelineKind::parse(o).ok_or_else(|| {
+            "auto" => None,
+            o => Some(Backend::parse(o).ok_or_else(|| {
                 value_error(format!(
-                    "pipeline {o:?}: mesh, mesh-serial, lines or compute"
+                    "pipeline {o:?}: auto, compute, mesh, mesh-serial or lines"
                 ))
             })?),
         },
-        culling: match culling {
-            "none" => Cull::None,
-            "frustum" => Cull::Frustum,
-            "two-pass" => Cull::TwoPass,
-            "paper" => Cull::Paper,
-            o => {
-                return Err(value_error(format!(
-                    "culling {o:?}: none, frustum, two-pass or paper"
-                )))
-            }
-        },
+        culling: Culling::parse(culling).ok_or_else(|| {
+            value_error(format!(
+                "culling {culling:?}: none, frustum, two-pass or paper"
+            ))
+        })?,
         lod,
         device,
         what,
@@ -412,7 +375,8 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
     let orbit = |(lo, hi): ([f32; 3], [f32; 3])| {
         Camera::orbit(lo, hi, o.width, o.height, o.azimuth, o.elevation, o.zoom)
     };
-    let lines = o.pipeline == Pipe::Raster(PipelineKind::Lines);
+    let pipeline = o.pipeline.unwrap_or_else(|| Backend::fastest_for(&ctx.info));
+    let lines = pipeline == Backend::Raster(PipelineKind::Lines);
     if lines && !o.what.is_empty() {
         return Err(value_error(
             "cuts, criteria, per-fiber colours and selections need the mesh or compute pipeline",
@@ -497,10 +461,10 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
                 }
                 made.set_states(s).map_err(gpu_error)?;
             }
-            match o.pipeline {
-                Pipe::Raster(kind) => {
+            match pipeline {
+                Backend::Raster(kind) => {
                     let options = MeshOptions {
-                        culling: o.culling.raster(),
+                        culling: o.culling,
                         prefix_width: 0,
                     };
                     renderer.set_interaction(Some(made));
@@ -509,7 +473,7 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
                         .map_err(gpu_error)?;
                     interaction = renderer.take_interaction();
                 }
-                Pipe::Compute => {
+                Backend::Compute => {
                     let mut compute = fiblet_gpu::compute::ComputeRasterizer::new(
                         &ctx,
                         &scene,
@@ -519,7 +483,7 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
                     compute.set_far_lod(o.lod);
                     *compute.interaction_mut() = made;
                     compute
-                        .render_camera(&scene, &renderer.gbuffer, &camera, o.culling.compute())
+                        .render_camera(&scene, &renderer.gbuffer, &camera, o.culling)
                         .map_err(gpu_error)?;
                     interaction = Some(compute.into_interaction());
                 }

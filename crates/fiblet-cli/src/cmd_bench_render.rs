@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use fiblet_gpu::backend::Backend;
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::compute::{ComputeRasterizer, Decode};
 use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
@@ -14,7 +15,7 @@ use serde_json::json;
 use crate::cli_error::CliError;
 use crate::cmd_render::{
     bounds, compress, gpu_error, ids_bytes, load, load_source, on_off, open_device, parse_culling,
-    parse_pipeline, parse_size, write_file, Cull, Pipe, Source,
+    parse_pipeline, parse_size, write_file, Source,
 };
 
 #[derive(clap::Args, Debug)]
@@ -190,7 +191,7 @@ fn synthesize(
     })
 }
 
-fn parse_cullings(list: &str) -> Result<Vec<Cull>, CliError> {
+fn parse_cullings(list: &str) -> Result<Vec<Culling>, CliError> {
     list.split(',').map(parse_culling).collect()
 }
 
@@ -205,7 +206,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 pub fn run(args: Args) -> Result<(), CliError> {
     let (width, height) = parse_size(&args.size)?;
     let cullings = parse_cullings(&args.culling)?;
-    let (kinds, culling_overrides): (Vec<Pipe>, Vec<Option<Vec<Cull>>>) = args
+    let (kinds, culling_overrides): (Vec<Backend>, Vec<Option<Vec<Culling>>>) = args
         .pipeline
         .split(',')
         .map(|entry| match entry.split_once('=') {
@@ -245,7 +246,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     };
     let reference_bytes = reference.as_ref().map_or(0, |r| r.bytes());
     let budget = fiblet_gpu::scene::scene_budget(&ctx, renderer.bytes() + reference_bytes);
-    let want_lines = kinds.contains(&Pipe::Raster(PipelineKind::Lines));
+    let want_lines = kinds.contains(&Backend::Raster(PipelineKind::Lines));
 
     let data = match (args.synth_fibers, &args.input) {
         (Some(_), Some(_)) => {
@@ -357,7 +358,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
 
     let fiblets = if kinds
         .iter()
-        .any(|k| *k != Pipe::Raster(PipelineKind::Lines))
+        .any(|k| *k != Backend::Raster(PipelineKind::Lines))
     {
         Some(
             FibletScene::new(
@@ -424,13 +425,13 @@ pub fn run(args: Args) -> Result<(), CliError> {
             })
             .collect::<Result<_, _>>()?,
     };
-    let plan: Vec<(Pipe, Option<Decode>, &[Cull])> = kinds
+    let plan: Vec<(Backend, Option<Decode>, &[Culling])> = kinds
         .iter()
         .zip(&culling_overrides)
         .flat_map(|(&k, own)| {
             let schemes = own.as_deref().unwrap_or(&cullings);
             match k {
-                Pipe::Compute => compute_lanes
+                Backend::Compute => compute_lanes
                     .iter()
                     .map(|&l| (k, l, schemes))
                     .collect::<Vec<_>>(),
@@ -445,17 +446,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
             Some(Decode::PerBatch) => format!("{}:adaptive", kind.name()),
             None => kind.name().to_string(),
         };
-        let runs: Vec<Cull> = match kind {
-            Pipe::Raster(PipelineKind::Lines) => vec![Cull::None],
-            Pipe::Raster(_) => cullings
-                .iter()
-                .copied()
-                .filter(|c| c.raster().is_some())
-                .collect(),
-            Pipe::Compute => cullings.to_vec(),
+        let runs: Vec<Culling> = match kind {
+            Backend::Raster(PipelineKind::Lines) => vec![Culling::None],
+            Backend::Raster(_) | Backend::Compute => cullings.to_vec(),
         };
         let mut compute = match (kind, &fiblets) {
-            (Pipe::Compute, Some(scene)) => {
+            (Backend::Compute, Some(scene)) => {
                 let made = match lanes {
                     Some(d) => ComputeRasterizer::with_decode(&ctx, scene, &renderer.gbuffer, d),
                     None => ComputeRasterizer::new(&ctx, scene, &renderer.gbuffer),
@@ -474,7 +470,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
             _ => None,
         };
-        if let (Pipe::Raster(raster), Some(s)) = (kind, &fiblets) {
+        if let (Backend::Raster(raster), Some(s)) = (kind, &fiblets) {
             let most = fiblet_gpu::limits::MAX_POINTS_PER_FIBLET;
             if raster != PipelineKind::Lines && s.points_per_fiblet > most {
                 let why = format!(
@@ -487,7 +483,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
         }
         // the scene lives only while its pipeline is measured
-        let lines_scene = if kind == Pipe::Raster(PipelineKind::Lines) {
+        let lines_scene = if kind == Backend::Raster(PipelineKind::Lines) {
             match (&points, &lines_refused) {
                 (Some((p, o)), _) => match LinesScene::new(&ctx, p, o, renderer.bytes()) {
                     Ok(s) => Some(s),
@@ -529,14 +525,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 let stats = match (kind, &lines_scene, &fiblets, &mut compute) {
                     (_, Some(s), _, _) => renderer.draw_lines(s, &cam),
                     (_, None, Some(s), Some(c)) => c
-                        .render_camera(s, &renderer.gbuffer, &cam, culling.compute())
+                        .render_camera(s, &renderer.gbuffer, &cam, culling)
                         .map(FrameStats::from),
-                    (Pipe::Raster(raster), None, Some(s), None) => renderer.draw_fiblets(
+                    (Backend::Raster(raster), None, Some(s), None) => renderer.draw_fiblets(
                         s,
                         &cam,
                         raster,
                         MeshOptions {
-                            culling: culling.raster().unwrap_or(Culling::None),
+                            culling: culling,
                             prefix_width: 0,
                         },
                         None,
@@ -546,13 +542,13 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 .map_err(gpu_error)?;
                 frames.push(stats);
                 // without culling a frame is its own reference
-                let reference = reference.as_mut().filter(|_| culling != Cull::None);
+                let reference = reference.as_mut().filter(|_| culling != Culling::None);
                 if let (Some(s), Some(r)) = (&fiblets, reference) {
                     // the same pipeline without culling, into the reference G-buffer (the
                     // compute rasterizer keeps its culling state and decodes in the culled
                     // frame's rounding order: only culling can make a pixel differ)
                     let drawn = match (kind, &compute) {
-                        (Pipe::Raster(raster), _) if raster != PipelineKind::Lines => {
+                        (Backend::Raster(raster), _) if raster != PipelineKind::Lines => {
                             let none = MeshOptions {
                                 culling: Culling::None,
                                 prefix_width: 0,
@@ -561,14 +557,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
                                 .map_err(gpu_error)?;
                             true
                         }
-                        (Pipe::Compute, Some(c)) => {
-                            c.render_unculled_as(
-                                s,
-                                &r.gbuffer,
-                                &cam.view_proj(),
-                                culling.compute(),
-                            )
-                            .map_err(gpu_error)?;
+                        (Backend::Compute, Some(c)) => {
+                            c.render_unculled_as(s, &r.gbuffer, &cam.view_proj(), culling)
+                                .map_err(gpu_error)?;
                             true
                         }
                         _ => false,
@@ -642,7 +633,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
             results.push(json!({
                 "pipeline": name,
-                "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes_for(culling.compute())),
+                "lanes_per_fiblet": compute.as_ref().map(|c| c.lanes_for(culling)),
                 "lanes_adaptive": compute.as_ref().map(|c| c.decode() == Decode::PerBatch),
                 "culling": culling_name,
                 "frames": frames.len(),

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::Context as _;
+use fiblet_gpu::backend::Backend;
 use fiblet_gpu::camera::Camera;
 use fiblet_gpu::raster::{Culling, FrameStats, MeshOptions, PipelineKind, Renderer};
 use fiblet_gpu::scene::{FibletScene, LinesScene};
@@ -36,9 +37,11 @@ pub struct Args {
     pub look: crate::look::LookArgs,
     #[command(flatten)]
     pub select: crate::look::SelectArgs,
-    /// mesh (task + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet),
-    /// lines (float32 line strips) or compute (compute-shader rasterizer).
-    #[arg(long, default_value = "mesh")]
+    /// auto (the fastest on the device: compute where it has 64-bit buffer atomics, measured
+    /// faster on the H100, H200 and lavapipe), compute (compute-shader rasterizer), mesh (task
+    /// + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet) or lines (float32
+    /// line strips).
+    #[arg(long, default_value = "auto")]
     pub pipeline: String,
     /// none, frustum, two-pass (frustum, then occlusion against this frame's depth pyramid) or
     /// paper (frustum, then the paper's coverage buffer from the previous frame; not for lines;
@@ -69,84 +72,21 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), CliError> {
     crate::args_check::image_size(s)
 }
 
-/// A pipeline of `--pipeline`: the hardware-raster ones or the compute rasterizer (issue 7).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Pipe {
-    Raster(PipelineKind),
-    Compute,
-}
-
-impl Pipe {
-    pub fn name(self) -> &'static str {
-        match self {
-            Pipe::Raster(k) => k.name(),
-            Pipe::Compute => "compute",
-        }
-    }
-}
-
-pub fn parse_pipeline(s: &str) -> Result<Pipe, CliError> {
-    let s = s.trim();
-    if s == "compute" {
-        return Ok(Pipe::Compute);
-    }
-    PipelineKind::parse(s).map(Pipe::Raster).ok_or_else(|| {
+pub fn parse_pipeline(s: &str) -> Result<Backend, CliError> {
+    Backend::parse(s).ok_or_else(|| {
         CliError::usage(format!(
-            "--pipeline {s:?}: expected mesh, mesh-serial, lines or compute"
+            "--pipeline {s:?}: expected auto, compute, mesh, mesh-serial or lines"
         ))
     })
 }
 
-/// Culling schemes of `--culling`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Cull {
-    None,
-    Frustum,
-    /// Two-pass occlusion culling.
-    TwoPass,
-    /// The paper's coverage buffer.
-    Paper,
-}
-
-impl Cull {
-    pub fn name(self) -> &'static str {
-        match self {
-            Cull::None => "none",
-            Cull::Frustum => "frustum",
-            Cull::TwoPass => "two-pass",
-            Cull::Paper => "paper",
-        }
-    }
-    /// The mesh pipelines' scheme, if they have this one.
-    pub fn raster(self) -> Option<Culling> {
-        match self {
-            Cull::None => Some(Culling::None),
-            Cull::Frustum => Some(Culling::Frustum),
-            Cull::TwoPass => Some(Culling::TwoPass),
-            Cull::Paper => Some(Culling::Paper),
-        }
-    }
-    /// The compute rasterizer's scheme (it has them all).
-    pub fn compute(self) -> fiblet_gpu::compute::Culling {
-        match self {
-            Cull::None => fiblet_gpu::compute::Culling::None,
-            Cull::Frustum => fiblet_gpu::compute::Culling::Frustum,
-            Cull::TwoPass => fiblet_gpu::compute::Culling::TwoPass,
-            Cull::Paper => fiblet_gpu::compute::Culling::Paper,
-        }
-    }
-}
-
-pub fn parse_culling(s: &str) -> Result<Cull, CliError> {
-    match s.trim() {
-        "none" => Ok(Cull::None),
-        "frustum" => Ok(Cull::Frustum),
-        "two-pass" => Ok(Cull::TwoPass),
-        "paper" => Ok(Cull::Paper),
-        other => Err(CliError::usage(format!(
-            "--culling {other:?}: expected none, frustum, two-pass or paper"
-        ))),
-    }
+pub fn parse_culling(s: &str) -> Result<Culling, CliError> {
+    Culling::parse(s).ok_or_else(|| {
+        CliError::usage(format!(
+            "--culling {:?}: expected none, frustum, two-pass or paper",
+            s.trim()
+        ))
+    })
 }
 
 pub fn gpu_error(err: GpuError) -> CliError {
@@ -337,7 +277,7 @@ pub struct Drawn {
     pub interaction: Option<fiblet_gpu::interact::Interaction>,
     /// The decoded tractogram, when an option needed it on the host.
     pub host: Option<fiblet_format::Tractogram>,
-    pub pipeline: Pipe,
+    pub pipeline: Backend,
     /// A per-point colour map was uploaded: its range and largest quantisation error.
     pub point_colours: Option<((f32, f32), f32)>,
     /// `--x-ray`: a frame of the selected fibers alone, in this renderer's G-buffer.
@@ -364,12 +304,17 @@ fn selection_only(states: &[u32]) -> Vec<u32> {
 pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
     let (width, height) = parse_size(&args.size)?;
     let lod = args.lod;
-    let kind = parse_pipeline(&args.pipeline)?;
+    // usage errors before the device opens
+    let named = (args.pipeline.trim() != "auto")
+        .then(|| parse_pipeline(&args.pipeline))
+        .transpose()?;
     let culling = parse_culling(&args.culling)?;
     crate::args_check::render_values(args)?;
     let cuts = args.select.cuts()?;
+    let ctx = open_device(args.device.as_deref())?;
+    let kind = named.unwrap_or_else(|| Backend::fastest_for(&ctx.info));
     let interacting = !args.select.is_empty() || args.look.needs_host();
-    if interacting && kind == Pipe::Raster(PipelineKind::Lines) {
+    if interacting && kind == Backend::Raster(PipelineKind::Lines) {
         return Err(CliError::usage(
             "cuts, criteria, per-fiber colours and selections need the mesh or compute pipeline \
              (lines draws float32 strips as other viewers do)",
@@ -386,9 +331,8 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
     };
     let source = load_source(
         args.input.as_deref(),
-        kind == Pipe::Raster(PipelineKind::Lines),
+        kind == Backend::Raster(PipelineKind::Lines),
     )?;
-    let ctx = open_device(args.device.as_deref())?;
     let limit = ctx.info.max_image_dimension_2d;
     if width > limit || height > limit {
         return Err(CliError::usage(format!(
@@ -414,7 +358,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
     let mut selection = None;
     let x_ray = args.look.x_ray && args.look.highlight && args.look.select.is_some();
     let (stats, camera): (FrameStats, Camera) = match (kind, source) {
-        (Pipe::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
+        (Backend::Raster(PipelineKind::Lines), Source::Polylines(points, offsets, frame)) => {
             let camera = orbit(frame.unwrap_or_else(|| bounds(&points)));
             let scene =
                 LinesScene::new(&ctx, &points, &offsets, renderer.bytes()).map_err(gpu_error)?;
@@ -442,14 +386,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                 }
             }
             let stats = match kind {
-                Pipe::Raster(raster) => {
-                    let culling = culling.raster().ok_or_else(|| {
-                        CliError::usage(format!(
-                            "--culling {} is not built for the {} pipeline",
-                            culling.name(),
-                            raster.name()
-                        ))
-                    })?;
+                Backend::Raster(raster) => {
                     let options = MeshOptions {
                         culling,
                         prefix_width: 0,
@@ -479,7 +416,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                     interaction = renderer.take_interaction();
                     stats
                 }
-                Pipe::Compute => {
+                Backend::Compute => {
                     let mut compute = fiblet_gpu::compute::ComputeRasterizer::new(
                         &ctx,
                         &scene,
@@ -511,7 +448,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
                     // One frame has no previous one: paper culling culls by the frustum only,
                     // as in the mesh pipelines.
                     let stats = compute
-                        .render_camera(&scene, &renderer.gbuffer, &camera, culling.compute())
+                        .render_camera(&scene, &renderer.gbuffer, &camera, culling)
                         .map_err(gpu_error)?
                         .into();
                     interaction = Some(compute.into_interaction());
@@ -621,16 +558,10 @@ mod tests {
     fn parses_sizes_and_names() {
         assert_eq!(parse_size("640x480").unwrap(), (640, 480));
         assert!(parse_size("0x4").is_err());
-        assert_eq!(parse_pipeline("compute").unwrap(), Pipe::Compute);
-        assert_eq!(parse_culling("two-pass").unwrap(), Cull::TwoPass);
-        assert_eq!(
-            parse_culling("paper").unwrap().raster(),
-            Some(Culling::Paper)
-        );
-        assert_eq!(
-            parse_culling("paper").unwrap().compute(),
-            fiblet_gpu::compute::Culling::Paper
-        );
+        assert_eq!(parse_pipeline("compute").unwrap(), Backend::Compute);
+        assert_eq!(parse_culling("two-pass").unwrap(), Culling::TwoPass);
+        assert_eq!(parse_culling("paper").unwrap(), Culling::Paper);
+        assert!(parse_culling("some").is_err());
         assert!(on_off("maybe").is_err());
     }
 }

@@ -15,6 +15,7 @@
 //! Layout: the thin `unsafe` layer over ash lives in `context`, `buffer`, `image`, `pipeline`,
 //! `command` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
 
+pub mod backend;
 pub mod buffer;
 pub mod camera;
 pub mod colormap;

@@ -490,7 +490,7 @@ class Rendering(NamedTuple):
 
 
 def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
-           camera: Any = None, shading: str = "orientation", *, pipeline: str = "mesh",
+           camera: Any = None, shading: str = "orientation", *, pipeline: str = "auto",
            culling: str = "frustum", lod: bool = False, lighting: bool = False,
            ssao: bool = False, fxaa: bool = False, depth_cue: bool = False,
            background: Tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -504,7 +504,7 @@ def render(tractogram_or_path: Any, size: Tuple[int, int] = (1920, 1080),
     ``fiblet render``: ``size`` (width, height); ``camera`` a dict (or tuple) of
     ``azimuth`` and ``elevation`` in degrees and ``zoom`` (default 0, 0, 1: the whole
     tractogram seen from the left); ``shading`` ``"orientation"``, ``"illuminated"``,
-    ``"endpoints"``, ``"fiber"``, ``"solid"`` or ``"colormap"``; ``pipeline`` ``"mesh"``,
+    ``"endpoints"``, ``"fiber"``, ``"solid"`` or ``"colormap"``; ``pipeline`` ``"auto"`` (the fastest on the device), ``"mesh"``,
     ``"mesh-serial"``, ``"lines"`` or ``"compute"``; ``culling`` ``"none"``, ``"frustum"``,
     ``"two-pass"`` or ``"paper"``; ``lighting``, ``ssao``, ``fxaa``, ``depth_cue`` and
     ``background`` (RGB in [0, 1]) as the flags of the same names.

@@ -54,7 +54,7 @@ def render(
     elevation: float = 0.0,
     zoom: float = 1.0,
     shading: str = "orientation",
-    pipeline: str = "mesh",
+    pipeline: str = "auto",
     culling: str = "frustum",
     lod: bool = False,
     device: Optional[str] = None,

@@ -290,18 +290,9 @@ pub struct Counters {
     pub segments: u32,
 }
 
-/// Culling schedule of a frame; the default, as the mesh pipeline's, is two-pass culling.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Culling {
-    None,
-    Frustum,
-    #[default]
-    TwoPass,
-    /// Frustum, then the paper's coverage buffer built from the previous frame (METHOD §4,
-    /// `crate::coverage`): it may miss pixels after camera moves. The CPU model has no coverage
-    /// buffer and draws this schedule as `Frustum`; the GPU tests measure what it culls.
-    Paper,
-}
+/// The culling schemes are the mesh pipeline's ([`crate::raster::Culling`]). The CPU model has
+/// no coverage buffer and draws `Paper` as `Frustum`; the GPU tests measure what it culls.
+pub use crate::raster::Culling;
 
 /// One frame of the model: clears, runs the schedule, updates `visible` (one flag per fiblet:
 /// "drawn and not occluded last frame") and returns the visibility buffer and counters.
