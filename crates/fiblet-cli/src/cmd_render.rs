@@ -100,6 +100,7 @@ pub fn open_device(name: Option<&str>) -> Result<Arc<Context>, CliError> {
     Context::new(&ContextDesc {
         device_name: name.map(str::to_owned),
         validation: None,
+        ..Default::default()
     })
     .map_err(CliError::environment)
 }

@@ -451,20 +451,9 @@ pub fn host_tractogram(input: Option<&Path>) -> Result<Tractogram, CliError> {
             t.offsets = demo.offsets;
             Ok(t)
         }
-        Some(path) => {
-            let name = path.to_string_lossy().to_ascii_lowercase();
-            if name.ends_with(".fiblet") || name.ends_with(".fiblet.zst") {
-                let file = fiblet_format::fiblet_file::FibletFile::open(path)
-                    .with_context(|| format!("reading {}", path.display()))
-                    .map_err(CliError::bad_input)?;
-                file.to_tractogram()
-                    .with_context(|| format!("decoding {}", path.display()))
-                    .map_err(CliError::bad_input)
-            } else {
-                fiblet_format::read(path)
-                    .with_context(|| format!("reading {}", path.display()))
-                    .map_err(CliError::bad_input)
-            }
-        }
+        Some(path) => fiblet_format::open::open(path)
+            .map(|o| o.tractogram)
+            .with_context(|| format!("reading {}", path.display()))
+            .map_err(CliError::bad_input),
     }
 }

@@ -3,10 +3,10 @@
 //! chunk through the streaming [`fiblet_codec::Encoder`] with the plan [`fiblet_codec::encode`]
 //! makes, so the result is the same stream bit for bit; the bar is drawn on a terminal only.
 
-use fiblet_codec::{BoxTransform, CodecError, EncodeParams, EncodeReport, Encoded, Encoder};
+use fiblet_codec::{CodecError, EncodeParams, Encoded};
 
 /// Points per chunk between two updates of the bar.
-const CHUNK_POINTS: usize = 1 << 20;
+const CHUNK_POINTS: usize = fiblet_format::open::ENCODE_CHUNK_POINTS;
 
 /// A bar over `total` points on standard error (indicatif draws it only on a terminal).
 pub fn points_bar(total: u64, msg: &str) -> indicatif::ProgressBar {
@@ -40,40 +40,11 @@ fn encode_in_chunks(
     bar: &indicatif::ProgressBar,
     chunk_points: usize,
 ) -> Result<Encoded, CodecError> {
-    let m = fiblet_codec::measure(points, offsets)?;
-    let bx = params
-        .box_transform
-        .unwrap_or_else(|| BoxTransform::around(points));
-    let plan = fiblet_codec::plan_stream(params, &m, bx)?;
-    drop(m);
-    let mut enc = Encoder::new(plan)?;
-    let (mut blocks, mut fibers) = (Vec::new(), Vec::new());
-    let mut report = EncodeReport::default();
-    let nf = offsets.len() - 1;
-    let mut f = 0usize;
-    while f < nf {
-        // whole streamlines up to about chunk_points points (at least one)
-        let start = offsets[f];
-        let mut g = f + 1;
-        while g < nf && offsets[g + 1] - start <= chunk_points as u64 {
-            g += 1;
-        }
-        let pts = &points[start as usize..offsets[g] as usize];
-        let offs: Vec<u64> = offsets[f..=g].iter().map(|o| o - start).collect();
-        let chunk = enc.encode_fibers(pts, &offs, f as u64)?;
-        blocks.extend_from_slice(&chunk.blocks);
-        fibers.extend_from_slice(&chunk.fibers);
-        report.merge(&chunk.report);
-        bar.set_position(offsets[g]);
-        f = g;
-    }
+    let enc = fiblet_format::open::encode_chunked(points, offsets, params, chunk_points, |done| {
+        bar.set_position(done)
+    })?;
     bar.finish_and_clear();
-    Ok(Encoded {
-        header: enc.header().clone(),
-        blocks,
-        fibers,
-        report,
-    })
+    Ok(enc)
 }
 
 #[cfg(test)]

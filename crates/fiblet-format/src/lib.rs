@@ -33,6 +33,7 @@ pub mod fiblet_file;
 mod mif;
 mod mmap;
 mod nifti;
+pub mod open;
 pub mod output;
 mod source;
 pub mod space;

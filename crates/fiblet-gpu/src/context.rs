@@ -1,6 +1,7 @@
 //! Instance, device choice, queue, memory allocator and the validation messenger.
 //!
-//! Headless: no surface or swapchain extension is requested. One queue that does graphics and
+//! Headless unless [`ContextDesc::surface_extensions`] asks for a window's surface (the
+//! `present` feature). One queue that does graphics and
 //! compute is used for everything; every submission waits on a fence (see `command.rs`).
 
 use std::ffi::{c_void, CStr};
@@ -21,6 +22,9 @@ pub struct ContextDesc {
     /// Enable the Khronos validation layer and collect its warnings and errors. `None` reads the
     /// environment variable `FIBLET_VALIDATION` (`1` turns it on).
     pub validation: Option<bool>,
+    /// Instance extensions a window surface needs (`present::surface_extensions`); when set,
+    /// the device also gets `VK_KHR_swapchain`. Empty: headless.
+    pub surface_extensions: &'static [*const std::ffi::c_char],
 }
 
 /// What the chosen device is and can do, read once at start.
@@ -124,7 +128,7 @@ impl Context {
                 .application_name(c"fiblet")
                 .api_version(vk::API_VERSION_1_3);
             let mut layers = Vec::new();
-            let mut extensions = Vec::new();
+            let mut extensions = desc.surface_extensions.to_vec();
             if validation {
                 let available = entry
                     .enumerate_instance_layer_properties()
@@ -351,6 +355,15 @@ impl Context {
                 vk::PhysicalDeviceLineRasterizationFeaturesEXT::default().bresenham_lines(true);
 
             let mut dev_exts = vec![ash::khr::push_descriptor::NAME.as_ptr()];
+            if !desc.surface_extensions.is_empty() {
+                if !has_ext(ash::khr::swapchain::NAME) {
+                    return Err(GpuError::MissingFeature {
+                        device: name,
+                        feature: "VK_KHR_swapchain (presenting to a window)".into(),
+                    });
+                }
+                dev_exts.push(ash::khr::swapchain::NAME.as_ptr());
+            }
             if mesh_shader {
                 dev_exts.push(ash::ext::mesh_shader::NAME.as_ptr());
             }

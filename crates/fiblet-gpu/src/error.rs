@@ -60,6 +60,17 @@ pub enum GpuError {
 }
 
 impl GpuError {
+    /// The device was lost (driver reset, GPU fault): everything on it must be made again.
+    pub fn is_device_lost(&self) -> bool {
+        matches!(
+            self,
+            GpuError::Vulkan {
+                result: vk::Result::ERROR_DEVICE_LOST,
+                ..
+            }
+        )
+    }
+
     /// Wraps a `vk::Result` from the named call.
     pub fn vk(call: &'static str) -> impl FnOnce(vk::Result) -> GpuError {
         move |result| GpuError::Vulkan { call, result }

@@ -12,14 +12,20 @@
 //!
 //! [`encode`] runs the codec's paper-mode closed loop on the GPU, one block a thread.
 //!
+//! A window (feature `present`): [`present`] makes a surface and swapchain from raw window
+//! handles and presents frames; [`overlay`] (feature `egui`) paints an egui interface over them
+//! on the same device. Frames are recorded into the caller's command buffer
+//! (`ComputeRasterizer::record_camera_frame`, `Shader::record`).
+//!
 //! Layout: the thin `unsafe` layer over ash lives in `context`, `buffer`, `image`, `pipeline`,
-//! `command` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
+//! `command`, `present`, `overlay` and `timestamps` (every block with a `// SAFETY:` note); everything else is safe.
 
 pub mod backend;
 pub mod buffer;
 pub mod camera;
 pub mod colormap;
 pub mod command;
+pub mod composite;
 pub mod compute;
 pub mod context;
 pub mod coverage;
@@ -34,7 +40,11 @@ pub mod layout;
 pub mod limits;
 pub mod map;
 pub mod pick;
+#[cfg(feature = "egui")]
+pub mod overlay;
 pub mod pipeline;
+#[cfg(feature = "present")]
+pub mod present;
 pub mod raster;
 pub mod scene;
 pub mod shade;

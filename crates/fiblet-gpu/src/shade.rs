@@ -175,6 +175,12 @@ impl Shader {
         })
     }
 
+    /// Window depth of each pixel of the last frame recorded (1: background), rows top to
+    /// bottom: what [`crate::composite::Compositor`] orders pictures by.
+    pub fn depth(&self) -> &Buffer {
+        &self.depth
+    }
+
     /// Shades `gbuffer` between two timestamps and returns the GPU time in ms (benchmarks:
     /// the picture stays on the GPU).
     pub fn shade_timed(

@@ -9,6 +9,7 @@ pub const FIBLET_MESH: &[u8] = include_bytes!("../../../shaders/spv/fiblet.mesh.
 pub const FIBLET_SERIAL_MESH: &[u8] = include_bytes!("../../../shaders/spv/fiblet_serial.mesh.spv");
 pub const SHADE_COMP: &[u8] = include_bytes!("../../../shaders/spv/shade.comp.spv");
 pub const FXAA_COMP: &[u8] = include_bytes!("../../../shaders/spv/fxaa.comp.spv");
+pub const COMPOSITE_COMP: &[u8] = include_bytes!("../../../shaders/spv/composite.comp.spv");
 pub const DEPTH_PYRAMID_COMP: &[u8] = include_bytes!("../../../shaders/spv/depth_pyramid.comp.spv");
 pub const COVERAGE_DILATE_COMP: &[u8] =
     include_bytes!("../../../shaders/spv/coverage_dilate.comp.spv");

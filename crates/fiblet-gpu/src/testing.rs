@@ -16,6 +16,7 @@ pub fn context() -> Option<Arc<Context>> {
         Context::new(&ContextDesc {
             device_name: device_name.clone(),
             validation: Some(validation),
+            ..Default::default()
         })
     };
     let result = match open(wanted) {

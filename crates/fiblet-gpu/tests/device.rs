@@ -56,6 +56,7 @@ fn unknown_device_name_is_a_clear_error() {
     let err = fiblet_gpu::Context::new(&fiblet_gpu::ContextDesc {
         device_name: Some("no such gpu 12345".into()),
         validation: Some(false),
+        ..Default::default()
     })
     .err()
     .expect("a device named like that should not exist");

@@ -704,6 +704,42 @@ impl ComputeRasterizer {
         frame
     }
 
+    /// Records the frame [`Self::render_camera`] submits, between two timestamps, into the
+    /// caller's `cmd` (a window's frame), and remembers `camera` as the previous one. Read its
+    /// counters and GPU time with [`Self::last_frame`] once `cmd` has completed.
+    pub fn record_camera_frame(
+        &mut self,
+        cmd: vk::CommandBuffer,
+        scene: &FibletScene,
+        gbuffer: &GBuffer,
+        camera: &Camera,
+        culling: Culling,
+    ) -> Result<()> {
+        self.check_fits(scene, gbuffer)?;
+        let previous = self.previous.take();
+        self.timestamps.reset(cmd);
+        self.timestamps
+            .write(cmd, vk::PipelineStageFlags2::TOP_OF_PIPE, 0);
+        if culling == Culling::Paper {
+            self.record_coverage(cmd, scene, gbuffer, previous.as_ref(), camera);
+        }
+        self.record_frame(cmd, scene, gbuffer, &camera.view_proj(), culling);
+        self.timestamps
+            .write(cmd, vk::PipelineStageFlags2::BOTTOM_OF_PIPE, 1);
+        self.previous = Some(*camera);
+        Ok(())
+    }
+
+    /// Counters and GPU time of the last frame recorded by [`Self::record_camera_frame`],
+    /// after its command buffer completed.
+    pub fn last_frame(&self) -> Result<ComputeFrame> {
+        let t = self.timestamps.read_ns()?;
+        Ok(ComputeFrame {
+            counters: self.read_counters()?,
+            gpu_ms: (t[1] - t[0]).max(0.0) / 1e6,
+        })
+    }
+
     /// The next [`Self::render_camera`] has no previous frame (a new camera path), and the
     /// next two-pass frame starts from "everything visible".
     pub fn forget_previous_frame(&mut self) {

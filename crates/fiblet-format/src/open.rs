@@ -1,0 +1,87 @@
+//! Opening any tractogram for drawing: the decoded points on the host and, for a `.fiblet`
+//! (or `.fiblet.zst`), its fiblet stream as stored; other formats are compressed with
+//! [`encode_chunked`], which reports its progress.
+
+use std::path::Path;
+
+use fiblet_codec::{BoxTransform, CodecError, EncodeParams, EncodeReport, Encoded, Encoder};
+
+use crate::fiblet_file::FibletFile;
+use crate::{FormatError, Tractogram};
+
+/// A tractogram file read for drawing.
+pub struct Opened {
+    /// Every streamline in RAS+ mm (a `.fiblet` decoded), with its properties.
+    pub tractogram: Tractogram,
+    /// The file's own fiblet stream when it is a `.fiblet` (uploaded as stored, never
+    /// encoded again).
+    pub fiblet: Option<FibletFile>,
+}
+
+/// Whether `path` names a `.fiblet` or `.fiblet.zst`.
+pub fn is_fiblet(path: &Path) -> bool {
+    crate::Format::from_path(path) == Some(crate::Format::Fiblet)
+}
+
+/// Reads `path` whatever its format (tck, trk, vtk, trx, fft, fiblet).
+pub fn open(path: &Path) -> Result<Opened, FormatError> {
+    if is_fiblet(path) {
+        let file = FibletFile::open(path)?;
+        let tractogram = file.to_tractogram()?;
+        Ok(Opened {
+            tractogram,
+            fiblet: Some(file),
+        })
+    } else {
+        Ok(Opened {
+            tractogram: crate::read(path)?,
+            fiblet: None,
+        })
+    }
+}
+
+/// Whole streamlines adding up to about this many points are encoded at a time.
+pub const ENCODE_CHUNK_POINTS: usize = 1 << 20;
+
+/// Encodes like [`fiblet_codec::encode`] (the same bytes), a chunk of whole streamlines at a
+/// time, calling `progress` with the number of points done after each chunk.
+pub fn encode_chunked(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    params: &EncodeParams,
+    chunk_points: usize,
+    mut progress: impl FnMut(u64),
+) -> Result<Encoded, CodecError> {
+    let m = fiblet_codec::measure(points, offsets)?;
+    let bx = params
+        .box_transform
+        .unwrap_or_else(|| BoxTransform::around(points));
+    let plan = fiblet_codec::plan_stream(params, &m, bx)?;
+    drop(m);
+    let mut enc = Encoder::new(plan)?;
+    let (mut blocks, mut fibers) = (Vec::new(), Vec::new());
+    let mut report = EncodeReport::default();
+    let nf = offsets.len().saturating_sub(1);
+    let mut f = 0usize;
+    while f < nf {
+        let start = offsets[f];
+        let mut g = f + 1;
+        while g < nf && offsets[g + 1] - start <= chunk_points as u64 {
+            g += 1;
+        }
+        let pts = &points[start as usize..offsets[g] as usize];
+        let offs: Vec<u64> = offsets[f..=g].iter().map(|o| o - start).collect();
+        let chunk = enc.encode_fibers(pts, &offs, f as u64)?;
+        blocks.extend_from_slice(&chunk.blocks);
+        fibers.extend_from_slice(&chunk.fibers);
+        report.merge(&chunk.report);
+        progress(offsets[g]);
+        f = g;
+    }
+    Ok(Encoded {
+        header: enc.header().clone(),
+        blocks,
+        fibers,
+        report,
+    })
+}
