@@ -5,7 +5,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use fiblet_format::{DataArray, Tractogram};
 
 use crate::cli_error::CliError;
 
@@ -20,52 +19,6 @@ pub struct Args {
     pub select: crate::look::SelectArgs,
     #[arg(short, long)]
     pub force: bool,
-}
-
-/// The fibers `keep` marks, with their data.
-pub fn subset(t: &Tractogram, keep: &[bool]) -> Tractogram {
-    let mut out = Tractogram::new();
-    out.spatial = t.spatial.clone();
-    out.header = t.header.clone();
-    let mut point_rows: Vec<usize> = Vec::new();
-    let mut fibers: Vec<usize> = Vec::new();
-    for (f, w) in t.offsets.windows(2).enumerate() {
-        if keep[f] {
-            fibers.push(f);
-            out.points
-                .extend_from_slice(&t.points[w[0] as usize..w[1] as usize]);
-            out.offsets.push(out.points.len() as u64);
-            point_rows.extend(w[0] as usize..w[1] as usize);
-        }
-    }
-    let pick = |d: &DataArray, rows: &[usize]| DataArray {
-        name: d.name.clone(),
-        columns: d.columns,
-        data: rows
-            .iter()
-            .flat_map(|&r| d.data[r * d.columns..(r + 1) * d.columns].iter().copied())
-            .collect(),
-    };
-    out.point_data = t.point_data.iter().map(|d| pick(d, &point_rows)).collect();
-    out.streamline_data = t.streamline_data.iter().map(|d| pick(d, &fibers)).collect();
-    let new_index: std::collections::HashMap<usize, u32> = fibers
-        .iter()
-        .enumerate()
-        .map(|(i, &f)| (f, i as u32))
-        .collect();
-    out.groups = t
-        .groups
-        .iter()
-        .map(|(n, ids)| {
-            let kept: Vec<u32> = ids
-                .iter()
-                .filter_map(|i| new_index.get(&(*i as usize)).copied())
-                .collect();
-            (n.clone(), kept)
-        })
-        .filter(|(_, ids)| !ids.is_empty())
-        .collect();
-    out
 }
 
 pub fn run(args: Args) -> Result<(), CliError> {
@@ -83,7 +36,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
     let cuts = args.select.cuts()?;
     let keep = fiblet_gpu::criteria::visible_fibers(&t.points, &t.offsets, &crit, &cuts);
-    let out = subset(&t, &keep);
+    let out = fiblet_format::open::subset(&t, &keep);
     let name = args.output.to_string_lossy().to_ascii_lowercase();
     if name.ends_with(".fiblet") {
         let enc = crate::cmd_render::compress(&out.points, &out.offsets)?;

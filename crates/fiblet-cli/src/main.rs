@@ -20,6 +20,7 @@ mod cmd_info;
 mod cmd_pick;
 mod cmd_render;
 mod cmd_synth;
+mod cmd_view;
 mod look;
 mod outputs;
 mod progress;
@@ -55,6 +56,10 @@ enum Command {
     Pick(Box<cmd_pick::Args>),
     /// Write the fibers chosen by ids, criteria or cuts to any format.
     Extract(cmd_extract::Args),
+    /// The desktop viewer on tractogram files (a headless turntable PNG where no display is).
+    View(Box<cmd_view::Args>),
+    /// The desktop viewer on the built-in synthetic tractogram.
+    Demo(Box<cmd_view::Args>),
     /// Benchmarks (not tests): codec run time against error, GPU frame times.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -81,6 +86,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Render(args) => cmd_render::run(*args),
         Command::Pick(args) => cmd_pick::run(*args),
         Command::Extract(args) => cmd_extract::run(args),
+        Command::View(args) => cmd_view::run(*args),
+        Command::Demo(args) => cmd_view::demo(*args),
         Command::Bench(BenchCommand::Codec(args)) => cmd_bench_codec::run(args),
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),

@@ -53,5 +53,6 @@ pub mod surface;
 pub mod testing;
 pub mod timestamps;
 
+pub use ash::vk;
 pub use context::{Context, ContextDesc, DeviceInfo};
 pub use error::{GpuError, Result};

@@ -603,3 +603,21 @@ pub fn blit_to(
         )
     };
 }
+
+/// Records a clear of the whole target (in TRANSFER_DST_OPTIMAL) to `rgb` in [0, 1].
+pub fn clear(ctx: &Context, cmd: vk::CommandBuffer, target: &Target, rgb: [f32; 3]) {
+    let value = vk::ClearColorValue {
+        float32: [rgb[0], rgb[1], rgb[2], 1.0],
+    };
+    // SAFETY: `cmd` is recording outside rendering; the target image is in
+    // TRANSFER_DST_OPTIMAL with TRANSFER_DST usage.
+    unsafe {
+        ctx.device.cmd_clear_color_image(
+            cmd,
+            target.image,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            &value,
+            &[colour_range()],
+        )
+    };
+}

@@ -175,6 +175,15 @@ impl Shader {
         })
     }
 
+    /// The image [`Self::record`] leaves the picture in for `look` (after FXAA when on).
+    pub fn output(&self, look: &ShadeOptions) -> &Image {
+        if look.fxaa {
+            &self.antialiased
+        } else {
+            &self.colour
+        }
+    }
+
     /// Window depth of each pixel of the last frame recorded (1: background), rows top to
     /// bottom: what [`crate::composite::Compositor`] orders pictures by.
     pub fn depth(&self) -> &Buffer {

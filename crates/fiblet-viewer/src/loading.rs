@@ -1,0 +1,182 @@
+//! Opening tractograms in the background: reading, then compressing into fiblets (any format
+//! but `.fiblet`, which is used as stored), with progress the window shows while it stays
+//! responsive.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{channel, Receiver, TryRecvError};
+use std::sync::{Arc, Mutex};
+
+use fiblet_format::fiblet_file::FibletFile;
+use fiblet_format::Tractogram;
+
+/// A tractogram read and compressed, ready to upload.
+pub struct Loaded {
+    pub name: String,
+    pub path: Option<PathBuf>,
+    pub host: Tractogram,
+    pub fiblets: Fiblets,
+    /// Seconds spent reading and compressing.
+    pub seconds: f64,
+}
+
+/// The fiblet stream to upload: the file's own, or one encoded here.
+pub enum Fiblets {
+    File(Box<FibletFile>),
+    Encoded(Box<fiblet_codec::Encoded>),
+}
+
+impl Fiblets {
+    pub fn header(&self) -> &fiblet_codec::StreamHeader {
+        match self {
+            Fiblets::File(f) => &f.header,
+            Fiblets::Encoded(e) => &e.header,
+        }
+    }
+
+    pub fn blocks(&self) -> std::borrow::Cow<'_, [u32]> {
+        match self {
+            Fiblets::File(f) => f.block_words(),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.blocks),
+        }
+    }
+
+    pub fn fibers(&self) -> std::borrow::Cow<'_, [fiblet_codec::FiberEntry]> {
+        match self {
+            Fiblets::File(f) => std::borrow::Cow::Owned(f.fibers()),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.fibers),
+        }
+    }
+
+    /// Bytes of the stream as uploaded.
+    pub fn bytes(&self) -> u64 {
+        (self.blocks().len() * 4 + self.fibers().len() * std::mem::size_of::<fiblet_codec::FiberEntry>())
+            as u64
+    }
+}
+
+/// A tractogram being opened on its own thread.
+pub struct Job {
+    pub name: String,
+    stage: Arc<Mutex<String>>,
+    done: Arc<AtomicU64>,
+    total: Arc<AtomicU64>,
+    result: Receiver<Result<Loaded, String>>,
+}
+
+/// What a job has come to.
+pub enum Poll {
+    Working { stage: String, fraction: Option<f32> },
+    Done(Box<Loaded>),
+    Failed(String),
+}
+
+impl Job {
+    /// Opens `path` (None: the built-in synthetic tractogram) on a new thread.
+    pub fn spawn(path: Option<PathBuf>) -> Job {
+        let name = match &path {
+            Some(p) => p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| p.display().to_string()),
+            None => "synthetic demo".to_string(),
+        };
+        let stage = Arc::new(Mutex::new("reading".to_string()));
+        let done = Arc::new(AtomicU64::new(0));
+        let total = Arc::new(AtomicU64::new(0));
+        let (tx, rx) = channel();
+        let (s, d, t, n) = (stage.clone(), done.clone(), total.clone(), name.clone());
+        std::thread::spawn(move || {
+            let start = std::time::Instant::now();
+            let result = load(path.as_deref(), &s, &d, &t).map(|(host, fiblets)| Loaded {
+                name: n,
+                path,
+                host,
+                fiblets,
+                seconds: start.elapsed().as_secs_f64(),
+            });
+            // the window may have closed meanwhile: nobody to tell
+            let _ = tx.send(result);
+        });
+        Job {
+            name,
+            stage,
+            done,
+            total,
+            result: rx,
+        }
+    }
+
+    pub fn poll(&self) -> Poll {
+        match self.result.try_recv() {
+            Ok(Ok(l)) => Poll::Done(Box::new(l)),
+            Ok(Err(e)) => Poll::Failed(e),
+            Err(TryRecvError::Disconnected) => {
+                Poll::Failed(format!("{}: the loading thread stopped", self.name))
+            }
+            Err(TryRecvError::Empty) => {
+                let total = self.total.load(Ordering::Relaxed);
+                let done = self.done.load(Ordering::Relaxed);
+                Poll::Working {
+                    stage: self.stage.lock().map(|s| s.clone()).unwrap_or_default(),
+                    fraction: (total > 0).then(|| done as f32 / total as f32),
+                }
+            }
+        }
+    }
+}
+
+fn load(
+    path: Option<&Path>,
+    stage: &Mutex<String>,
+    done: &AtomicU64,
+    total: &AtomicU64,
+) -> Result<(Tractogram, Fiblets), String> {
+    let set_stage = |s: &str| {
+        if let Ok(mut g) = stage.lock() {
+            *g = s.to_string();
+        }
+    };
+    let host = match path {
+        None => {
+            set_stage("generating the synthetic tractogram");
+            let demo = fiblet_synth::default_demo();
+            let mut t = Tractogram::new();
+            t.points = demo.points;
+            t.offsets = demo.offsets;
+            t
+        }
+        Some(p) => {
+            let opened = fiblet_format::open::open(p).map_err(|e| e.to_string())?;
+            if let Some(file) = opened.fiblet {
+                return Ok((opened.tractogram, Fiblets::File(Box::new(file))));
+            }
+            opened.tractogram
+        }
+    };
+    if host.offsets.len() < 2 {
+        return Err(format!(
+            "{}: no streamlines to draw",
+            path.map_or("the tractogram".into(), |p| p.display().to_string())
+        ));
+    }
+    set_stage("compressing into fiblets");
+    total.store(host.points.len() as u64, Ordering::Relaxed);
+    // irregular steps are drawn with their larger error rather than refused, as render does
+    let params = fiblet_codec::EncodeParams {
+        irregular: fiblet_codec::Irregular::Encode,
+        ..Default::default()
+    };
+    let encoded = fiblet_format::open::encode_chunked(
+        &host.points,
+        &host.offsets,
+        &params,
+        fiblet_format::open::ENCODE_CHUNK_POINTS / 4,
+        |n| done.store(n, Ordering::Relaxed),
+    )
+    .map_err(|e| match path {
+        Some(p) => format!("{}: {e}", p.display()),
+        None => e.to_string(),
+    })?;
+    Ok((host, Fiblets::Encoded(Box::new(encoded))))
+}
