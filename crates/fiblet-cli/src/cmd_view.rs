@@ -58,6 +58,9 @@ pub struct Args {
     /// Close the window once the screenshot and pick are done.
     #[arg(long)]
     pub exit: bool,
+    /// The side panel at start: on or off (the overlay's button shows it again).
+    #[arg(long, default_value = "on", value_parser = crate::cmd_render::on_off, action = clap::ArgAction::Set)]
+    pub panel: bool,
     /// Use the first Vulkan device whose name contains this.
     #[arg(long)]
     pub device: Option<String>,
@@ -183,6 +186,7 @@ fn options(args: &Args) -> Result<ViewOptions, CliError> {
         save_camera: args.save_camera.clone(),
         pick,
         exit: args.exit,
+        panel: args.panel,
         device: args.device.clone(),
     })
 }

@@ -457,7 +457,10 @@ impl App {
             .wait_previous()
             .and_then(|()| gfx.view.pick(&c, x as u32, y as u32));
         match picked {
-            Ok(p) => self.ui.picked(&mut gfx.view, p),
+            Ok(p) => {
+                println!("{}", crate::ui::pick_json(&gfx.view, p.as_ref()));
+                self.ui.picked(&mut gfx.view, p)
+            }
             Err(e) => self.ui.message(e.to_string()),
         }
         self.request_redraw();

@@ -55,6 +55,8 @@ pub struct ViewOptions {
     pub pick: Option<(u32, u32)>,
     /// Close once the screenshot and pick are done.
     pub exit: bool,
+    /// Show the side panel at start (it can be shown and hidden from the overlay).
+    pub panel: bool,
     /// Use the first Vulkan device whose name contains this.
     pub device: Option<String>,
 }
@@ -80,6 +82,7 @@ impl Default for ViewOptions {
             save_camera: None,
             pick: None,
             exit: false,
+            panel: true,
             device: None,
         }
     }
@@ -112,6 +115,9 @@ pub fn display_available() -> bool {
     }
 }
 
+/// Every click on a fiber prints what it hit as one line of JSON on standard output (the
+/// tractogram, fiber index, length, properties, the point under the cursor), for scripts.
+///
 /// Opens the window and runs until it is closed (or, with `exit`, until the scripted
 /// screenshot and pick are done).
 pub fn run(options: ViewOptions) -> Result<(), ViewError> {

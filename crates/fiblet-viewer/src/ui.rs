@@ -79,7 +79,7 @@ impl UiState {
             turntable_frames: 120,
             active_cut: None,
             new_cut_axis: 0,
-            show_panel: true,
+            show_panel: options.panel,
         }
     }
 
