@@ -2,7 +2,8 @@
 //! candidate code (greedy in paper mode, a beam search in best mode), in parallel over fibers.
 
 use crate::decode::{
-    anchor_frame, decode_block_seq, matmul, matmul_col0, parse_block, to_mm, DecodeTables, Mat,
+    anchor_frame, block_byte, decode_block_prefix, decode_block_seq, matmul, matmul_col0,
+    parse_block, to_mm, BlockInfo, DecodeTables, Mat, PrefixScratch,
 };
 use crate::input::{measure_fiber, FiberMeasure};
 use crate::map::{cap_ratio, paper_uv, sunflower_disk_raw, SunflowerSearch};
@@ -10,6 +11,7 @@ use crate::{
     block_words, check_offsets, check_points_per_fiblet, fiber_flags, BoxTransform, CodecError,
     EncodeParams, EncodeReport, Encoded, EncodedChunk, FiberEntry, Irregular, Mode, StepChoice,
     StreamHeader, StreamParams, FIBER_ENTRY_BYTES, FORMAT_VERSION, MAX_CAP_DEG,
+    MIN_POINTS_PER_FIBLET,
 };
 use rayon::prelude::*;
 
@@ -48,15 +50,93 @@ pub fn encode(
         .box_transform
         .unwrap_or_else(|| BoxTransform::around(points));
     let m = crate::input::measure(points, offsets)?;
-    let sp = crate::plan::plan_stream(params, &m, bx)?;
-    let mut enc = Encoder::new(sp)?;
-    let chunk = enc.encode_fibers_measured(points, offsets, 0, Some(&m.fibers))?;
-    Ok(Encoded {
-        header: enc.header().clone(),
-        blocks: chunk.blocks,
-        fibers: chunk.fibers,
-        report: chunk.report,
-    })
+    let mut sp = crate::plan::plan_stream(params, &m, bx)?;
+    loop {
+        let mut enc = Encoder::new(sp.clone())?;
+        match enc.encode_fibers_measured(points, offsets, 0, Some(&m.fibers)) {
+            Ok(chunk) => {
+                return Ok(Encoded {
+                    header: enc.header().clone(),
+                    blocks: chunk.blocks,
+                    fibers: chunk.fibers,
+                    report: chunk.report,
+                })
+            }
+            Err(CodecError::MaxError { fiber, .. }) => {
+                // the longest shorter fiblet that holds this streamline alone, then the whole
+                // stream again at that length (a later streamline may need shorter still)
+                let i = fiber as usize;
+                let pts = &points[offsets[i] as usize..offsets[i + 1] as usize];
+                sp.points_per_fiblet = shorter_fiblets_for(&sp, pts, &m.fibers[i], fiber)?;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// The largest N (a multiple of 4 below `sp`'s) at which one streamline holds the bound; the
+/// error of the shortest N when none does.
+fn shorter_fiblets_for(
+    sp: &StreamParams,
+    pts: &[[f32; 3]],
+    meas: &FiberMeasure,
+    fiber: u64,
+) -> Result<u16, CodecError> {
+    let offsets = [0u64, pts.len() as u64];
+    let mut n = sp.points_per_fiblet;
+    let mut last = None;
+    while n > MIN_POINTS_PER_FIBLET {
+        n -= 4;
+        let mut probe = Encoder::new(StreamParams {
+            points_per_fiblet: n,
+            ..sp.clone()
+        })?;
+        match probe.encode_fibers_measured(pts, &offsets, 0, Some(std::slice::from_ref(meas))) {
+            Ok(_) => return Ok(n),
+            Err(CodecError::MaxError {
+                bound_um,
+                reached_um,
+                points_per_fiblet,
+                ..
+            }) => {
+                last = Some(CodecError::MaxError {
+                    fiber,
+                    bound_um,
+                    reached_um,
+                    points_per_fiblet,
+                })
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last.unwrap_or(CodecError::MaxError {
+        fiber,
+        bound_um: sp.max_error.unwrap_or(0.0),
+        reached_um: f64::NAN,
+        points_per_fiblet: n,
+    }))
+}
+
+/// Bytes of the blocks and fiber table of a stream (header excluded) for these fibers at N
+/// points per fiblet: what a stream costs whatever its codes, so that the price of a bound
+/// (a shorter N) can be told without encoding again.
+pub fn stream_bytes(offsets: &[u64], points_per_fiblet: u16) -> u64 {
+    let n = points_per_fiblet.max(1) as u64;
+    let blocks: u64 = offsets.windows(2).map(|w| (w[1] - w[0]).div_ceil(n)).sum();
+    blocks * 4 * block_words(points_per_fiblet) as u64
+        + offsets.len().saturating_sub(1) as u64 * FIBER_ENTRY_BYTES as u64
+}
+
+/// How far (mm) a GPU's float32 decode of a block may lie from the CPU's orders that the
+/// encoder checks: Vulkan's sqrt and reciprocal are not correctly rounded (a few ulps), which
+/// turns the first frame by a few ulps, a displacement of at most that many ulps of the arc
+/// (`arc_mm`, the block's points times its step); and the conversion to mm may differ by ulps
+/// of the coordinate (`largest_coordinate_mm`, the block's largest |x|, |y| or |z|). 16 ulps of
+/// the arc plus 4 of the coordinate: at 100 mm coordinates and a 30 mm fiblet, 0.105 µm, 3.5×
+/// the 0.03 µm the GPU tests allow between GPU and CPU decodes (fiblet-gpu tests/render.rs).
+pub fn float32_margin_mm(largest_coordinate_mm: f64, arc_mm: f64) -> f64 {
+    let eps = f32::EPSILON as f64;
+    16.0 * eps * arc_mm.abs() + 4.0 * eps * largest_coordinate_mm.abs()
 }
 
 /// Fibers whose report is built in one piece (in fiber and point order); the pieces are then
@@ -105,6 +185,13 @@ impl Encoder {
             return Err(CodecError::Parameter(
                 "paper mode takes exactly one cap".into(),
             ));
+        }
+        if let Some(b) = params.max_error {
+            if !(b.is_finite() && b > 0.0) {
+                return Err(CodecError::Parameter(format!(
+                    "max error {b} µm: give a positive bound"
+                )));
+            }
         }
         if params.beam_width == 0 || params.beam_width > 64 {
             return Err(CodecError::Parameter(format!(
@@ -181,16 +268,18 @@ impl Encoder {
                 let mut blocks = Vec::new();
                 let mut entries = Vec::with_capacity(end - g);
                 let mut report = EncodeReport::default();
-                let single = !ctx.p.per_fiblet_caps && ctx.p.beam_width <= 1;
+                // the bound is checked block by block in `encode_fiber`
+                let single =
+                    !ctx.p.per_fiblet_caps && ctx.p.beam_width <= 1 && ctx.p.max_error.is_none();
                 if single {
-                    return encode_group_greedy(
+                    return Ok(encode_group_greedy(
                         &ctx,
                         points,
                         offsets,
                         g..end,
                         first_fiber_id,
                         meas,
-                    );
+                    ));
                 }
                 let mut scratch =
                     Scratch::new(ctx.p.points_per_fiblet as usize, ctx.p.beam_width as usize);
@@ -204,12 +293,12 @@ impl Encoder {
                         &mut blocks,
                         &mut report,
                         &mut scratch,
-                    );
+                    )?;
                     entries.push(e);
                 }
-                (blocks, entries, report)
+                Ok((blocks, entries, report))
             })
-            .collect();
+            .collect::<Result<_, CodecError>>()?;
         self.assemble(parts, first_fiber_id, points.len())
     }
 
@@ -360,6 +449,9 @@ pub(crate) struct Scratch {
     fdecoded: Vec<[f32; 3]>,
     fcodes: Vec<u8>,
     fblocks: Vec<GreedyBlock>,
+    /// Buffers of the bound's checks (another order's points, the prefix emulation's own).
+    check: Vec<[f32; 3]>,
+    prefix: PrefixScratch,
 }
 
 #[derive(Clone, Copy)]
@@ -405,6 +497,8 @@ impl Scratch {
             fdecoded: Vec::new(),
             fcodes: Vec::new(),
             fblocks: Vec::new(),
+            check: vec![[0.0; 3]; n],
+            prefix: PrefixScratch::default(),
         }
     }
 }
@@ -541,7 +635,7 @@ fn encode_fiber(
     blocks: &mut Vec<u32>,
     report: &mut EncodeReport,
     s: &mut Scratch,
-) -> FiberEntry {
+) -> Result<FiberEntry, CodecError> {
     let n = ctx.p.points_per_fiblet as usize;
     let words = ctx.h.block_words as usize;
     let bx = ctx.p.box_transform;
@@ -553,6 +647,8 @@ fn encode_fiber(
         blocks: nb,
     } = fiber_start(ctx, pts, meas, blocks.len() / words);
     let margin_deg = anchor_margin_deg(step, scale);
+    // with a bound: the largest worst error (mm) of the fiblets that miss it
+    let mut missed_mm = 0.0f64;
     for bi in 0..nb {
         let start = bi * n;
         let count = (pts.len() - start).min(n);
@@ -579,33 +675,55 @@ fn encode_fiber(
             flags |= fiber_flags::OUTSIDE_BOX;
         }
         let cap = initial_cap(ctx, &s.target[..count], margin_deg);
-        // the largest block (N = 124) is 35 words: no allocation per block
-        let mut words_buf = [0u32; 35];
-        let words_out = &mut words_buf[..words];
         let p0 = q0.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let p1 = q1.map(|v| v as f32 * crate::ANCHOR_SCALE);
         let mut chosen = cap;
+        let mut clamped = 0;
         let mut greedy_decoded = false;
         if count >= 3 {
             let c = choose_codes(ctx, s, cap, step, p0, p1, count);
             chosen = c.cap;
             greedy_decoded = c.greedy_decoded;
-            if c.clamped > 0 {
-                flags |= fiber_flags::CLAMPED;
-                report.clamped_codes += c.clamped as u64;
-            }
-            for j in 2..count {
-                let b = 16 + j;
-                words_out[b / 4] |= (s.best_codes[j] as u32) << (8 * (b % 4));
-            }
+            clamped = c.clamped;
         }
-        let low7 = match ctx.p.mode {
-            Mode::Paper => (bi & 127) as u32,
-            Mode::Best => chosen as u32,
-        };
-        let head = block_head(q0, q1, fiber, (bi, nb), count, low7);
-        words_out[..4].copy_from_slice(&head[..4]);
-        words_out[4] |= head[4];
+        let head = (q0, q1, fiber, (bi, nb), count);
+        // the largest block (N = 124) is 35 words: no allocation per block
+        let mut words_buf = block_words_of(ctx, &s.best_codes, head, chosen);
+        let block_pts = &pts[start..start + count];
+        if let Some(bound_um) = ctx.p.max_error {
+            let bound_mm = bound_um / 1000.0;
+            let coord = block_pts
+                .iter()
+                .flatten()
+                .fold(0.0f64, |a, v| a.max((*v as f64).abs()));
+            let margin = float32_margin_mm(coord, count as f64 * step as f64 * scale);
+            let info = parse_block(&words_buf[..words], ctx.p.points_per_fiblet);
+            let mut worst =
+                block_worst_mm(ctx, &words_buf[..words], &info, chosen, step, block_pts, s)
+                    + margin;
+            if !(worst <= bound_mm) {
+                match bounded_codes(ctx, s, step, (p0, p1), head, block_pts, bound_mm, margin) {
+                    Ok(b) => {
+                        words_buf = b.words;
+                        chosen = b.cap;
+                        clamped = b.clamped;
+                        worst = b.worst_mm;
+                        greedy_decoded = false;
+                    }
+                    Err(reached_mm) => {
+                        // go on through the fiber: the error names the bound its worst
+                        // fiblet reaches, not its first
+                        missed_mm = missed_mm.max(reached_mm);
+                    }
+                }
+            }
+            report.checked_max_error_um = report.checked_max_error_um.max(worst * 1000.0);
+        }
+        if clamped > 0 {
+            flags |= fiber_flags::CLAMPED;
+            report.clamped_codes += clamped as u64;
+        }
+        let words_out = &words_buf[..words];
         let info = parse_block(words_out, ctx.p.points_per_fiblet);
         let lut = &ctx.t.luts[chosen];
         // the reported error is that of the sequential decoder on the very words written
@@ -626,7 +744,216 @@ fn encode_fiber(
         }
         blocks.extend_from_slice(words_out);
     }
-    fiber_end(report, fiber, pts.len(), nb, first_block, step, flags)
+    if missed_mm > 0.0 {
+        return Err(CodecError::MaxError {
+            fiber,
+            bound_um: ctx.p.max_error.unwrap_or(0.0),
+            reached_um: missed_mm * 1000.0,
+            points_per_fiblet: ctx.p.points_per_fiblet,
+        });
+    }
+    Ok(fiber_end(
+        report,
+        fiber,
+        pts.len(),
+        nb,
+        first_block,
+        step,
+        flags,
+    ))
+}
+
+/// What a block's header words are made of: anchors, fiber, (index, blocks of the fiber), count.
+type BlockHead = ([u16; 3], [u16; 3], u64, (usize, usize), usize);
+
+/// A block's words from its head, codes (`codes[j]` for point j ≥ 2) and cap.
+fn block_words_of(ctx: &Ctx, codes: &[u8], head: BlockHead, cap: usize) -> [u32; 35] {
+    let (q0, q1, fiber, (bi, nb), count) = head;
+    let mut w = [0u32; 35];
+    for (j, &code) in codes.iter().enumerate().take(count).skip(2) {
+        let b = 16 + j;
+        w[b / 4] |= (code as u32) << (8 * (b % 4));
+    }
+    let low7 = match ctx.p.mode {
+        Mode::Paper => (bi & 127) as u32,
+        Mode::Best => cap as u32,
+    };
+    let h = block_head(q0, q1, fiber, (bi, nb), count, low7);
+    w[..4].copy_from_slice(&h[..4]);
+    w[4] |= h[4];
+    w
+}
+
+/// The largest distance (mm, in f64) from a block's decoded points to the input points, over
+/// every decoder order: sequential f32 (the CPU decoders, the GPU's one fiblet a lane), f64,
+/// and the parallel-prefix order at every subgroup width 2, 4, 8, … up to the first that gives
+/// each lane one slot (wider ones compute the same). NaN when any point is not finite.
+fn block_worst_mm(
+    ctx: &Ctx,
+    words: &[u32],
+    info: &BlockInfo,
+    cap: usize,
+    step: f32,
+    pts: &[[f32; 3]],
+    s: &mut Scratch,
+) -> f64 {
+    let lut = &ctx.t.luts[cap];
+    let h = ctx.h;
+    let mode = ctx.p.mode;
+    let n = ctx.p.points_per_fiblet;
+    let count = info.count;
+    let dist = |d: [f64; 3], p: [f32; 3]| {
+        ((d[0] - p[0] as f64).powi(2) + (d[1] - p[1] as f64).powi(2) + (d[2] - p[2] as f64).powi(2))
+            .sqrt()
+    };
+    let mut worst = 0.0f64;
+    let mut take = |e: f64| {
+        // NaN is kept: nothing compares below it
+        if e.is_nan() || worst.is_nan() {
+            worst = f64::NAN;
+        } else {
+            worst = worst.max(e);
+        }
+    };
+    decode_block_seq(mode, lut, step, words, info, &mut s.check);
+    for (d, p) in s.check[..count].iter().zip(pts) {
+        take(dist(to_mm(h, *d).map(|v| v as f64), *p));
+    }
+    // f64: the same codes and table values, every other operation in f64
+    {
+        let p0 = crate::decode::dequant::<f64>(info.q0);
+        take(dist(to_mm(h, p0), pts[0]));
+        if count >= 2 {
+            let p1 = crate::decode::dequant::<f64>(info.q1);
+            take(dist(to_mm(h, p1), pts[1]));
+            let mut g = anchor_frame(mode, p0, p1);
+            let st = step as f64;
+            let mut o = [0.0f64; 3];
+            for (j, p) in pts.iter().enumerate().take(count).skip(2) {
+                let l = lut[block_byte(words, 16 + j) as usize].map(|v| v as f64);
+                g = matmul(&g, &l);
+                o = [o[0] + st * g[0], o[1] + st * g[3], o[2] + st * g[6]];
+                take(dist(
+                    to_mm(h, [p1[0] + o[0], p1[1] + o[1], p1[2] + o[2]]),
+                    *p,
+                ));
+            }
+        }
+    }
+    if count >= 3 {
+        let slots = n as usize - 2;
+        let mut w = 2usize;
+        loop {
+            decode_block_prefix(
+                mode,
+                n,
+                lut,
+                step,
+                words,
+                info,
+                w,
+                &mut s.check,
+                &mut s.prefix,
+            );
+            for (d, p) in s.check[..count].iter().zip(pts).skip(2) {
+                take(dist(to_mm(h, *d).map(|v| v as f64), *p));
+            }
+            if w >= slots {
+                break;
+            }
+            w *= 2;
+        }
+    }
+    worst
+}
+
+/// Beam widths of the bounded search, tried in turn until one holds the bound.
+const BOUNDED_BEAMS: [usize; 3] = [4, 16, 64];
+
+/// A block's choice that holds the bound.
+struct Bounded {
+    words: [u32; 35],
+    cap: usize,
+    clamped: u32,
+    worst_mm: f64,
+}
+
+/// Where the first choice misses the bound: every cap, each with a search that drops any
+/// candidate point beyond the bound (less the margin), checked in every order; the lowest
+/// score that holds. Else the smallest worst error (mm, margin included) seen.
+#[allow(clippy::too_many_arguments)]
+fn bounded_codes(
+    ctx: &Ctx,
+    s: &mut Scratch,
+    step: f32,
+    (p0, p1): ([f32; 3], [f32; 3]),
+    head: BlockHead,
+    pts: &[[f32; 3]],
+    bound_mm: f64,
+    margin_mm: f64,
+) -> Result<Bounded, f64> {
+    let count = head.4;
+    let words = ctx.h.block_words as usize;
+    let scale = ctx.p.box_transform.scale_mm as f64;
+    // the search measures in box units against f64 targets; the mm conversion and the other
+    // orders are checked after it
+    let limit = ((bound_mm - margin_mm) / scale).max(0.0) * (1.0 - 1e-6);
+    let limit2 = limit * limit;
+    let g1 = anchor_frame(ctx.p.mode, p0, p1);
+    let ncaps = if ctx.p.per_fiblet_caps {
+        ctx.p.caps_deg.len()
+    } else {
+        1
+    };
+    let mut best: Option<(f64, Bounded)> = None;
+    let mut reached = f64::INFINITY;
+    if count < 3 {
+        // only anchors: nothing to choose
+        let w = block_words_of(ctx, &s.best_codes, head, 0);
+        let info = parse_block(&w[..words], ctx.p.points_per_fiblet);
+        let e = block_worst_mm(ctx, &w[..words], &info, 0, step, pts, s) + margin_mm;
+        return Err(if e.is_nan() { f64::INFINITY } else { e });
+    }
+    // wider beams only where the narrower ones found nothing: a path that spreads a sharp
+    // turn's error over the points before it
+    for k in BOUNDED_BEAMS {
+        let k = k.max(ctx.p.beam_width as usize);
+        for c in 0..ncaps {
+            let lut = &ctx.t.luts[c];
+            for lim in [limit2, f64::INFINITY] {
+                let (clamped, score) =
+                    beam(ctx, lut, c, step, g1, p1, count, s, f64::INFINITY, lim, k);
+                if !score.is_finite() {
+                    continue;
+                }
+                let w = block_words_of(ctx, &s.codes, head, c);
+                let info = parse_block(&w[..words], ctx.p.points_per_fiblet);
+                let e = block_worst_mm(ctx, &w[..words], &info, c, step, pts, s) + margin_mm;
+                if e < reached {
+                    reached = e;
+                }
+                if e <= bound_mm && best.as_ref().is_none_or(|b| score < b.0) {
+                    best = Some((
+                        score,
+                        Bounded {
+                            words: w,
+                            cap: c,
+                            clamped,
+                            worst_mm: e,
+                        },
+                    ));
+                }
+                // the unconstrained run only tells how close this cap comes
+                if lim < f64::INFINITY && best.as_ref().is_some_and(|b| b.1.cap == c) {
+                    break;
+                }
+            }
+        }
+        if best.is_some() {
+            break;
+        }
+    }
+    best.map(|b| b.1).ok_or(reached)
 }
 
 /// Words 0–3 of block `bi` of `nb` (anchors, fiber id) and the low 16 bits of word 4: the
@@ -709,7 +1036,19 @@ pub(crate) fn choose_codes(
         if ctx.p.beam_width <= 1 {
             greedy(ctx, lut, c, step, g1, p1, count, s, bound)
         } else {
-            beam(ctx, lut, c, step, g1, p1, count, s, bound)
+            beam(
+                ctx,
+                lut,
+                c,
+                step,
+                g1,
+                p1,
+                count,
+                s,
+                bound,
+                f64::INFINITY,
+                ctx.p.beam_width as usize,
+            )
         }
     };
     let lo = if ctx.p.per_fiblet_caps {
@@ -1243,8 +1582,9 @@ fn beam(
     count: usize,
     s: &mut Scratch,
     bound: f64,
+    limit2: f64,
+    k: usize,
 ) -> (u32, f64) {
-    let k = ctx.p.beam_width as usize;
     s.beams.clear();
     s.beams.push(Beam {
         g: g1,
@@ -1273,6 +1613,10 @@ fn beam(
                     let e2 = (p[0] as f64 - target[0]).powi(2)
                         + (p[1] as f64 - target[1]).powi(2)
                         + (p[2] as f64 - target[2]).powi(2);
+                    // a bound's search: no point beyond it (never true without one)
+                    if e2 > limit2 {
+                        continue;
+                    }
                     let c = Cand {
                         cost: b.cost + e2,
                         max: b.max.max(e2),
@@ -1297,6 +1641,10 @@ fn beam(
                     s.cands.insert(i, c);
                 }
             }
+        }
+        if s.cands.is_empty() {
+            // every candidate lay beyond the bound's limit
+            return (0, f64::INFINITY);
         }
         s.next.clear();
         s.hist_start.push(s.hist.len());

@@ -43,7 +43,10 @@ pub use decode::{
     anchor_bounds_mm, decode_block, decode_f64, decode_parallel_prefix, decode_sequential,
     decode_sequential_into, propagate_frame, DecodeTables,
 };
-pub use encode::{encode, paper_cap_deg, worst_case_blocks, worst_case_bytes, Encoder};
+pub use encode::{
+    encode, float32_margin_mm, paper_cap_deg, stream_bytes, worst_case_blocks, worst_case_bytes,
+    Encoder,
+};
 pub use input::{measure, resample, step_slack_mm, FiberMeasure, InputMeasure, ResampleReport};
 pub use map::{
     cap_map, cap_unmap, octa_decode, octa_encode, rotation_for_direction, rotation_table,
@@ -220,6 +223,14 @@ pub struct EncodeParams {
     pub cap_search: u8,
     /// `None`: [`BoxTransform::around`] the points.
     pub box_transform: Option<BoxTransform>,
+    /// A guaranteed bound (µm) on the distance from every decoded point to its input point,
+    /// for every decoder order (sequential, f64, parallel-prefix at every subgroup width, with
+    /// [`float32_margin_mm`] for the GPU's own rounding). `None` (the default) writes exactly
+    /// the stream of earlier versions. Where a block cannot hold the bound, every cap is tried
+    /// with a search that refuses any point beyond it; where none holds it, the stream is
+    /// encoded again with shorter fiblets (fresh anchors more often); where not even
+    /// [`MIN_POINTS_PER_FIBLET`] holds it, [`CodecError::MaxError`] names the streamline.
+    pub max_error: Option<f64>,
 }
 
 impl Default for EncodeParams {
@@ -243,6 +254,7 @@ impl EncodeParams {
             per_fiblet_caps: false,
             cap_search: 0,
             box_transform: None,
+            max_error: None,
         }
     }
     /// Best mode defaults.
@@ -259,6 +271,7 @@ impl EncodeParams {
             per_fiblet_caps: true,
             cap_search: 1,
             box_transform: None,
+            max_error: None,
         }
     }
     /// Best mode with a narrower search: beam 2, no cap search (the cap of each fiblet from
@@ -292,6 +305,10 @@ pub struct StreamParams {
     pub beam_width: u16,
     pub step_tolerance: f32,
     pub irregular: Irregular,
+    /// See [`EncodeParams::max_error`] (µm); the streaming encoder returns
+    /// [`CodecError::MaxError`] for a chunk it cannot hold at this N (the caller chooses a
+    /// shorter N and starts again, as [`encode`] does).
+    pub max_error: Option<f64>,
 }
 
 impl StreamParams {
@@ -309,6 +326,7 @@ impl StreamParams {
             beam_width: 1,
             step_tolerance: 0.02,
             irregular: Irregular::Refuse,
+            max_error: None,
         }
     }
     /// Best mode defaults: per-fiber step, per-fiblet caps from [`BEST_CAPS_DEG`].
@@ -325,6 +343,7 @@ impl StreamParams {
             beam_width: 4,
             step_tolerance: 0.02,
             irregular: Irregular::Refuse,
+            max_error: None,
         }
     }
 }
@@ -594,6 +613,9 @@ pub struct EncodeReport {
     /// Flagged fibers (the first 1000; `flagged_count` counts all).
     pub flagged: Vec<FiberIssue>,
     pub flagged_count: u64,
+    /// With a bound ([`EncodeParams::max_error`]): the largest error (µm) over every decoder
+    /// order the encoder checked, margin included (≤ the bound); 0 without one.
+    pub checked_max_error_um: f64,
 }
 
 impl EncodeReport {
@@ -656,6 +678,7 @@ impl EncodeReport {
             }
         }
         self.clamped_codes += other.clamped_codes;
+        self.checked_max_error_um = self.checked_max_error_um.max(other.checked_max_error_um);
         self.flagged_count += other.flagged_count;
         for f in &other.flagged {
             if self.flagged.len() < 1000 {
@@ -745,6 +768,25 @@ pub enum CodecError {
     /// A feature this build does not know.
     #[error("unsupported: {0}")]
     Unsupported(String),
+    /// A streamline whose points cannot all be held within the bound at this N (with
+    /// [`EncodeParams::max_error`]); `reached_um` is the smallest worst error the encoder found
+    /// for its failing fiblet, a bound that would have held there.
+    #[error(
+        "streamline {fiber}: no code sequence holds every point within {bound_um} µm at \
+         {points_per_fiblet} points per fiblet (fresh anchors every {points_per_fiblet} points; \
+         the closest reached is {reached_um:.3} µm){hint}",
+        hint = if *points_per_fiblet <= MIN_POINTS_PER_FIBLET {
+            format!(": the bound reachable is about {:.3} µm, ask for that or more", reached_um)
+        } else {
+            String::new()
+        }
+    )]
+    MaxError {
+        fiber: u64,
+        bound_um: f64,
+        reached_um: f64,
+        points_per_fiblet: u16,
+    },
 }
 
 /// Checks points/offsets consistency: offsets has fibers + 1 entries, starts at 0, is

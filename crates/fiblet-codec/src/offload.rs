@@ -174,6 +174,13 @@ impl Encoder {
     /// mode with beams of at most [`OFFLOAD_MAX_BEAM`].
     fn check_offloadable(&self) -> Result<(), CodecError> {
         let p = &self.params;
+        if p.max_error.is_some() {
+            // the bound's checks and fallbacks (other caps, wider beams) run in the CPU encoder
+            return Err(CodecError::Unsupported(
+                "the offloaded (GPU) encoder does not hold a max-error bound: use the CPU encoder"
+                    .into(),
+            ));
+        }
         match p.mode {
             Mode::Paper if p.beam_width > 1 || p.per_fiblet_caps || p.caps_deg.len() != 1 => {
                 Err(CodecError::Unsupported(

@@ -128,6 +128,7 @@ pub fn plan_stream(
         step_tolerance: params.step_tolerance,
         // already checked above, with the global-step rule
         irregular: Irregular::Encode,
+        max_error: params.max_error,
     })
 }
 
