@@ -54,14 +54,23 @@ pub struct Args {
     /// reported.
     #[arg(long, value_name = "refuse|encode")]
     pub irregular_step: Option<String>,
+    /// A guaranteed bound (µm) on every decoded point's distance to its input point, for every
+    /// decoder (CPU sequential and f64, GPU subgroup orders with a float32 margin), checked by
+    /// the encoder; fiblets are shortened (fresh anchors) where needed, the bytes per point
+    /// paid for it reported; a streamline that cannot be held is an error naming it and the
+    /// bound reachable. Reads the whole input (no two-pass streaming); CPU encoder only.
+    #[arg(long, value_name = "UM")]
+    pub max_error: Option<f64>,
     /// Write the encoder's error report (JSON) here.
     #[arg(long, value_name = "F.json")]
     pub report: Option<PathBuf>,
-    /// Where a .fiblet output's code search runs: cpu, or gpu (both modes, beams up to 8, on a
-    /// Vulkan device with 64-bit floats; the codec still measures, checks and reports, and the
-    /// file is the CPU encoder's).
-    #[arg(long, default_value = "cpu")]
-    pub encoder: String,
+    /// Where a .fiblet output's code search runs: auto (the default: the GPU's where a
+    /// Vulkan GPU, not a CPU rasterizer such as lavapipe, with 64-bit floats is present and
+    /// the settings run there, i.e. no --max-error and beams up to 8; else the CPU's), cpu, or
+    /// gpu (both modes, beams up to 8; the codec still measures, checks and reports, and the
+    /// file is the CPU encoder's, byte for byte).
+    #[arg(long, value_name = "auto|cpu|gpu")]
+    pub encoder: Option<String>,
     /// With --encoder gpu: the first Vulkan device whose name contains this.
     #[arg(long)]
     pub device: Option<String>,
@@ -146,10 +155,11 @@ impl Args {
                 ("--mode", self.mode.is_some()),
                 ("--points-per-fiblet", self.points_per_fiblet.is_some()),
                 ("--beam", self.beam.is_some()),
+                ("--max-error", self.max_error.is_some()),
                 ("--resample", self.resample.is_some()),
                 ("--irregular-step", self.irregular_step.is_some()),
                 ("--report", self.report.is_some()),
-                ("--encoder", self.encoder != "cpu"),
+                ("--encoder", self.encoder.is_some()),
                 ("--device", self.device.is_some()),
             ];
             if let Some((option, _)) = codec.iter().find(|(_, given)| *given) {
@@ -173,10 +183,11 @@ impl Args {
         self.mode.is_some()
             || self.points_per_fiblet.is_some()
             || self.beam.is_some()
+            || self.max_error.is_some()
             || self.resample.is_some()
             || self.irregular_step.is_some()
             || self.report.is_some()
-            || self.encoder != "cpu"
+            || self.encoder.is_some()
             || self.device.is_some()
     }
 }

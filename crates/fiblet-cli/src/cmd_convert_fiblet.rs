@@ -39,6 +39,20 @@ pub(crate) fn codec_params(args: &Args) -> Result<EncodeParams, CliError> {
     if let Some(beam) = args.beam {
         p.beam_width = beam;
     }
+    if let Some(um) = args.max_error {
+        if !(um.is_finite() && um > 0.0) {
+            return Err(CliError::usage(format!(
+                "--max-error {um}: give a positive bound in µm"
+            )));
+        }
+        if args.encoder.as_deref() == Some("gpu") {
+            return Err(CliError::usage(
+                "--max-error runs on the CPU encoder only (it checks every decoder order and \
+                 searches further where a fiblet misses the bound): drop --encoder gpu",
+            ));
+        }
+        p.max_error = Some(um);
+    }
     p.irregular = match args.irregular_step.as_deref() {
         None | Some("refuse") => fiblet_codec::Irregular::Refuse,
         Some("encode") => fiblet_codec::Irregular::Encode,
@@ -123,15 +137,43 @@ enum Backend {
     Gpu(Arc<Context>),
 }
 
-fn backend(args: &Args) -> Result<Backend, CliError> {
-    match args.encoder.as_str() {
+fn backend(args: &Args, params: &EncodeParams) -> Result<Backend, CliError> {
+    match args.encoder.as_deref().unwrap_or("auto") {
         "cpu" => Ok(Backend::Cpu),
         "gpu" => Ok(Backend::Gpu(crate::cmd_render::open_device(
             args.device.as_deref(),
         )?)),
+        "auto" => Ok(auto_backend(args, params)),
         other => Err(CliError::usage(format!(
-            "--encoder {other:?}: expected cpu or gpu"
+            "--encoder {other:?}: expected auto, cpu or gpu"
         ))),
+    }
+}
+
+/// `--encoder auto`: the GPU's code search where it writes the same file faster, the CPU's
+/// otherwise. A CPU device (lavapipe) runs best mode's search 3–5× slower than the CPU encoder
+/// (BENCHMARKS.md, encoding on the GPU), so only a real GPU is taken; a bound (`--max-error`)
+/// and beams wider than the GPU keeps run on the CPU. No usable device is no error here.
+fn auto_backend(args: &Args, params: &EncodeParams) -> Backend {
+    let beam = match params.mode {
+        fiblet_codec::Mode::Paper => 1,
+        fiblet_codec::Mode::Best => params.beam_width,
+    };
+    if params.max_error.is_some() || beam > fiblet_codec::OFFLOAD_MAX_BEAM {
+        return Backend::Cpu;
+    }
+    let ctx = fiblet_gpu::Context::new(&fiblet_gpu::ContextDesc {
+        device_name: args.device.clone(),
+        validation: None,
+    });
+    match ctx {
+        Ok(ctx)
+            if ctx.info.shader_float64
+                && fiblet_gpu::map::device_type_rank(ctx.info.device_type) <= 2 =>
+        {
+            Backend::Gpu(ctx)
+        }
+        _ => Backend::Cpu,
     }
 }
 
@@ -208,12 +250,13 @@ fn encode_all(
 
 pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
     let params = codec_params(args)?;
-    let backend = backend(args)?;
+    let backend = backend(args, &params)?;
     let streamable = matches!(
         Format::from_path(&args.input),
         Some(Format::Tck) | Some(Format::Trk)
     );
-    if streamable && args.resample.is_none() {
+    // a bound may need the whole stream again at a shorter N: read the input once, whole
+    if streamable && args.resample.is_none() && args.max_error.is_none() {
         return compress_streaming(args, &backend, &params);
     }
     let (mut t, warnings) = fiblet_format::read_with_warnings(&args.input).map_err(input_error)?;
@@ -284,7 +327,20 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         args.zstd_level,
     )
     .map_err(output_error)?;
-    finish_report(args, r)
+    let bound = args.max_error.map(|um| BoundCost {
+        bound_um: um,
+        points_per_fiblet: enc.header.points_per_fiblet,
+        unbounded_bytes: fiblet_codec::stream_bytes(&t.offsets, args.points_per_fiblet()),
+    });
+    finish_report(args, r, bound)
+}
+
+/// What a bound (`--max-error`) cost: the N the encoder settled on, and the bytes the
+/// requested N would have taken without the bound (the same fibers; bytes depend only on N).
+struct BoundCost {
+    bound_um: f64,
+    points_per_fiblet: u16,
+    unbounded_bytes: u64,
 }
 
 fn plan_error(args: &Args, e: CodecError) -> CliError {
@@ -438,11 +494,11 @@ fn compress_streaming(
         .map_err(output_error)?;
     bar.finish_and_clear();
     warn_flagged(&report);
-    finish_report(args, &report)
+    finish_report(args, &report, None)
 }
 
-fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
-    let summary = json!({
+fn finish_report(args: &Args, r: &EncodeReport, bound: Option<BoundCost>) -> Result<(), CliError> {
+    let mut summary = json!({
         "input": args.input.display().to_string(),
         "output": args.output.display().to_string(),
         "mode": args.mode(),
@@ -459,6 +515,15 @@ fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
         "clamped_codes": r.clamped_codes,
         "flagged_streamlines": r.flagged_count,
     });
+    let points = r.points.max(1) as f64;
+    if let Some(b) = &bound {
+        let unbounded = b.unbounded_bytes as f64 / points;
+        summary["max_error_bound_um"] = json!(b.bound_um);
+        summary["checked_max_error_um"] = json!(r.checked_max_error_um);
+        summary["points_per_fiblet"] = json!(b.points_per_fiblet);
+        summary["bytes_per_point_without_bound"] = json!(unbounded);
+        summary["bytes_per_point_paid_for_bound"] = json!(r.bytes_per_point() - unbounded);
+    }
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
         crate::outputs::write_bytes(path, (text + "\n").as_bytes())?;
@@ -476,6 +541,20 @@ fn finish_report(args: &Args, r: &EncodeReport) -> Result<(), CliError> {
             r.max_error_um,
             r.worst_fiber
         );
+        if let Some(b) = &bound {
+            let unbounded = b.unbounded_bytes as f64 / points;
+            eprintln!(
+                "bound {} µm held by every decoder (worst checked {:.3} µm, float32 margin \
+                 included) at {} points per fiblet: {:.3} bytes/point, {:+.3} against {:.3} \
+                 without the bound",
+                b.bound_um,
+                r.checked_max_error_um,
+                b.points_per_fiblet,
+                r.bytes_per_point(),
+                r.bytes_per_point() - unbounded,
+                unbounded
+            );
+        }
     }
     Ok(())
 }
