@@ -83,38 +83,40 @@ fn shorter_fiblets_for(
     fiber: u64,
 ) -> Result<u16, CodecError> {
     let offsets = [0u64, pts.len() as u64];
-    let mut n = sp.points_per_fiblet;
-    let mut last = None;
-    while n > MIN_POINTS_PER_FIBLET {
-        n -= 4;
-        let mut probe = Encoder::new(StreamParams {
+    let probe = |n: u16, whole: bool| -> Result<(), CodecError> {
+        let mut e = Encoder::new(StreamParams {
             points_per_fiblet: n,
             ..sp.clone()
         })?;
-        match probe.encode_fibers_measured(pts, &offsets, 0, Some(std::slice::from_ref(meas))) {
-            Ok(_) => return Ok(n),
-            Err(CodecError::MaxError {
-                bound_um,
-                reached_um,
-                points_per_fiblet,
-                ..
-            }) => {
-                last = Some(CodecError::MaxError {
-                    fiber,
-                    bound_um,
-                    reached_um,
-                    points_per_fiblet,
-                })
-            }
+        e.whole_fiber_misses = whole;
+        e.encode_fibers_measured(pts, &offsets, 0, Some(std::slice::from_ref(meas)))
+            .map(|_| ())
+    };
+    let mut n = sp.points_per_fiblet;
+    while n > MIN_POINTS_PER_FIBLET {
+        n -= 4;
+        match probe(n, false) {
+            Ok(()) => return Ok(n),
+            Err(CodecError::MaxError { .. }) => {}
             Err(e) => return Err(e),
         }
     }
-    Err(last.unwrap_or(CodecError::MaxError {
-        fiber,
-        bound_um: sp.max_error.unwrap_or(0.0),
-        reached_um: f64::NAN,
-        points_per_fiblet: n,
-    }))
+    // none holds it: every fiblet at the shortest N, for the bound its worst one reaches
+    match probe(MIN_POINTS_PER_FIBLET, true) {
+        Ok(()) => Ok(MIN_POINTS_PER_FIBLET),
+        Err(CodecError::MaxError {
+            bound_um,
+            reached_um,
+            points_per_fiblet,
+            ..
+        }) => Err(CodecError::MaxError {
+            fiber,
+            bound_um,
+            reached_um,
+            points_per_fiblet,
+        }),
+        Err(e) => Err(e),
+    }
 }
 
 /// Bytes of the blocks and fiber table of a stream (header excluded) for these fibers at N
@@ -152,6 +154,8 @@ pub struct Encoder {
     next_fiber: u64,
     next_block: u64,
     search: Option<&'static SunflowerSearch>,
+    /// See [`Ctx::whole_fiber_misses`].
+    whole_fiber_misses: bool,
 }
 
 pub(crate) struct Ctx<'a> {
@@ -160,6 +164,9 @@ pub(crate) struct Ctx<'a> {
     pub(crate) p: &'a StreamParams,
     pub(crate) t: &'a DecodeTables,
     pub(crate) h: &'a StreamHeader,
+    /// With a bound: go on through a fiber after a fiblet misses it, to name the bound its
+    /// worst fiblet reaches (else the fiber stops at its first miss).
+    pub(crate) whole_fiber_misses: bool,
 }
 
 impl Encoder {
@@ -222,6 +229,7 @@ impl Encoder {
             next_fiber: 0,
             next_block: 0,
             search: (params_mode == Mode::Best).then(SunflowerSearch::shared),
+            whole_fiber_misses: false,
         })
     }
 
@@ -314,6 +322,7 @@ impl Encoder {
             p: &self.params,
             t: &self.tables,
             h: &self.header,
+            whole_fiber_misses: self.whole_fiber_misses,
         }
     }
 
@@ -701,8 +710,19 @@ fn encode_fiber(
             let mut worst =
                 block_worst_mm(ctx, &words_buf[..words], &info, chosen, step, block_pts, s)
                     + margin;
-            if !(worst <= bound_mm) {
-                match bounded_codes(ctx, s, step, (p0, p1), head, block_pts, bound_mm, margin) {
+            // NaN (a non-finite input point) misses the bound too
+            if worst.is_nan() || worst > bound_mm {
+                match bounded_codes(
+                    ctx,
+                    s,
+                    step,
+                    (p0, p1),
+                    head,
+                    block_pts,
+                    bound_mm,
+                    margin,
+                    chosen,
+                ) {
                     Ok(b) => {
                         words_buf = b.words;
                         chosen = b.cap;
@@ -714,6 +734,9 @@ fn encode_fiber(
                         // go on through the fiber: the error names the bound its worst
                         // fiblet reaches, not its first
                         missed_mm = missed_mm.max(reached_mm);
+                        if !ctx.whole_fiber_misses {
+                            break;
+                        }
                     }
                 }
             }
@@ -868,7 +891,12 @@ fn block_worst_mm(
 }
 
 /// Beam widths of the bounded search, tried in turn until one holds the bound.
-const BOUNDED_BEAMS: [usize; 3] = [4, 16, 64];
+const BOUNDED_BEAMS: [usize; 2] = [4, 16];
+
+/// Caps the bounded search tries below and above the block's first cap.
+const BOUNDED_CAPS_BELOW: usize = 2;
+/// See [`BOUNDED_CAPS_BELOW`].
+const BOUNDED_CAPS_ABOVE: usize = 4;
 
 /// A block's choice that holds the bound.
 struct Bounded {
@@ -891,6 +919,7 @@ fn bounded_codes(
     pts: &[[f32; 3]],
     bound_mm: f64,
     margin_mm: f64,
+    first_cap: usize,
 ) -> Result<Bounded, f64> {
     let count = head.4;
     let words = ctx.h.block_words as usize;
@@ -916,11 +945,23 @@ fn bounded_codes(
     }
     // wider beams only where the narrower ones found nothing: a path that spreads a sharp
     // turn's error over the points before it
-    for k in BOUNDED_BEAMS {
+    let caps = if ncaps > 1 {
+        first_cap.saturating_sub(BOUNDED_CAPS_BELOW)
+            ..(first_cap + BOUNDED_CAPS_ABOVE + 1).min(ncaps)
+    } else {
+        0..1
+    };
+    for (round, k) in BOUNDED_BEAMS.into_iter().enumerate() {
         let k = k.max(ctx.p.beam_width as usize);
-        for c in 0..ncaps {
+        for c in caps.clone() {
             let lut = &ctx.t.luts[c];
-            for lim in [limit2, f64::INFINITY] {
+            // the unconstrained run only tells how close a cap comes: once
+            let limits: &[f64] = if round == 0 {
+                &[limit2, f64::INFINITY]
+            } else {
+                &[limit2]
+            };
+            for &lim in limits {
                 let (clamped, score) =
                     beam(ctx, lut, c, step, g1, p1, count, s, f64::INFINITY, lim, k);
                 if !score.is_finite() {
