@@ -233,6 +233,52 @@ def verdicts(results):
     return "\n".join(out) + "\n"
 
 
+def summary(results):
+    """One row per file and bound: ours against each peer (bytes per point, max error, time)."""
+    lines = [
+        "| file (points) | bound µm | .fiblet B/pt | .fiblet.zst B/pt | our max µm (N) | our encode s | "
+        "DIPY linearised + zstd B/pt (max µm) | TRX float16 B/pt (max µm) | float32 .tck + zstd B/pt | "
+        ".fiblet.zst against the smallest peer within the bound |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for res in results:
+        rows = res["rows"]
+        get = lambda m, b: next((r for r in rows if r["method"].startswith(m) and r["bound_um"] == b), None)
+        f16 = get("TRX float16", None)
+        f32z = get("float32 .tck + zstd", None)
+        for b in [None] + res_bounds(res):
+            fib, zst = get(".fiblet", b), get(".fiblet.zst", b)
+            if b is None:
+                dipy = None
+            else:
+                dipy = get("DIPY compress_streamlines .tck + zstd", b)
+            cap = fib["max_um"] if (b is None and fib and "bytes" in fib) else b
+            peers = [r for r in rows if "bytes" in r and not r["method"].startswith(".fiblet")
+                     and r["max_um"] <= cap + 1e-9 and (r["bound_um"] is None or r["bound_um"] <= cap)]
+            bp = min(peers, key=lambda r: r["bytes"]) if peers else None
+            if fib is None or "failed" in fib:
+                reach = fib["failed"].split("reachable is about ")[-1].split(" µm")[0] if fib else "?"
+                ours = f"| not held (reachable ≈ {reach} µm) | | | |"
+                verdict = f"behind: {bp['method']} {bp['bytes_per_point']:.3f}" if bp else "–"
+            else:
+                n = fib.get("points_per_fiblet")
+                ours = (f"| {fib['bytes_per_point']:.3f} | {zst['bytes_per_point']:.3f} | {fib['max_um']:.2f} ({n}) | "
+                        f"{zst['encode_s']:.2f} |")
+                if bp is None:
+                    verdict = "no peer within it"
+                elif zst["bytes"] < bp["bytes"]:
+                    verdict = f"smaller ({bp['bytes_per_point']:.3f}, {bp['method']})"
+                else:
+                    verdict = f"**behind** ({bp['bytes_per_point']:.3f}, {bp['method']})"
+            d = f"{dipy['bytes_per_point']:.3f} ({dipy['max_um']:.2f})" if dipy else "–"
+            btxt = "default" if b is None else f"{b:g}"
+            lines.append(
+                f"| {res['file']} ({res['points']}) | {btxt} {ours} {d} | "
+                f"{f16['bytes_per_point']:.3f} ({f16['max_um']:.2f}) | {f32z['bytes_per_point']:.3f} | {verdict} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def res_bounds(res):
     return sorted({r["bound_um"] for r in res["rows"] if r["bound_um"] is not None})
 
@@ -289,11 +335,14 @@ def main():
     ap.add_argument("--bounds", default="1,2,5,10")
     ap.add_argument("--zstd-level", type=int, default=19)
     ap.add_argument("--reference", required=True, help="NIfTI for the TRX header")
-    ap.add_argument("files", nargs="+")
+    ap.add_argument("--tables-only", action="store_true", help="remake the tables from OUT/results.json")
+    ap.add_argument("files", nargs="*")
     args = ap.parse_args()
     args.bounds = [float(b) for b in args.bounds.split(",")]
     os.makedirs(args.out, exist_ok=True)
     results = []
+    if args.tables_only:
+        results = json.load(open(os.path.join(args.out, "results.json")))
     for f in args.files:
         print(f"{f} ...", file=sys.stderr, flush=True)
         results.append(measure_file(f, args))
@@ -301,6 +350,8 @@ def main():
     t = table(results)
     v = verdicts(results)
     open(os.path.join(args.out, "table.md"), "w").write(t + "\n" + v)
+    open(os.path.join(args.out, "summary.md"), "w").write(summary(results))
+    print(summary(results))
     plot(results, os.path.join(args.out, "rate_distortion.png"))
     print(t)
     print(v)

@@ -32,8 +32,9 @@ if [ ${#FILES[@]} -eq 0 ]; then
   FILES=("$P/dipy_det_40.tck" "$P/mrtrix_sdstream_40.tck" "$P/mrtrix_tensordet_40.tck" "$P/mrtrix_ifod2_40.tck")
 fi
 if [ "$SYNTH_FIBERS" != 0 ]; then
+  SYN="$(mktemp -d)"
   for preset in ifod sdstream; do
-    f="$OUT/synth_${preset}_0.1.tck"
+    f="$SYN/synth_${preset}_0.1.tck"
     "$FIBLET" synth -o "$f" --fibers "$SYNTH_FIBERS" --step 0.1 --preset "$preset" --seed 19 -f 2>/dev/null \
       || "$FIBLET" synth -o "$f" --fibers "$SYNTH_FIBERS" --step 0.1 --preset "$preset" --seed 19
     FILES+=("$f")

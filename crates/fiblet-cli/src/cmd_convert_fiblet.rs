@@ -177,6 +177,16 @@ fn auto_backend(args: &Args, params: &EncodeParams) -> Backend {
     }
 }
 
+impl Backend {
+    /// What ran the code search, for the report: `cpu`, or `gpu` and the device's name.
+    fn label(&self) -> String {
+        match self {
+            Backend::Cpu => "cpu".into(),
+            Backend::Gpu(ctx) => format!("gpu ({})", ctx.info.name),
+        }
+    }
+}
+
 /// The chunk encoder of a stream: `encoder`'s own loop, or the GPU's.
 struct ChunkEncoder {
     encoder: Encoder,
@@ -332,7 +342,7 @@ pub(crate) fn compress(args: &Args) -> Result<(), CliError> {
         points_per_fiblet: enc.header.points_per_fiblet,
         unbounded_bytes: fiblet_codec::stream_bytes(&t.offsets, args.points_per_fiblet()),
     });
-    finish_report(args, r, bound)
+    finish_report(args, r, bound, &backend.label())
 }
 
 /// What a bound (`--max-error`) cost: the N the encoder settled on, and the bytes the
@@ -494,11 +504,17 @@ fn compress_streaming(
         .map_err(output_error)?;
     bar.finish_and_clear();
     warn_flagged(&report);
-    finish_report(args, &report, None)
+    finish_report(args, &report, None, &backend.label())
 }
 
-fn finish_report(args: &Args, r: &EncodeReport, bound: Option<BoundCost>) -> Result<(), CliError> {
+fn finish_report(
+    args: &Args,
+    r: &EncodeReport,
+    bound: Option<BoundCost>,
+    encoder: &str,
+) -> Result<(), CliError> {
     let mut summary = json!({
+        "encoder": encoder,
         "input": args.input.display().to_string(),
         "output": args.output.display().to_string(),
         "mode": args.mode(),
