@@ -67,7 +67,6 @@ fn a_bound_is_held_and_reported() {
     assert!(r["checked_max_error_um"].as_f64().unwrap() >= max * (1.0 - 1e-6));
     let paid = r["bytes_per_point_paid_for_bound"].as_f64().unwrap();
     let without = r["bytes_per_point_without_bound"].as_f64().unwrap();
-    assert!(paid >= 0.0);
     assert!((r["bytes_per_point"].as_f64().unwrap() - (without + paid)).abs() < 1e-9);
 }
 

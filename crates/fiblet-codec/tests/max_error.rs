@@ -179,8 +179,8 @@ fn a_tight_bound_is_held_where_the_default_misses_it() {
             free.report.bytes_per_point(),
             enc.report.bytes_per_point()
         );
-        // the price: as many or more bytes
-        assert!(enc.report.bytes >= free.report.bytes);
+        // the price is the N chosen (a shorter N can even waste less of each fiber's last
+        // fiblet): the bytes are those of that N
         assert_eq!(
             enc.report.bytes,
             stream_bytes(&offs, enc.header.points_per_fiblet)
