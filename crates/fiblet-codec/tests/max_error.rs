@@ -139,6 +139,24 @@ proptest! {
         }
     }
 
+    /// Near-zero extents (steps of 0.1–10 µm, boxes down to the 1 µm minimum scale): the bound
+    /// holds in every decoder.
+    #[test]
+    fn tiny_tractograms_within_the_bound(seed in any::<u64>(), best in any::<bool>(),
+                                         step_um in 0.1f64..10.0, sharp in 0.0f64..90.0,
+                                         bound in 0.01f64..2.0) {
+        let (pts, offs) = fibers(seed, 3, 1..100, step_um / 1000.0, 5.0, sharp, 0.05, 0.0,
+                                 step_um / 1000.0, 1.0);
+        match encode(&pts, &offs, &params(best, Some(bound))) {
+            Ok(enc) => {
+                let worst = worst_of_every_decoder(&enc, &pts, &offs);
+                prop_assert!(worst <= bound, "decoded {worst} µm beyond the bound {bound} µm");
+            }
+            Err(CodecError::MaxError { reached_um, .. }) => prop_assert!(reached_um > bound),
+            Err(e) => prop_assert!(false, "unexpected error {e}"),
+        }
+    }
+
     /// A bound the first choice already holds changes nothing: the same header, blocks and
     /// fiber table as without a bound.
     #[test]
