@@ -165,6 +165,7 @@ fn auto_backend(args: &Args, params: &EncodeParams) -> Backend {
     let ctx = fiblet_gpu::Context::new(&fiblet_gpu::ContextDesc {
         device_name: args.device.clone(),
         validation: None,
+        ..Default::default()
     });
     match ctx {
         Ok(ctx)
