@@ -50,8 +50,29 @@ pub fn encode_chunked(
     offsets: &[u64],
     params: &EncodeParams,
     chunk_points: usize,
-    mut progress: impl FnMut(u64),
+    progress: impl FnMut(u64),
 ) -> Result<Encoded, CodecError> {
+    encode_chunked_with(points, offsets, params, chunk_points, progress, |enc, p, o, first| {
+        enc.encode_fibers(p, o, first)
+    })
+}
+
+/// [`encode_chunked`] with each chunk encoded by `encode_fibers` (the encoder, the chunk's
+/// points and offsets, its first fiber's index): the CPU's loop or a GPU's code search, which
+/// write the same bytes.
+pub fn encode_chunked_with<E: From<CodecError>>(
+    points: &[[f32; 3]],
+    offsets: &[u64],
+    params: &EncodeParams,
+    chunk_points: usize,
+    mut progress: impl FnMut(u64),
+    mut encode_fibers: impl FnMut(
+        &mut Encoder,
+        &[[f32; 3]],
+        &[u64],
+        u64,
+    ) -> Result<fiblet_codec::EncodedChunk, E>,
+) -> Result<Encoded, E> {
     let m = fiblet_codec::measure(points, offsets)?;
     let bx = params
         .box_transform
@@ -71,7 +92,7 @@ pub fn encode_chunked(
         }
         let pts = &points[start as usize..offsets[g] as usize];
         let offs: Vec<u64> = offsets[f..=g].iter().map(|o| o - start).collect();
-        let chunk = enc.encode_fibers(pts, &offs, f as u64)?;
+        let chunk = encode_fibers(&mut enc, pts, &offs, f as u64)?;
         blocks.extend_from_slice(&chunk.blocks);
         fibers.extend_from_slice(&chunk.fibers);
         report.merge(&chunk.report);

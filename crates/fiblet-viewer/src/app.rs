@@ -126,7 +126,12 @@ impl App {
     }
 
     fn open(&mut self, path: Option<PathBuf>) {
-        self.jobs.push(Job::spawn(path));
+        let gpu = self
+            .gfx
+            .as_ref()
+            .map(|g| g.view.ctx.clone())
+            .filter(|c| crate::loading::gpu_encodes(c));
+        self.jobs.push(Job::spawn(path, gpu));
     }
 
     fn request_redraw(&self) {

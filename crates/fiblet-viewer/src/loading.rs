@@ -8,6 +8,8 @@ use std::sync::mpsc::{channel, Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 
 use fiblet_format::fiblet_file::FibletFile;
+use fiblet_gpu::encode::{encode_chunk, EncodeError, GpuEncoder};
+use fiblet_gpu::Context;
 use fiblet_format::Tractogram;
 
 /// A tractogram read and compressed, ready to upload.
@@ -72,8 +74,9 @@ pub enum Poll {
 }
 
 impl Job {
-    /// Opens `path` (None: the built-in synthetic tractogram) on a new thread.
-    pub fn spawn(path: Option<PathBuf>) -> Job {
+    /// Opens `path` (None: the built-in synthetic tractogram) on a new thread; with `gpu`,
+    /// the device's code search compresses it (the same bytes as the CPU's).
+    pub fn spawn(path: Option<PathBuf>, gpu: Option<Arc<Context>>) -> Job {
         let name = match &path {
             Some(p) => p
                 .file_name()
@@ -88,7 +91,7 @@ impl Job {
         let (s, d, t, n) = (stage.clone(), done.clone(), total.clone(), name.clone());
         std::thread::spawn(move || {
             let start = std::time::Instant::now();
-            let result = load(path.as_deref(), &s, &d, &t).map(|(host, fiblets)| Loaded {
+            let result = load(path.as_deref(), gpu.as_ref(), &s, &d, &t).map(|(host, fiblets)| Loaded {
                 name: n,
                 path,
                 host,
@@ -126,8 +129,16 @@ impl Job {
     }
 }
 
+/// Whether compressing on `ctx`'s device beats the CPU: a real GPU with 64-bit floats (on
+/// lavapipe the search runs 3–5× slower than the CPU encoder, BENCHMARKS.md), as `convert`
+/// decides.
+pub fn gpu_encodes(ctx: &Context) -> bool {
+    ctx.info.shader_float64 && fiblet_gpu::map::device_type_rank(ctx.info.device_type) <= 2
+}
+
 fn load(
     path: Option<&Path>,
+    gpu: Option<&Arc<Context>>,
     stage: &Mutex<String>,
     done: &AtomicU64,
     total: &AtomicU64,
@@ -160,23 +171,41 @@ fn load(
             path.map_or("the tractogram".into(), |p| p.display().to_string())
         ));
     }
-    set_stage("compressing into fiblets");
+    set_stage(if gpu.is_some() {
+        "compressing into fiblets on the GPU"
+    } else {
+        "compressing into fiblets"
+    });
     total.store(host.points.len() as u64, Ordering::Relaxed);
     // irregular steps are drawn with their larger error rather than refused, as render does
     let params = fiblet_codec::EncodeParams {
         irregular: fiblet_codec::Irregular::Encode,
         ..Default::default()
     };
-    let encoded = fiblet_format::open::encode_chunked(
+    let name = |e: String| match path {
+        Some(p) => format!("{}: {e}", p.display()),
+        None => e,
+    };
+    let mut search: Option<GpuEncoder> = None;
+    let encoded = fiblet_format::open::encode_chunked_with(
         &host.points,
         &host.offsets,
         &params,
         fiblet_format::open::ENCODE_CHUNK_POINTS / 4,
         |n| done.store(n, Ordering::Relaxed),
+        |enc, p, o, first| -> Result<fiblet_codec::EncodedChunk, EncodeError> {
+            if let (Some(ctx), None) = (gpu, &search) {
+                // a stream the GPU search cannot run (a wide beam) falls back to the CPU
+                if let Ok(tables) = enc.offload_tables() {
+                    search = Some(GpuEncoder::new(ctx, tables)?);
+                }
+            }
+            match &search {
+                Some(g) => Ok(encode_chunk(enc, g, p, o, first)?.0),
+                None => Ok(enc.encode_fibers(p, o, first)?),
+            }
+        },
     )
-    .map_err(|e| match path {
-        Some(p) => format!("{}: {e}", p.display()),
-        None => e.to_string(),
-    })?;
+    .map_err(|e| name(e.to_string()))?;
     Ok((host, Fiblets::Encoded(Box::new(encoded))))
 }
