@@ -532,7 +532,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
                         &cam,
                         raster,
                         MeshOptions {
-                            culling: culling,
+                            culling,
                             prefix_width: 0,
                         },
                         None,

@@ -38,9 +38,9 @@ pub struct Args {
     #[command(flatten)]
     pub select: crate::look::SelectArgs,
     /// auto (the fastest on the device: compute where it has 64-bit buffer atomics, measured
-    /// faster on the H100, H200 and lavapipe), compute (compute-shader rasterizer), mesh (task
-    /// + mesh shaders decoding fiblets), mesh-serial (one thread per fiblet) or lines (float32
-    /// line strips).
+    /// faster on the H100, H200 and lavapipe), compute (compute-shader rasterizer), mesh
+    /// (task and mesh shaders decoding fiblets), mesh-serial (one thread per fiblet) or lines
+    /// (float32 line strips).
     #[arg(long, default_value = "auto")]
     pub pipeline: String,
     /// none, frustum, two-pass (frustum, then occlusion against this frame's depth pyramid) or

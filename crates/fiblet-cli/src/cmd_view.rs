@@ -182,7 +182,11 @@ fn options(args: &Args) -> Result<ViewOptions, CliError> {
         cuts: args.select.cuts()?,
         select,
         screenshot: args.screenshot.clone(),
-        screenshot_size: args.screenshot_size.as_deref().map(parse_size).transpose()?,
+        screenshot_size: args
+            .screenshot_size
+            .as_deref()
+            .map(parse_size)
+            .transpose()?,
         save_camera: args.save_camera.clone(),
         pick,
         exit: args.exit,
@@ -229,16 +233,22 @@ fn headless_sheet(args: &Args) -> Result<(), CliError> {
         };
         let look = args.look.options()?;
         let d = crate::cmd_render::draw(&render, false)?;
-        let shader = fiblet_gpu::shade::Shader::new(&d.ctx, tw, th)
-            .map_err(crate::cmd_render::gpu_error)?;
+        let shader =
+            fiblet_gpu::shade::Shader::new(&d.ctx, tw, th).map_err(crate::cmd_render::gpu_error)?;
         let rgba = shader
-            .shade(&d.renderer.gbuffer, &d.camera, &look, d.interaction.as_ref())
+            .shade(
+                &d.renderer.gbuffer,
+                &d.camera,
+                &look,
+                d.interaction.as_ref(),
+            )
             .map_err(crate::cmd_render::gpu_error)?;
         let (cx, cy) = (k % cols, k / cols);
         for y in 0..th {
             let src = (y * tw * 4) as usize;
             let dst = (((cy * th + y) * tw * cols + cx * tw) * 4) as usize;
-            sheet[dst..dst + (tw * 4) as usize].copy_from_slice(&rgba[src..src + (tw * 4) as usize]);
+            sheet[dst..dst + (tw * 4) as usize]
+                .copy_from_slice(&rgba[src..src + (tw * 4) as usize]);
         }
     }
     let png = fiblet_gpu::shade::encode_png(tw * cols, th * rows, &sheet)

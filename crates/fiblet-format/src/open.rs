@@ -52,9 +52,14 @@ pub fn encode_chunked(
     chunk_points: usize,
     progress: impl FnMut(u64),
 ) -> Result<Encoded, CodecError> {
-    encode_chunked_with(points, offsets, params, chunk_points, progress, |enc, p, o, first| {
-        enc.encode_fibers(p, o, first)
-    })
+    encode_chunked_with(
+        points,
+        offsets,
+        params,
+        chunk_points,
+        progress,
+        |enc, p, o, first| enc.encode_fibers(p, o, first),
+    )
 }
 
 /// [`encode_chunked`] with each chunk encoded by `encode_fibers` (the encoder, the chunk's
@@ -152,4 +157,3 @@ pub fn subset(t: &Tractogram, keep: &[bool]) -> Tractogram {
         .collect();
     out
 }
-

@@ -39,9 +39,9 @@ pub mod interact;
 pub mod layout;
 pub mod limits;
 pub mod map;
-pub mod pick;
 #[cfg(feature = "egui")]
 pub mod overlay;
+pub mod pick;
 pub mod pipeline;
 #[cfg(feature = "present")]
 pub mod present;

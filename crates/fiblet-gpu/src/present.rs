@@ -27,8 +27,9 @@ pub const FRAMES_IN_FLIGHT: usize = 2;
 
 /// The instance extensions a surface on `display` needs (for `ContextDesc::surface_extensions`).
 pub fn surface_extensions(display: RawDisplayHandle) -> Result<&'static [*const std::ffi::c_char]> {
-    ash_window::enumerate_required_extensions(display)
-        .map_err(GpuError::vk("vkEnumerateInstanceExtensionProperties (surface)"))
+    ash_window::enumerate_required_extensions(display).map_err(GpuError::vk(
+        "vkEnumerateInstanceExtensionProperties (surface)",
+    ))
 }
 
 /// A window the presenter can draw to; it is kept alive as long as the surface.
@@ -108,10 +109,9 @@ impl Presenter {
         // surface is destroyed in `Drop`; the instance was created with the extensions of
         // `surface_extensions` (else the call fails with a Vulkan error, not UB, since ash
         // loads the entry point and the loader checks it).
-        let surface = unsafe {
-            ash_window::create_surface(&ctx.entry, &ctx.instance, display, handle, None)
-        }
-        .map_err(GpuError::vk("vkCreate*SurfaceKHR"))?;
+        let surface =
+            unsafe { ash_window::create_surface(&ctx.entry, &ctx.instance, display, handle, None) }
+                .map_err(GpuError::vk("vkCreate*SurfaceKHR"))?;
         let surface_fn = ash::khr::surface::Instance::new(&ctx.entry, &ctx.instance);
         let swapchain_fn = ash::khr::swapchain::Device::new(&ctx.instance, &ctx.device);
         let mut made = Presenter {
@@ -263,7 +263,10 @@ impl Presenter {
                 // FIFO is always there; it also keeps a still picture from using the GPU
                 .present_mode(vk::PresentModeKHR::FIFO)
                 .clipped(true)
-                .old_swapchain(old.as_ref().map_or(vk::SwapchainKHR::null(), |c| c.swapchain));
+                .old_swapchain(
+                    old.as_ref()
+                        .map_or(vk::SwapchainKHR::null(), |c| c.swapchain),
+                );
             let swapchain = self
                 .swapchain_fn
                 .create_swapchain(&info, None)
@@ -342,7 +345,13 @@ impl Presenter {
     /// Draws one frame of `width` × `height` (the window's inner size in pixels) and presents
     /// it. `picture` records into the swapchain image in `TRANSFER_DST_OPTIMAL` layout;
     /// `overlay` records inside dynamic rendering on it (loaded, not cleared).
-    pub fn present<P, O>(&mut self, width: u32, height: u32, picture: P, overlay: O) -> Result<Presented>
+    pub fn present<P, O>(
+        &mut self,
+        width: u32,
+        height: u32,
+        picture: P,
+        overlay: O,
+    ) -> Result<Presented>
     where
         P: FnOnce(vk::CommandBuffer, &Target) -> Result<()>,
         O: FnOnce(vk::CommandBuffer, &Target) -> Result<()>,

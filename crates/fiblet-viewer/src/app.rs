@@ -78,7 +78,10 @@ pub fn run(options: ViewOptions) -> Result<(), ViewError> {
         ui: UiState::new(&options),
         drag: None,
         cursor: (0.0, 0.0),
-        scripted: options.screenshot.is_none() && options.pick.is_none() && !options.exit,
+        scripted: options.screenshot.is_none()
+            && options.pick.is_none()
+            && options.save_camera.is_none()
+            && !options.exit,
         first_layer_pending: true,
         turntable: None,
         modifiers: Default::default(),
@@ -160,7 +163,8 @@ impl App {
                 }
                 Poll::Failed(message) => {
                     if !self.scripted {
-                        self.failure.get_or_insert(ViewError::Input(message.clone()));
+                        self.failure
+                            .get_or_insert(ViewError::Input(message.clone()));
                     }
                     self.ui.message(message);
                 }
@@ -192,7 +196,8 @@ impl App {
                         Err(e) => {
                             let message = format!("{name}: {e}");
                             if !self.scripted {
-                                self.failure.get_or_insert(ViewError::Input(message.clone()));
+                                self.failure
+                                    .get_or_insert(ViewError::Input(message.clone()));
                             }
                             self.ui.message(message);
                         }
@@ -215,7 +220,8 @@ impl App {
                         Err(e) => {
                             let message = format!("{}: {e}", path.display());
                             if !self.scripted {
-                                self.failure.get_or_insert(ViewError::Input(message.clone()));
+                                self.failure
+                                    .get_or_insert(ViewError::Input(message.clone()));
                             }
                             self.ui.message(message);
                         }
@@ -321,15 +327,16 @@ impl App {
 
     /// The scripted screenshot, camera and pick (first frame with every file in), and the
     /// turntable's next frame.
-    fn after_frame(&mut self, event_loop: &ActiveEventLoop, shown: Presented) -> Result<(), ViewError> {
+    fn after_frame(
+        &mut self,
+        event_loop: &ActiveEventLoop,
+        shown: Presented,
+    ) -> Result<(), ViewError> {
         let (w, h) = self.size();
         if let Some(t) = self.turntable.as_mut() {
             if let (Some(gfx), Some(_)) = (self.gfx.as_ref(), self.camera.as_ref()) {
                 let mut cam = t.start;
-                cam.rotate(
-                    std::f32::consts::TAU * t.next as f32 / t.frames as f32,
-                    0.0,
-                );
+                cam.rotate(std::f32::consts::TAU * t.next as f32 / t.frames as f32, 0.0);
                 let path = t.dir.join(format!("frame_{:04}.png", t.next));
                 let bg = self.options.look.options.background;
                 let c = cam.camera(t.size.0, t.size.1);
@@ -342,7 +349,8 @@ impl App {
                 let done = t.next >= t.frames;
                 match written {
                     Ok(()) if done => {
-                        let message = format!("turntable: {} frames in {}", t.frames, t.dir.display());
+                        let message =
+                            format!("turntable: {} frames in {}", t.frames, t.dir.display());
                         self.turntable = None;
                         self.ui.note(message);
                     }
@@ -629,11 +637,11 @@ impl ApplicationHandler for App {
                 }
             }
             WindowEvent::KeyboardInput { event, .. }
-                if !consumed && event.state == ElementState::Pressed =>
+                if !consumed
+                    && event.state == ElementState::Pressed
+                    && self.key(&event.logical_key) =>
             {
-                if self.key(&event.logical_key) {
-                    window.request_redraw();
-                }
+                window.request_redraw();
             }
             _ => {}
         }

@@ -44,7 +44,11 @@ impl StandardView {
 
     /// The key that selects it (the initial of its name).
     pub fn key(self) -> char {
-        self.name().chars().next().unwrap_or('?').to_ascii_uppercase()
+        self.name()
+            .chars()
+            .next()
+            .unwrap_or('?')
+            .to_ascii_uppercase()
     }
 
     /// Where the eye sits from the target, and which way is up on the screen.
@@ -84,7 +88,13 @@ fn rotation_from(eye_dir: Vec3, up: Vec3) -> Quat {
 
 impl OrbitCamera {
     /// The view `fiblet render --azimuth --elevation --zoom` gives of the box `lo`–`hi`.
-    pub fn orbit(lo: [f32; 3], hi: [f32; 3], azimuth_deg: f32, elevation_deg: f32, zoom: f32) -> Self {
+    pub fn orbit(
+        lo: [f32; 3],
+        hi: [f32; 3],
+        azimuth_deg: f32,
+        elevation_deg: f32,
+        zoom: f32,
+    ) -> Self {
         let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
         let centre = (lo + hi) * 0.5;
         let radius = ((hi - lo).length() * 0.5).max(1e-3);
@@ -99,7 +109,12 @@ impl OrbitCamera {
             centre,
             radius,
         };
-        cam.distance = cam.fit_distance() / if zoom.is_finite() && zoom > 0.0 { zoom } else { 1.0 };
+        cam.distance = cam.fit_distance()
+            / if zoom.is_finite() && zoom > 0.0 {
+                zoom
+            } else {
+                1.0
+            };
         cam
     }
 
@@ -164,9 +179,8 @@ impl OrbitCamera {
         let s = self.mm_per_pixel(height);
         let right = self.rotation * Vec3::X;
         let up = self.rotation * Vec3::Y;
-        let under = self.target
-            + right * (x - width as f32 * 0.5) * s
-            + up * (height as f32 * 0.5 - y) * s;
+        let under =
+            self.target + right * (x - width as f32 * 0.5) * s + up * (height as f32 * 0.5 - y) * s;
         let kept = 1.0 / factor;
         self.distance = (self.distance * kept).clamp(self.radius * 1e-3, self.radius * 1e3);
         self.target = under + (self.target - under) * kept;
@@ -219,7 +233,11 @@ impl OrbitCamera {
                 .get(key)
                 .and_then(|m| m.as_array())
                 .ok_or_else(|| format!("no \"{key}\" array"))?;
-            let f: Vec<f32> = a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect();
+            let f: Vec<f32> = a
+                .iter()
+                .filter_map(|x| x.as_f64())
+                .map(|x| x as f32)
+                .collect();
             if f.len() != 16 || !f.iter().all(|x| x.is_finite()) {
                 return Err(format!("\"{key}\" needs 16 finite numbers"));
             }
@@ -242,7 +260,11 @@ impl OrbitCamera {
         self.orthographic = fov < (ORTHO_FOV_Y_DEG * 2.0).to_radians();
         // the same framing at our field of view
         let scale = (fov * 0.5).tan() / (FOV_Y_DEG.to_radians() * 0.5).tan();
-        let distance = if self.orthographic { depth * scale } else { depth };
+        let distance = if self.orthographic {
+            depth * scale
+        } else {
+            depth
+        };
         self.rotation = Quat::from_mat3(&Mat3::from_cols(right, up, back)).normalize();
         self.target = eye - back * depth;
         self.distance = distance * if self.orthographic { 1.0 } else { scale };
@@ -267,7 +289,10 @@ mod tests {
             let p = Vec3::new(20.0, -30.0, 10.0);
             let a = ours.view_proj().project_point3(p);
             let b = theirs.view_proj().project_point3(p);
-            assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3, "{a} {b}");
+            assert!(
+                (a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3,
+                "{a} {b}"
+            );
         }
     }
 
@@ -288,9 +313,15 @@ mod tests {
         }
         // left and right see the anterior side on opposite screen sides
         c.standard(StandardView::Left);
-        let l = c.camera(400, 400).view_proj().project_point3(centre + Vec3::Y * 10.0);
+        let l = c
+            .camera(400, 400)
+            .view_proj()
+            .project_point3(centre + Vec3::Y * 10.0);
         c.standard(StandardView::Right);
-        let r = c.camera(400, 400).view_proj().project_point3(centre + Vec3::Y * 10.0);
+        let r = c
+            .camera(400, 400)
+            .view_proj()
+            .project_point3(centre + Vec3::Y * 10.0);
         assert!(l.x * r.x < 0.0);
     }
 
@@ -312,7 +343,10 @@ mod tests {
         assert!((px(&before).0 - at.0).abs() < 0.5 && (px(&before).1 - at.1).abs() < 0.5);
         c.zoom_at(2.0, at.0, at.1, w, h);
         let after = px(&c.camera(w, h));
-        assert!((after.0 - at.0).abs() < 0.5 && (after.1 - at.1).abs() < 0.5, "{after:?}");
+        assert!(
+            (after.0 - at.0).abs() < 0.5 && (after.1 - at.1).abs() < 0.5,
+            "{after:?}"
+        );
         assert!(c.distance < OrbitCamera::orbit(LO, HI, 30.0, 10.0, 1.0).distance);
     }
 
@@ -342,13 +376,19 @@ mod tests {
         let p = Vec3::new(5.0, 7.0, -3.0);
         let a = c.camera(400, 300).view_proj().project_point3(p);
         let b = d.camera(400, 300).view_proj().project_point3(p);
-        assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3, "{a} {b}");
+        assert!(
+            (a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3,
+            "{a} {b}"
+        );
         // and fiblet render's own JSON
         let r = Camera::orbit(LO, HI, 400, 300, 80.0, -10.0, 1.0);
         d.load_json(&r.to_json()).unwrap();
         let a = r.view_proj().project_point3(p);
         let b = d.camera(400, 300).view_proj().project_point3(p);
-        assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3, "{a} {b}");
+        assert!(
+            (a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3,
+            "{a} {b}"
+        );
         assert!(d.load_json("{\"view\": [1, 2]}").is_err());
     }
 }

@@ -42,7 +42,10 @@ impl Purpose {
     fn saves(self) -> bool {
         matches!(
             self,
-            Purpose::ExportSelection | Purpose::Screenshot | Purpose::SaveCamera | Purpose::Turntable
+            Purpose::ExportSelection
+                | Purpose::Screenshot
+                | Purpose::SaveCamera
+                | Purpose::Turntable
         )
     }
 
@@ -109,24 +112,30 @@ impl FileDialog {
                     })
                     .unwrap_or_default();
                 entries.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-                egui::ScrollArea::vertical().max_height(320.0).show(ui, |ui| {
-                    for (is_dir, path) in entries {
-                        let name = path
-                            .file_name()
-                            .map(|n| n.to_string_lossy().into_owned())
-                            .unwrap_or_default();
-                        let label = if is_dir { format!("📁 {name}") } else { name.clone() };
-                        if ui.selectable_label(false, label).clicked() {
-                            if is_dir {
-                                self.dir = path;
-                            } else if self.purpose.saves() {
-                                self.typed = name;
+                egui::ScrollArea::vertical()
+                    .max_height(320.0)
+                    .show(ui, |ui| {
+                        for (is_dir, path) in entries {
+                            let name = path
+                                .file_name()
+                                .map(|n| n.to_string_lossy().into_owned())
+                                .unwrap_or_default();
+                            let label = if is_dir {
+                                format!("📁 {name}")
                             } else {
-                                chosen = Some(path);
+                                name.clone()
+                            };
+                            if ui.selectable_label(false, label).clicked() {
+                                if is_dir {
+                                    self.dir = path;
+                                } else if self.purpose.saves() {
+                                    self.typed = name;
+                                } else {
+                                    chosen = Some(path);
+                                }
                             }
                         }
-                    }
-                });
+                    });
                 ui.separator();
                 ui.horizontal(|ui| {
                     ui.label("name");

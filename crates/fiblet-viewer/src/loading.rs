@@ -8,9 +8,9 @@ use std::sync::mpsc::{channel, Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 
 use fiblet_format::fiblet_file::FibletFile;
+use fiblet_format::Tractogram;
 use fiblet_gpu::encode::{encode_chunk, EncodeError, GpuEncoder};
 use fiblet_gpu::Context;
-use fiblet_format::Tractogram;
 
 /// A tractogram read and compressed, ready to upload.
 pub struct Loaded {
@@ -52,8 +52,8 @@ impl Fiblets {
 
     /// Bytes of the stream as uploaded.
     pub fn bytes(&self) -> u64 {
-        (self.blocks().len() * 4 + self.fibers().len() * std::mem::size_of::<fiblet_codec::FiberEntry>())
-            as u64
+        (self.blocks().len() * 4
+            + self.fibers().len() * std::mem::size_of::<fiblet_codec::FiberEntry>()) as u64
     }
 }
 
@@ -68,7 +68,10 @@ pub struct Job {
 
 /// What a job has come to.
 pub enum Poll {
-    Working { stage: String, fraction: Option<f32> },
+    Working {
+        stage: String,
+        fraction: Option<f32>,
+    },
     Done(Box<Loaded>),
     Failed(String),
 }
@@ -91,13 +94,14 @@ impl Job {
         let (s, d, t, n) = (stage.clone(), done.clone(), total.clone(), name.clone());
         std::thread::spawn(move || {
             let start = std::time::Instant::now();
-            let result = load(path.as_deref(), gpu.as_ref(), &s, &d, &t).map(|(host, fiblets)| Loaded {
-                name: n,
-                path,
-                host,
-                fiblets,
-                seconds: start.elapsed().as_secs_f64(),
-            });
+            let result =
+                load(path.as_deref(), gpu.as_ref(), &s, &d, &t).map(|(host, fiblets)| Loaded {
+                    name: n,
+                    path,
+                    host,
+                    fiblets,
+                    seconds: start.elapsed().as_secs_f64(),
+                });
             // the window may have closed meanwhile: nobody to tell
             let _ = tx.send(result);
         });

@@ -509,12 +509,15 @@ impl View {
 
     /// Box around every tractogram.
     pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
-        self.layers.iter().map(Layer::bounds).reduce(|(alo, ahi), (blo, bhi)| {
-            (
-                [0, 1, 2].map(|k| alo[k].min(blo[k])),
-                [0, 1, 2].map(|k| ahi[k].max(bhi[k])),
-            )
-        })
+        self.layers
+            .iter()
+            .map(Layer::bounds)
+            .reduce(|(alo, ahi), (blo, bhi)| {
+                (
+                    [0, 1, 2].map(|k| alo[k].min(blo[k])),
+                    [0, 1, 2].map(|k| ahi[k].max(bhi[k])),
+                )
+            })
     }
 
     pub fn set_cuts(&mut self, cuts: Vec<Cut>) -> Result<(), GpuError> {
@@ -639,7 +642,9 @@ impl View {
                     draw_mesh(&mut t.renderer, &l.scene, camera, kind, self.culling)?;
                 }
                 (Backend::Compute, None) => {
-                    return Err(GpuError::Parameter("compute target without rasterizer".into()))
+                    return Err(GpuError::Parameter(
+                        "compute target without rasterizer".into(),
+                    ))
                 }
             }
             let look = l.look.shade_options();
@@ -668,15 +673,9 @@ impl View {
             }
             let ids = t.renderer.gbuffer.read_fiber_ids()?;
             let depth = t.renderer.gbuffer.read_depth()?;
-            if let Some(p) = fiblet_gpu::pick::pick(
-                camera,
-                &ids,
-                &depth,
-                x,
-                y,
-                &l.host.points,
-                &l.host.offsets,
-            ) {
+            if let Some(p) =
+                fiblet_gpu::pick::pick(camera, &ids, &depth, x, y, &l.host.points, &l.host.offsets)
+            {
                 let d = depth[(y * camera.width + x) as usize];
                 if best.as_ref().is_none_or(|b| d < b.2) {
                     best = Some((k, p, d));

@@ -21,8 +21,15 @@ use crate::ViewOptions;
 pub enum Action {
     Open(PathBuf),
     OpenDemo,
-    Screenshot { path: PathBuf, size: (u32, u32) },
-    Turntable { dir: PathBuf, frames: u32, size: (u32, u32) },
+    Screenshot {
+        path: PathBuf,
+        size: (u32, u32),
+    },
+    Turntable {
+        dir: PathBuf,
+        frames: u32,
+        size: (u32, u32),
+    },
     SaveCamera(PathBuf),
     LoadCamera(PathBuf),
     Message(String),
@@ -64,7 +71,11 @@ pub struct UiState {
     show_panel: bool,
 }
 
-const AXES: [&str; 3] = ["x (left–right)", "y (posterior–anterior)", "z (inferior–superior)"];
+const AXES: [&str; 3] = [
+    "x (left–right)",
+    "y (posterior–anterior)",
+    "z (inferior–superior)",
+];
 
 impl UiState {
     pub fn new(options: &ViewOptions) -> UiState {
@@ -114,9 +125,13 @@ impl UiState {
 
     /// Moves the active cut by `delta` mm (a Ctrl-drag in the view).
     pub fn drag_cut(&mut self, view: &mut View, delta: Vec3) -> bool {
-        let Some(k) = self.active_cut else { return false };
+        let Some(k) = self.active_cut else {
+            return false;
+        };
         let mut cuts = view.cuts.clone();
-        let Some(c) = cuts.get_mut(k) else { return false };
+        let Some(c) = cuts.get_mut(k) else {
+            return false;
+        };
         match &mut c.shape {
             CutShape::HalfSpace { normal, offset } | CutShape::Slab { normal, offset, .. } => {
                 *offset -= Vec3::from(*normal).dot(delta);
@@ -190,7 +205,11 @@ impl UiState {
                     ui.label(format!("segments drawn {}", totals.segments));
                     ui.label(format!("VRAM {:.1} MiB", vram as f64 / (1 << 20) as f64));
                     if ui
-                        .small_button(if self.show_panel { "hide panel" } else { "show panel" })
+                        .small_button(if self.show_panel {
+                            "hide panel"
+                        } else {
+                            "show panel"
+                        })
                         .clicked()
                     {
                         self.show_panel = !self.show_panel;
@@ -336,10 +355,7 @@ impl UiState {
             ui.label("Camera (drag: turn · right/middle drag: pan · wheel: zoom at the cursor)");
             ui.horizontal_wrapped(|ui| {
                 for v in StandardView::ALL {
-                    if ui
-                        .button(format!("{} {}", v.key(), v.name()))
-                        .clicked()
-                    {
+                    if ui.button(format!("{} {}", v.key(), v.name())).clicked() {
                         cam.standard(v);
                     }
                 }
@@ -423,20 +439,22 @@ impl UiState {
                             .changed();
                         *offset = -at;
                         changed |= ui
-                            .add(egui::DragValue::new(half_width).range(0.1..=500.0).prefix("±"))
+                            .add(
+                                egui::DragValue::new(half_width)
+                                    .range(0.1..=500.0)
+                                    .prefix("±"),
+                            )
                             .changed();
                     }
                     CutShape::Box { centre, half, .. } => {
                         ui.label("box");
-                        for a in 0..3 {
-                            changed |= ui
-                                .add(egui::DragValue::new(&mut centre[a]).speed(0.5))
-                                .changed();
+                        for c in centre.iter_mut() {
+                            changed |= ui.add(egui::DragValue::new(c).speed(0.5)).changed();
                         }
-                        for a in 0..3 {
+                        for s in half.iter_mut() {
                             changed |= ui
                                 .add(
-                                    egui::DragValue::new(&mut half[a])
+                                    egui::DragValue::new(s)
                                         .speed(0.5)
                                         .range(0.5..=1000.0)
                                         .prefix("½"),
@@ -450,7 +468,11 @@ impl UiState {
                 }
                 let mut outside = c.remove == Remove::Outside;
                 if ui.checkbox(&mut outside, "keep inside").changed() {
-                    c.remove = if outside { Remove::Outside } else { Remove::Inside };
+                    c.remove = if outside {
+                        Remove::Outside
+                    } else {
+                        Remove::Inside
+                    };
                     changed = true;
                 }
                 if ui.small_button("✖").clicked() {
@@ -513,7 +535,10 @@ impl UiState {
                 let h = (Vec3::from(hi) - Vec3::from(lo)) * 0.15;
                 self.active_cut = Some(add(
                     &mut cuts,
-                    Cut::new(CutShape::aabb((c - h).into(), (c + h).into()), Remove::Inside),
+                    Cut::new(
+                        CutShape::aabb((c - h).into(), (c + h).into()),
+                        Remove::Inside,
+                    ),
                 ));
                 changed = true;
             }
@@ -624,8 +649,17 @@ fn look_panel(ui: &mut egui::Ui, l: &mut Layer, k: usize) -> bool {
             egui::ComboBox::from_id_salt(("colormap", k))
                 .selected_text(format!("{:?}", l.look.colormap).to_lowercase())
                 .show_ui(ui, |ui| {
-                    for m in [ColorMap::Viridis, ColorMap::Magma, ColorMap::Grey, ColorMap::Coolwarm] {
-                        ui.selectable_value(&mut l.look.colormap, m, format!("{m:?}").to_lowercase());
+                    for m in [
+                        ColorMap::Viridis,
+                        ColorMap::Magma,
+                        ColorMap::Grey,
+                        ColorMap::Coolwarm,
+                    ] {
+                        ui.selectable_value(
+                            &mut l.look.colormap,
+                            m,
+                            format!("{m:?}").to_lowercase(),
+                        );
                     }
                 });
             let label = match &l.look.colour_by {
@@ -691,19 +725,28 @@ fn criteria_panel(ui: &mut egui::Ui, l: &mut Layer, k: usize) -> bool {
     ui.horizontal(|ui| {
         ui.checkbox(&mut near_on, "near");
         for a in 0..3 {
-            ui.add(egui::DragValue::new(&mut c[a]).speed(0.5).range(lo[a]..=hi[a]));
+            ui.add(
+                egui::DragValue::new(&mut c[a])
+                    .speed(0.5)
+                    .range(lo[a]..=hi[a]),
+            );
         }
-        ui.add(egui::DragValue::new(&mut r).speed(0.2).range(0.1..=500.0).prefix("r "));
+        ui.add(
+            egui::DragValue::new(&mut r)
+                .speed(0.2)
+                .range(0.1..=500.0)
+                .prefix("r "),
+        );
     });
     l.filters.near = near_on.then_some((c, r));
     let props = l.properties();
     if !props.is_empty() {
         let mut on = l.filters.property.is_some();
-        let (mut name, mut cmp, mut v) = l
-            .filters
-            .property
-            .clone()
-            .unwrap_or((props[0].clone(), Compare::GreaterEqual, 0.0));
+        let (mut name, mut cmp, mut v) =
+            l.filters
+                .property
+                .clone()
+                .unwrap_or((props[0].clone(), Compare::GreaterEqual, 0.0));
         ui.horizontal(|ui| {
             ui.checkbox(&mut on, "where");
             egui::ComboBox::from_id_salt(("property", k))
