@@ -12,6 +12,7 @@ mod cmd_bench_codec;
 mod cmd_bench_encode;
 mod cmd_bench_render;
 mod cmd_bench_shade;
+mod cmd_bench_view;
 mod cmd_compare;
 mod cmd_convert;
 mod cmd_convert_fiblet;
@@ -75,6 +76,8 @@ enum BenchCommand {
     Render(Box<cmd_bench_render::Args>),
     /// GPU time of each shading effect, a restrictive criterion and a cut over the orbit.
     Shade(cmd_bench_shade::Args),
+    /// The viewer's window frame (offscreen, egui included) against bench render's frame.
+    View(cmd_bench_view::Args),
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
@@ -92,6 +95,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Bench(BenchCommand::Encode(args)) => cmd_bench_encode::run(args),
         Command::Bench(BenchCommand::Render(args)) => cmd_bench_render::run(*args),
         Command::Bench(BenchCommand::Shade(args)) => cmd_bench_shade::run(args),
+        Command::Bench(BenchCommand::View(args)) => cmd_bench_view::run(args),
     }
 }
 

@@ -413,48 +413,13 @@ impl Presenter {
                         .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
                 )
                 .map_err(GpuError::vk("vkBeginCommandBuffer"))?;
-            let aspect = vk::ImageAspectFlags::COLOR;
-            command::image_barrier(
+            let recorded = record_frame(
                 &ctx,
                 cmd,
-                target.image,
-                aspect,
-                vk::ImageLayout::UNDEFINED,
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            );
-            let recorded = picture(cmd, &target).and_then(|()| {
-                command::image_barrier(
-                    &ctx,
-                    cmd,
-                    target.image,
-                    aspect,
-                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                    vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
-                );
-                let attachment = [vk::RenderingAttachmentInfo::default()
-                    .image_view(target.view)
-                    .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                    .load_op(vk::AttachmentLoadOp::LOAD)
-                    .store_op(vk::AttachmentStoreOp::STORE)];
-                let rendering = vk::RenderingInfo::default()
-                    .render_area(vk::Rect2D {
-                        offset: vk::Offset2D::default(),
-                        extent: target.extent,
-                    })
-                    .layer_count(1)
-                    .color_attachments(&attachment);
-                device.cmd_begin_rendering(cmd, &rendering);
-                let drawn = overlay(cmd, &target);
-                device.cmd_end_rendering(cmd);
-                drawn
-            });
-            command::image_barrier(
-                &ctx,
-                cmd,
-                target.image,
-                aspect,
-                vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+                &target,
                 vk::ImageLayout::PRESENT_SRC_KHR,
+                picture,
+                overlay,
             );
             let ended = device
                 .end_command_buffer(cmd)
@@ -552,6 +517,72 @@ impl Drop for Presenter {
     }
 }
 
+/// Records a frame into `target` (any colour image with TRANSFER_DST and COLOR_ATTACHMENT
+/// usage, its content discarded): `picture` with the image in TRANSFER_DST_OPTIMAL, then
+/// `overlay` inside dynamic rendering on it; leaves it in `final_layout`. [`Presenter::present`]
+/// records this for a swapchain image; an offscreen image (a benchmark of the window's frame)
+/// takes the same path.
+pub fn record_frame<P, O>(
+    ctx: &Context,
+    cmd: vk::CommandBuffer,
+    target: &Target,
+    final_layout: vk::ImageLayout,
+    picture: P,
+    overlay: O,
+) -> Result<()>
+where
+    P: FnOnce(vk::CommandBuffer, &Target) -> Result<()>,
+    O: FnOnce(vk::CommandBuffer, &Target) -> Result<()>,
+{
+    let aspect = vk::ImageAspectFlags::COLOR;
+    command::image_barrier(
+        ctx,
+        cmd,
+        target.image,
+        aspect,
+        vk::ImageLayout::UNDEFINED,
+        vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+    );
+    let recorded = picture(cmd, target).and_then(|()| {
+        command::image_barrier(
+            ctx,
+            cmd,
+            target.image,
+            aspect,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+        );
+        let attachment = [vk::RenderingAttachmentInfo::default()
+            .image_view(target.view)
+            .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+            .load_op(vk::AttachmentLoadOp::LOAD)
+            .store_op(vk::AttachmentStoreOp::STORE)];
+        let rendering = vk::RenderingInfo::default()
+            .render_area(vk::Rect2D {
+                offset: vk::Offset2D::default(),
+                extent: target.extent,
+            })
+            .layer_count(1)
+            .color_attachments(&attachment);
+        // SAFETY: `cmd` is recording outside rendering; the view is of the target image, now
+        // in COLOR_ATTACHMENT_OPTIMAL, which has COLOR_ATTACHMENT usage.
+        unsafe { ctx.device.cmd_begin_rendering(cmd, &rendering) };
+        let drawn = overlay(cmd, target);
+        // SAFETY: rendering was begun on `cmd` just above.
+        unsafe { ctx.device.cmd_end_rendering(cmd) };
+        drawn
+    });
+    command::image_barrier(
+        ctx,
+        cmd,
+        target.image,
+        aspect,
+        vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+        final_layout,
+    );
+    recorded
+}
+
 fn colour_range() -> vk::ImageSubresourceRange {
     vk::ImageSubresourceRange {
         aspect_mask: vk::ImageAspectFlags::COLOR,
@@ -597,20 +628,23 @@ pub fn blit_to(
     } else {
         vk::Filter::LINEAR
     };
-    command::full_barrier(ctx, cmd);
+    let aspect = vk::ImageAspectFlags::COLOR;
+    let read = vk::ImageLayout::TRANSFER_SRC_OPTIMAL;
+    command::image_barrier(ctx, cmd, src, aspect, src_layout, read);
     // SAFETY: `cmd` is recording outside rendering; `src` has TRANSFER_SRC usage and is in
-    // `src_layout`, the target image is in TRANSFER_DST_OPTIMAL with TRANSFER_DST usage.
+    // TRANSFER_SRC_OPTIMAL, the target image is in TRANSFER_DST_OPTIMAL with TRANSFER_DST usage.
     unsafe {
         ctx.device.cmd_blit_image(
             cmd,
             src,
-            src_layout,
+            read,
             target.image,
             vk::ImageLayout::TRANSFER_DST_OPTIMAL,
             &region,
             filter,
         )
     };
+    command::image_barrier(ctx, cmd, src, aspect, read, src_layout);
 }
 
 /// Records a clear of the whole target (in TRANSFER_DST_OPTIMAL) to `rgb` in [0, 1].

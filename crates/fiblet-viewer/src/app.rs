@@ -92,6 +92,14 @@ pub fn run(options: ViewOptions) -> Result<(), ViewError> {
     event_loop
         .run_app(&mut app)
         .map_err(|e| ViewError::Window(e.to_string()))?;
+    // with FIBLET_VALIDATION=1 (the tests), any validation message fails the run
+    if let Some(g) = app.gfx.take() {
+        let ctx = g.view.ctx.clone();
+        drop(g);
+        if let Err(e) = ctx.check_validation() {
+            app.failure.get_or_insert(e.into());
+        }
+    }
     match app.failure {
         Some(e) => Err(e),
         None => Ok(()),

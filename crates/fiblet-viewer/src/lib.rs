@@ -9,6 +9,7 @@
 //! falls back to a headless picture where it cannot.
 
 mod app;
+pub mod bench;
 pub mod camera;
 mod files;
 pub mod loading;

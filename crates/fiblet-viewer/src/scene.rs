@@ -227,16 +227,26 @@ impl Layer {
             reserved,
         )?;
         let fiblet_bytes = fiblets.bytes();
+        let n = scene.fiber_count as usize;
+        // a benchmark's stream may come without its points (lengths from the fiber table)
+        let lengths = if host.points.is_empty() {
+            let scale = fiblets.header().box_transform.scale_mm;
+            fiblets
+                .fibers()
+                .iter()
+                .map(|f| f.point_count.saturating_sub(1) as f32 * f.step * scale)
+                .collect()
+        } else {
+            criteria::fiber_lengths(&host.points, &host.offsets)
+        };
         drop::<Fiblets>(fiblets);
-        let n = host.offsets.len().saturating_sub(1);
-        if n as u64 != scene.fiber_count {
+        if !host.points.is_empty() && host.offsets.len().saturating_sub(1) != n {
             return Err(GpuError::Scene(format!(
-                "{name}: {} streamlines decoded but {} in the fiblet stream",
-                n, scene.fiber_count
+                "{name}: {} streamlines decoded but {n} in the fiblet stream",
+                host.offsets.len().saturating_sub(1)
             )));
         }
         let interaction = Interaction::new(ctx, scene.fiber_count, scene.box_)?;
-        let lengths = criteria::fiber_lengths(&host.points, &host.offsets);
         let mut layer = Layer {
             name,
             path,
@@ -265,7 +275,12 @@ impl Layer {
     }
 
     pub fn segment_count(&self) -> u64 {
-        (self.host.points.len() as u64).saturating_sub(self.fiber_count() as u64)
+        self.scene.segment_count
+    }
+
+    /// The stream on the device.
+    pub(crate) fn scene(&self) -> &FibletScene {
+        &self.scene
     }
 
     /// Bytes this tractogram holds on the device (stream, targets, per-fiber states).
@@ -278,6 +293,9 @@ impl Layer {
 
     /// The data's box, lo and hi (mm).
     pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        if self.host.points.is_empty() {
+            return self.scene.bounds;
+        }
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
         for p in &self.host.points {
@@ -353,12 +371,14 @@ impl Layer {
     /// uploads it.
     pub fn refresh_states(&mut self) -> Result<(), GpuError> {
         let crit = self.criteria();
-        let keep = if crit.is_empty() {
+        let points = !self.host.points.is_empty();
+        let keep = if crit.is_empty() || !points {
             vec![true; self.fiber_count()]
         } else {
             crit.keep(&self.host.points, &self.host.offsets)
         };
         let colours = match self.look.shading {
+            _ if !points => None,
             Shading::Endpoints => Some(criteria::endpoint_colours(
                 &self.host.points,
                 &self.host.offsets,
