@@ -368,6 +368,7 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
     let ctx = Context::new(&ContextDesc {
         device_name: o.device.clone(),
         validation: None,
+        ..Default::default()
     })
     .map_err(gpu_error)?;
     let mut renderer = Renderer::new(&ctx, o.width, o.height).map_err(gpu_error)?;
