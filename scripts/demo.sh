@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: installs what is needed (as root on Debian: Vulkan loader and
-# lavapipe when no GPU driver is present), builds `fiblet` in release mode, then renders a
-# tractogram headless to fiblets-demo.png. With no argument it renders the built-in synthetic
-# tractogram; with FILE (tck, trk, vtk, trx or fiblet) it prints `fiblet info FILE`, compresses it
-# to FILE's name + .fiblet beside the PNG and renders that.
+# lavapipe when no GPU driver is present), builds `fiblet` in release mode, then opens the
+# desktop viewer (`fiblet demo`) on the built-in synthetic tractogram, saving its first frame
+# to fiblets-demo.png; where there is no display, it says so and writes a headless turntable
+# of eight views to fiblets-demo.png instead. With FILE (tck, trk, vtk, trx or fiblet) it prints
+# `fiblet info FILE` and views that file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! ldconfig -p 2>/dev/null | grep -q libvulkan.so.1; then
@@ -18,14 +19,8 @@ cargo build --release -p fiblet-cli
 fiblet=target/release/fiblet
 out=${OUT_DIR:-.}
 if [ $# -ge 1 ]; then
-  in=$1
-  "$fiblet" info "$in"
-  case "$in" in
-    *.fiblet) comp=$in ;;
-    *) comp="$out/$(basename "${in%.*}").fiblet"; "$fiblet" convert "$in" "$comp" -f ;;
-  esac
-  "$fiblet" render "$comp" -o "$out/fiblets-demo.png" -f --camera "$out/fiblets-demo.camera.json"
+  "$fiblet" info "$1"
+  "$fiblet" view "$@" --screenshot "$out/fiblets-demo.png" -f
 else
-  "$fiblet" render -o "$out/fiblets-demo.png" -f --camera "$out/fiblets-demo.camera.json"
+  "$fiblet" demo --screenshot "$out/fiblets-demo.png" -f
 fi
-echo "wrote $out/fiblets-demo.png"

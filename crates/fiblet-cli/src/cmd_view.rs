@@ -64,6 +64,9 @@ pub struct Args {
     /// Use the first Vulkan device whose name contains this.
     #[arg(long)]
     pub device: Option<String>,
+    /// Overwrite an existing screenshot or camera file.
+    #[arg(short, long)]
+    pub force: bool,
 }
 
 fn look(args: &crate::look::LookArgs) -> Result<Look, CliError> {
@@ -263,6 +266,14 @@ fn headless_sheet(args: &Args) -> Result<(), CliError> {
 
 pub fn run(args: Args) -> Result<(), CliError> {
     let options = options(&args)?;
+    for path in [&args.screenshot, &args.save_camera].into_iter().flatten() {
+        if path.exists() && !args.force {
+            return Err(CliError::usage(format!(
+                "{} exists; pass -f to overwrite",
+                path.display()
+            )));
+        }
+    }
     if !fiblet_viewer::display_available() {
         return headless_sheet(&args);
     }

@@ -194,6 +194,9 @@ impl App {
                                 }
                             }
                             if k > 0 {
+                                // told apart from the first at a glance: a colour of its own
+                                layer.look.shading = crate::scene::Shading::Solid;
+                                layer.look.options.lighting = true;
                                 layer.look.options.solid = crate::ui::layer_colour(k);
                             }
                             if let Err(e) = layer.refresh_states() {

@@ -181,10 +181,16 @@ fn load(
         "compressing into fiblets"
     });
     total.store(host.points.len() as u64, Ordering::Relaxed);
-    // irregular steps are drawn with their larger error rather than refused, as render does
+    // irregular steps are drawn with their larger error rather than refused, as render does;
+    // the built-in tractogram (constant step, bounded turns by construction) in the paper's
+    // mode, which encodes it in a fraction of a second where best mode takes half a minute
+    let base = match path {
+        None => fiblet_codec::EncodeParams::paper(),
+        Some(_) => fiblet_codec::EncodeParams::default(),
+    };
     let params = fiblet_codec::EncodeParams {
         irregular: fiblet_codec::Irregular::Encode,
-        ..Default::default()
+        ..base
     };
     let name = |e: String| match path {
         Some(p) => format!("{}: {e}", p.display()),
