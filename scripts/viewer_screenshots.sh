@@ -15,6 +15,7 @@ xvfb=$!
 sleep 1
 export DISPLAY=$display
 "$fiblet" synth -o "$tmp/demo.fiblet" --fibers 20000 --quiet
+"$fiblet" synth -o "$tmp/few.fiblet" --fibers 2500 --seed 3 --quiet
 "$fiblet" synth -o "$tmp/second.tck" --fibers 1500 --preset sdstream --seed 7 --quiet
 
 shot() { # name, then view's arguments: waits for the first frame, grabs the window
@@ -33,5 +34,5 @@ shot() { # name, then view's arguments: waits for the first frame, grabs the win
 shot panels "$tmp/demo.fiblet" --azimuth 35 --elevation 15
 shot illuminated "$tmp/demo.fiblet" --azimuth 35 --elevation 15 --shading illuminated --ssao --fxaa --clip 'y<10' \
   --min-length 40
-shot two-tractograms "$tmp/demo.fiblet" "$tmp/second.tck" --azimuth 120 --elevation 20 --shading illuminated
+shot two-tractograms "$tmp/few.fiblet" "$tmp/second.tck" --azimuth 120 --elevation 20 --shading illuminated
 shot selection "$tmp/demo.fiblet" --azimuth 35 --elevation 15 --select 3000-3400 --highlight --depth-cue

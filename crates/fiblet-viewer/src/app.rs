@@ -122,7 +122,8 @@ fn open_gpu(window: &Arc<Window>, options: &ViewOptions) -> Result<Gfx, GpuError
     let backend = options
         .backend
         .unwrap_or_else(|| Backend::fastest_for(&ctx.info));
-    let view = View::new(&ctx, backend, options.culling)?;
+    let mut view = View::new(&ctx, backend, options.culling)?;
+    view.set_cuts(options.cuts.clone())?;
     Ok(Gfx {
         presenter,
         overlay,

@@ -411,7 +411,8 @@ impl UiState {
                 match &mut c.shape {
                     CutShape::HalfSpace { normal, offset } => {
                         let a = axis_of(*normal);
-                        ui.label(format!("plane {} >", ["x", "y", "z"][a]));
+                        let side = if normal[a] > 0.0 { ">" } else { "<" };
+                        ui.label(format!("plane {} {side}", ["x", "y", "z"][a]));
                         let mut at = -*offset * normal[a];
                         if ui
                             .add(egui::Slider::new(&mut at, lo[a]..=hi[a]).suffix(" mm"))
