@@ -8,6 +8,8 @@
 //! [`display_available`] says whether a window can be opened at all; the `fiblet` command
 //! falls back to a headless picture where it cannot.
 
+#![forbid(unsafe_code)]
+
 mod app;
 pub mod bench;
 pub mod camera;
