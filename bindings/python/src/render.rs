@@ -347,22 +347,7 @@ fn look(
     })
 }
 
-fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in points {
-        for k in 0..3 {
-            if p[k].is_finite() {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-    }
-    if lo[0] > hi[0] {
-        return ([-1.0; 3], [1.0; 3]);
-    }
-    (lo, hi)
-}
+use fiblet_gpu::camera::bounds;
 
 fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> {
     let ctx = Context::new(&ContextDesc {
@@ -376,7 +361,9 @@ fn draw(input: Input<'_>, o: &Options) -> PyResult<(Vec<u8>, Vec<u32>, Camera)> 
     let orbit = |(lo, hi): ([f32; 3], [f32; 3])| {
         Camera::orbit(lo, hi, o.width, o.height, o.azimuth, o.elevation, o.zoom)
     };
-    let pipeline = o.pipeline.unwrap_or_else(|| Backend::fastest_for(&ctx.info));
+    let pipeline = o
+        .pipeline
+        .unwrap_or_else(|| Backend::fastest_for(&ctx.info));
     let lines = pipeline == Backend::Raster(PipelineKind::Lines);
     if lines && !o.what.is_empty() {
         return Err(value_error(

@@ -59,7 +59,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let ctx = open_device(args.device.as_deref())?;
     let gbuffer = GBuffer::new(&ctx, width, height).map_err(gpu_error)?;
     let shader = Shader::new(&ctx, width, height).map_err(gpu_error)?;
-    let scene = enc.upload(&ctx, gbuffer.bytes())?;
+    let scene = crate::cmd_render::upload(&enc, &ctx, gbuffer.bytes())?;
     let scale = enc.header().box_transform.scale_mm;
     let lengths: Vec<f32> = fibers
         .iter()

@@ -131,40 +131,11 @@ pub enum Source {
     Fiblets(Fiblets),
 }
 
-/// A fiblet stream to upload: a `.fiblet` file (its block array borrowed from the map, not
-/// copied) or one encoded here.
-pub enum Fiblets {
-    File(Box<fiblet_format::fiblet_file::FibletFile>),
-    Encoded(Box<fiblet_codec::Encoded>),
-}
+pub use fiblet_format::open::Fiblets;
 
-impl Fiblets {
-    pub fn header(&self) -> &fiblet_codec::StreamHeader {
-        match self {
-            Fiblets::File(f) => &f.header,
-            Fiblets::Encoded(e) => &e.header,
-        }
-    }
-
-    pub fn blocks(&self) -> std::borrow::Cow<'_, [u32]> {
-        match self {
-            Fiblets::File(f) => f.block_words(),
-            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.blocks),
-        }
-    }
-
-    pub fn fibers(&self) -> std::borrow::Cow<'_, [fiblet_codec::FiberEntry]> {
-        match self {
-            Fiblets::File(f) => std::borrow::Cow::Owned(f.fibers()),
-            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.fibers),
-        }
-    }
-
-    /// Uploads the stream as it is; `reserved`: device bytes already taken.
-    pub fn upload(&self, ctx: &Arc<Context>, reserved: u64) -> Result<FibletScene, CliError> {
-        FibletScene::new(ctx, self.header(), &self.blocks(), &self.fibers(), reserved)
-            .map_err(gpu_error)
-    }
+/// Uploads the stream as it is; `reserved`: device bytes already taken.
+pub fn upload(f: &Fiblets, ctx: &Arc<Context>, reserved: u64) -> Result<FibletScene, CliError> {
+    FibletScene::new(ctx, f.header(), &f.blocks(), &f.fibers(), reserved).map_err(gpu_error)
 }
 
 /// Reads `input` (none: the built-in demo). A `.fiblet` file stays compressed unless
@@ -226,22 +197,7 @@ pub fn compress(points: &[[f32; 3]], offsets: &[u64]) -> Result<fiblet_codec::En
         .map_err(CliError::bad_input)
 }
 
-pub fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in points {
-        for k in 0..3 {
-            if p[k].is_finite() {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-    }
-    if lo[0] > hi[0] {
-        return ([-1.0; 3], [1.0; 3]);
-    }
-    (lo, hi)
-}
+pub use fiblet_gpu::camera::bounds;
 
 /// Writes `bytes` through the output helper (committed with the command's other outputs).
 pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result<(), CliError> {
@@ -371,7 +327,7 @@ pub fn draw(args: &Args, need_host: bool) -> Result<Drawn, CliError> {
         }
         (_, source) => {
             let (enc, box_) = source.into_fiblets()?;
-            let scene = enc.upload(&ctx, renderer.bytes())?;
+            let scene = upload(&enc, &ctx, renderer.bytes())?;
             drop(enc);
             let camera = orbit(box_.unwrap_or(scene.bounds));
             let mut made =

@@ -18,6 +18,42 @@ pub struct Opened {
     pub fiblet: Option<FibletFile>,
 }
 
+/// A fiblet stream to upload: a `.fiblet` file (its block array borrowed from the map, not
+/// copied) or one encoded here.
+pub enum Fiblets {
+    File(Box<FibletFile>),
+    Encoded(Box<Encoded>),
+}
+
+impl Fiblets {
+    pub fn header(&self) -> &fiblet_codec::StreamHeader {
+        match self {
+            Fiblets::File(f) => &f.header,
+            Fiblets::Encoded(e) => &e.header,
+        }
+    }
+
+    pub fn blocks(&self) -> std::borrow::Cow<'_, [u32]> {
+        match self {
+            Fiblets::File(f) => f.block_words(),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.blocks),
+        }
+    }
+
+    pub fn fibers(&self) -> std::borrow::Cow<'_, [fiblet_codec::FiberEntry]> {
+        match self {
+            Fiblets::File(f) => std::borrow::Cow::Owned(f.fibers()),
+            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.fibers),
+        }
+    }
+
+    /// Bytes of the stream as uploaded (blocks and fiber table).
+    pub fn bytes(&self) -> u64 {
+        (self.blocks().len() * 4
+            + self.fibers().len() * std::mem::size_of::<fiblet_codec::FiberEntry>()) as u64
+    }
+}
+
 /// Whether `path` names a `.fiblet` or `.fiblet.zst`.
 pub fn is_fiblet(path: &Path) -> bool {
     crate::Format::from_path(path) == Some(crate::Format::Fiblet)

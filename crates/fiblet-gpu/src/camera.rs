@@ -5,6 +5,32 @@ use glam::{Mat4, Vec3};
 /// Vertical field of view of every view.
 pub const FOV_Y_DEG: f32 = 40.0;
 
+/// The box around the finite points (lo, hi), or ±1 mm around the origin when there is none:
+/// what the views are framed on.
+pub fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            if p[k].is_finite() {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+    }
+    if lo[0] > hi[0] {
+        return ([-1.0; 3], [1.0; 3]);
+    }
+    (lo, hi)
+}
+
+/// The unit vector from the target to the eye of [`Camera::orbit`]'s view.
+pub fn orbit_direction(azimuth_deg: f32, elevation_deg: f32) -> Vec3 {
+    let az = azimuth_deg.to_radians();
+    let el = elevation_deg.clamp(-89.0, 89.0).to_radians();
+    Vec3::new(-el.cos() * az.cos(), -el.cos() * az.sin(), el.sin())
+}
+
 /// A camera: matrices plus what culling needs to know about them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
@@ -49,10 +75,7 @@ impl Camera {
             1.0
         };
         let distance = radius / half_min.sin() / zoom;
-        let az = azimuth_deg.to_radians();
-        let el = elevation_deg.clamp(-89.0, 89.0).to_radians();
-        let dir = Vec3::new(-el.cos() * az.cos(), -el.cos() * az.sin(), el.sin());
-        let eye = centre + dir * distance;
+        let eye = centre + orbit_direction(azimuth_deg, elevation_deg) * distance;
         let view = Mat4::look_at_rh(eye, centre, Vec3::Z);
         let z_near = (distance - radius * 1.05).max(radius * 0.01);
         let z_far = distance + radius * 1.05;

@@ -98,9 +98,7 @@ impl OrbitCamera {
         let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
         let centre = (lo + hi) * 0.5;
         let radius = ((hi - lo).length() * 0.5).max(1e-3);
-        let az = azimuth_deg.to_radians();
-        let el = elevation_deg.clamp(-89.0, 89.0).to_radians();
-        let dir = Vec3::new(-el.cos() * az.cos(), -el.cos() * az.sin(), el.sin());
+        let dir = fiblet_gpu::camera::orbit_direction(azimuth_deg, elevation_deg);
         let mut cam = OrbitCamera {
             target: centre,
             distance: 1.0,

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 
-use fiblet_format::fiblet_file::FibletFile;
+pub use fiblet_format::open::Fiblets;
 use fiblet_format::Tractogram;
 use fiblet_gpu::encode::{encode_chunk, EncodeError, GpuEncoder};
 use fiblet_gpu::Context;
@@ -20,41 +20,6 @@ pub struct Loaded {
     pub fiblets: Fiblets,
     /// Seconds spent reading and compressing.
     pub seconds: f64,
-}
-
-/// The fiblet stream to upload: the file's own, or one encoded here.
-pub enum Fiblets {
-    File(Box<FibletFile>),
-    Encoded(Box<fiblet_codec::Encoded>),
-}
-
-impl Fiblets {
-    pub fn header(&self) -> &fiblet_codec::StreamHeader {
-        match self {
-            Fiblets::File(f) => &f.header,
-            Fiblets::Encoded(e) => &e.header,
-        }
-    }
-
-    pub fn blocks(&self) -> std::borrow::Cow<'_, [u32]> {
-        match self {
-            Fiblets::File(f) => f.block_words(),
-            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.blocks),
-        }
-    }
-
-    pub fn fibers(&self) -> std::borrow::Cow<'_, [fiblet_codec::FiberEntry]> {
-        match self {
-            Fiblets::File(f) => std::borrow::Cow::Owned(f.fibers()),
-            Fiblets::Encoded(e) => std::borrow::Cow::Borrowed(&e.fibers),
-        }
-    }
-
-    /// Bytes of the stream as uploaded.
-    pub fn bytes(&self) -> u64 {
-        (self.blocks().len() * 4
-            + self.fibers().len() * std::mem::size_of::<fiblet_codec::FiberEntry>()) as u64
-    }
 }
 
 /// A tractogram being opened on its own thread.

@@ -296,20 +296,7 @@ impl Layer {
         if self.host.points.is_empty() {
             return self.scene.bounds;
         }
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for p in &self.host.points {
-            for k in 0..3 {
-                if p[k].is_finite() {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-            }
-        }
-        if lo[0] > hi[0] {
-            return ([-1.0; 3], [1.0; 3]);
-        }
-        (lo, hi)
+        fiblet_gpu::camera::bounds(&self.host.points)
     }
 
     /// Names of the per-streamline properties with one column.
