@@ -260,38 +260,9 @@ fn synth(dir: &Path) -> PathBuf {
     path
 }
 
-#[test]
-fn the_window_shows_the_tractogram_and_answers_the_mouse() {
-    let Some(server) = xvfb(0) else { return };
-    let dir = scratch("viewer-window");
-    let tck = synth(&dir);
-    let cam = dir.join("cam.json");
-    let mut viewer = start_viewer(
-        &server.display,
-        &[
-            "view",
-            tck.to_str().unwrap(),
-            "--size",
-            "640x480",
-            "--azimuth",
-            "30",
-            "--elevation",
-            "15",
-            "--panel",
-            "off",
-            "--save-camera",
-            cam.to_str().unwrap(),
-        ],
-    );
-    wait_for(&cam, &mut viewer);
-    let g = grab(&server.display);
-    assert_eq!((g.width, g.height), (640, 480));
-
-    // the CPU projection of the file with the camera the window drew with
-    let t = fiblet_format::read(&tck).unwrap();
-    let (vp, w, h) = camera(&cam);
-    assert_eq!((w, h), (640, 480));
-    let ids = fiblet_gpu::cpu_raster::rasterize_polylines(&t.points, &t.offsets, vp, 640, 480);
+/// Where the window shows fibers against where the CPU projection puts them: each within a
+/// pixel of the other, both ways, over the picture (not the overlay or status line).
+fn coverage_matches(g: &Grab, ids: &[u32], w: usize, h: usize) {
     let near_cpu = |x: usize, y: usize| {
         (y.saturating_sub(1)..(y + 2).min(h))
             .any(|yy| (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| ids[yy * w + xx] != 0))
@@ -330,6 +301,41 @@ fn the_window_shows_the_tractogram_and_answers_the_mouse() {
         cpu_ok as f64 > 0.95 * cpu as f64,
         "{cpu_ok} of {cpu} projected pixels are drawn on the screen"
     );
+}
+
+#[test]
+fn the_window_shows_the_tractogram_and_answers_the_mouse() {
+    let Some(server) = xvfb(0) else { return };
+    let dir = scratch("viewer-window");
+    let tck = synth(&dir);
+    let cam = dir.join("cam.json");
+    let mut viewer = start_viewer(
+        &server.display,
+        &[
+            "view",
+            tck.to_str().unwrap(),
+            "--size",
+            "640x480",
+            "--azimuth",
+            "30",
+            "--elevation",
+            "15",
+            "--panel",
+            "off",
+            "--save-camera",
+            cam.to_str().unwrap(),
+        ],
+    );
+    wait_for(&cam, &mut viewer);
+    let g = grab(&server.display);
+    assert_eq!((g.width, g.height), (640, 480));
+
+    // the CPU projection of the file with the camera the window drew with
+    let t = fiblet_format::read(&tck).unwrap();
+    let (vp, w, h) = camera(&cam);
+    assert_eq!((w, h), (640, 480));
+    let ids = fiblet_gpu::cpu_raster::rasterize_polylines(&t.points, &t.offsets, vp, 640, 480);
+    coverage_matches(&g, &ids, w, h);
 
     // orientation colours: the strongest channel is the axis the fiber runs along there
     let project = |p: [f32; 3]| {
@@ -551,4 +557,35 @@ fn without_a_display_view_writes_a_turntable() {
     let bytes = std::fs::read(&png).unwrap();
     // 4 × 2 views of 480 × 360
     assert_eq!(&bytes[16..24], &[0, 0, 7, 128, 0, 0, 2, 208]);
+}
+
+/// The task + mesh backend in the window draws what the CPU projection draws too.
+#[test]
+fn the_mesh_backend_fills_the_window_too() {
+    let Some(server) = xvfb(2) else { return };
+    let dir = scratch("viewer-mesh");
+    let tck = synth(&dir);
+    let cam = dir.join("cam.json");
+    let mut viewer = start_viewer(
+        &server.display,
+        &[
+            "view",
+            tck.to_str().unwrap(),
+            "--size",
+            "480x360",
+            "--pipeline",
+            "mesh",
+            "--panel",
+            "off",
+            "--save-camera",
+            cam.to_str().unwrap(),
+        ],
+    );
+    wait_for(&cam, &mut viewer);
+    let g = grab(&server.display);
+    let t = fiblet_format::read(&tck).unwrap();
+    let (vp, w, h) = camera(&cam);
+    let ids = fiblet_gpu::cpu_raster::rasterize_polylines(&t.points, &t.offsets, vp, 480, 360);
+    assert!(picture_fraction(&g) > 0.02);
+    coverage_matches(&g, &ids, w, h);
 }

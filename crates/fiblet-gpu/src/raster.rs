@@ -502,43 +502,62 @@ impl Renderer {
         F: FnOnce(&Renderer, vk::CommandBuffer) -> Result<()>,
     {
         let ctx = self.ctx.clone();
-        command::submit(&ctx, |cmd| {
-            // SAFETY: `cmd` is recording; the frame buffer has TRANSFER_DST and is 208 bytes.
-            unsafe {
-                ctx.device
-                    .cmd_update_buffer(cmd, self.frame.raw, 0, bytemuck::bytes_of(params))
-            };
-            command::fill_buffer(&ctx, cmd, self.counters.raw, 0);
-            if let Some((camera, radius)) = coverage {
-                self.timestamps.reset(cmd);
-                self.timestamps
-                    .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
-                self.coverage
-                    .record(cmd, &self.gbuffer, self.previous.as_ref(), camera, radius);
-                self.gbuffer.record_clear(cmd);
-            } else {
-                self.gbuffer.record_clear(cmd);
-                self.timestamps.reset(cmd);
-                self.timestamps
-                    .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
-            }
-            draw(self, cmd)?;
+        command::submit(&ctx, |cmd| self.record_frame(cmd, params, coverage, draw))?;
+        self.last_frame()
+    }
+
+    /// What [`Self::frame`] records, into the caller's `cmd`.
+    fn record_frame<F>(
+        &self,
+        cmd: vk::CommandBuffer,
+        params: &FrameParams,
+        coverage: Option<(&Camera, f32)>,
+        draw: F,
+    ) -> Result<()>
+    where
+        F: FnOnce(&Renderer, vk::CommandBuffer) -> Result<()>,
+    {
+        let ctx = &self.ctx;
+        // SAFETY: `cmd` is recording; the frame buffer has TRANSFER_DST and is 208 bytes.
+        unsafe {
+            ctx.device
+                .cmd_update_buffer(cmd, self.frame.raw, 0, bytemuck::bytes_of(params))
+        };
+        command::fill_buffer(ctx, cmd, self.counters.raw, 0);
+        if let Some((camera, radius)) = coverage {
+            self.timestamps.reset(cmd);
             self.timestamps
-                .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 1);
-            let region = [vk::BufferCopy {
-                src_offset: 0,
-                dst_offset: 0,
-                size: self.counters.size,
-            }];
-            // SAFETY: both buffers are alive and of equal size; the barrier after rendering
-            // makes the shader atomics visible to the copy.
-            unsafe {
-                ctx.device
-                    .cmd_copy_buffer(cmd, self.counters.raw, self.counters_host.raw, &region)
-            };
-            command::full_barrier(&ctx, cmd);
-            Ok(())
-        })?;
+                .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
+            self.coverage
+                .record(cmd, &self.gbuffer, self.previous.as_ref(), camera, radius);
+            self.gbuffer.record_clear(cmd);
+        } else {
+            self.gbuffer.record_clear(cmd);
+            self.timestamps.reset(cmd);
+            self.timestamps
+                .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 0);
+        }
+        draw(self, cmd)?;
+        self.timestamps
+            .write(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, 1);
+        let region = [vk::BufferCopy {
+            src_offset: 0,
+            dst_offset: 0,
+            size: self.counters.size,
+        }];
+        // SAFETY: both buffers are alive and of equal size; the barrier after rendering
+        // makes the shader atomics visible to the copy.
+        unsafe {
+            ctx.device
+                .cmd_copy_buffer(cmd, self.counters.raw, self.counters_host.raw, &region)
+        };
+        command::full_barrier(ctx, cmd);
+        Ok(())
+    }
+
+    /// Counters and GPU time of the last frame recorded (by [`Self::record_fiblets`] or a
+    /// draw), once its command buffer has completed.
+    pub fn last_frame(&self) -> Result<FrameStats> {
         let t = self.timestamps.read_ns()?;
         let words: Vec<u32> = self
             .counters_host
@@ -613,6 +632,51 @@ impl Renderer {
         options: MeshOptions,
         capture: Option<&Buffer>,
     ) -> Result<FrameStats> {
+        self.prepare_fiblets(scene, kind, options, capture)?;
+        let ctx = self.ctx.clone();
+        command::submit(&ctx, |cmd| {
+            self.record_fiblets(cmd, scene, camera, kind, options, capture)
+        })?;
+        self.last_frame()
+    }
+
+    /// What [`Self::record_fiblets`] needs made before recording (it submits work of its own
+    /// when the scene is new): the pipeline, and two-pass culling's bits for `scene`. Call it
+    /// before recording into a command buffer of one's own.
+    pub fn prepare_fiblets(
+        &mut self,
+        scene: &FibletScene,
+        kind: PipelineKind,
+        options: MeshOptions,
+        capture: Option<&Buffer>,
+    ) -> Result<()> {
+        match kind {
+            PipelineKind::Mesh => self.mesh_pipeline(false)?,
+            PipelineKind::MeshSerial => self.mesh_pipeline(true)?,
+            PipelineKind::Lines => {
+                return Err(GpuError::Parameter(
+                    "draw_fiblets with the lines pipeline".into(),
+                ))
+            }
+        };
+        if options.culling == Culling::TwoPass && capture.is_none() {
+            self.occlusion.bind_scene(&self.ctx, scene)?;
+        }
+        Ok(())
+    }
+
+    /// Records [`Self::draw_fiblets`]'s frame into the caller's `cmd` (a window's frame), after
+    /// [`Self::prepare_fiblets`] (else the two-pass bits of a new scene are missing, an error);
+    /// read its counters and GPU time with [`Self::last_frame`] once `cmd` has completed.
+    pub fn record_fiblets(
+        &mut self,
+        cmd: vk::CommandBuffer,
+        scene: &FibletScene,
+        camera: &Camera,
+        kind: PipelineKind,
+        options: MeshOptions,
+        capture: Option<&Buffer>,
+    ) -> Result<()> {
         self.gbuffer.check_size(camera.width, camera.height)?;
         let serial = match kind {
             PipelineKind::Mesh => false,
@@ -661,14 +725,16 @@ impl Renderer {
             flags |= layout::FLAG_LOD;
         }
         let two_pass = options.culling == Culling::TwoPass && capture.is_none();
-        if two_pass {
-            self.occlusion.bind_scene(&self.ctx, scene)?;
+        if two_pass && self.occlusion.for_scene != Some((scene.blocks.raw, scene.fiblet_count)) {
+            return Err(GpuError::Parameter(
+                "record_fiblets before prepare_fiblets for this scene".into(),
+            ));
         }
         let paper = options.culling == Culling::Paper && capture.is_none();
         params.flags = flags;
         let fiblets = scene.fiblet_count;
         let coverage = paper.then_some((camera, params.sphere_radius_mm));
-        let stats = self.frame(&params, coverage, |r, cmd| {
+        self.record_frame(cmd, &params, coverage, |r, cmd| {
             let p = if serial {
                 r.mesh_serial.as_ref()
             } else {
@@ -737,6 +803,6 @@ impl Renderer {
             Ok(())
         })?;
         self.previous = Some(*camera);
-        Ok(stats)
+        Ok(())
     }
 }

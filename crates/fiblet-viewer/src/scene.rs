@@ -548,29 +548,35 @@ impl View {
         t
     }
 
-    /// Reads the counters of the frame that last completed (compute backend; the mesh
-    /// pipeline's come back with its draw).
+    /// Reads the counters of the frame that last completed (the compute backend's; the mesh
+    /// pipeline's come back with its draw in `prepare`).
     pub fn collect_stats(&mut self) -> Result<(), GpuError> {
-        for l in &mut self.layers {
+        for l in self.layers.iter_mut().filter(|l| l.visible) {
             if let Some(Target {
                 compute: Some(c), ..
             }) = &l.target
             {
-                if l.visible {
-                    l.stats = c.last_frame()?.into();
-                }
+                l.stats = c.last_frame()?.into();
             }
         }
         Ok(())
     }
 
-    /// Before recording a window frame: targets of the right size, and the mesh pipeline's
-    /// frames drawn (it submits on its own).
+    /// Before recording a window frame: render targets of the window's size and backend.
     pub fn prepare(&mut self, camera: &Camera) -> Result<(), GpuError> {
         let (w, h) = (camera.width, camera.height);
         for l in self.layers.iter_mut().filter(|l| l.visible) {
             l.ensure_target(&self.ctx, w, h, self.backend)?;
             if let (Backend::Raster(kind), Some(t)) = (self.backend, l.target.as_mut()) {
+                let options = MeshOptions {
+                    culling: self.culling,
+                    prefix_width: 0,
+                };
+                // Submitted on its own, before the window's command buffer: recorded into that
+                // buffer (Renderer::record_fiblets), the shading that follows it in the same
+                // buffer read an empty G-buffer on lavapipe, although the frame's ids were
+                // there after it (not understood; the compute backend records in place).
+                t.renderer.prepare_fiblets(&l.scene, kind, options, None)?;
                 l.stats = draw_mesh(&mut t.renderer, &l.scene, camera, kind, self.culling)?;
             }
         }
@@ -594,8 +600,17 @@ impl View {
             let Some(t) = l.target.as_mut() else {
                 continue;
             };
-            if let Some(c) = t.compute.as_mut() {
-                c.record_camera_frame(cmd, &l.scene, &t.renderer.gbuffer, camera, culling)?;
+            match (t.compute.as_mut(), self.backend) {
+                (Some(c), _) => {
+                    c.record_camera_frame(cmd, &l.scene, &t.renderer.gbuffer, camera, culling)?
+                }
+                // drawn by `prepare`
+                (None, Backend::Raster(_)) => {}
+                (None, Backend::Compute) => {
+                    return Err(GpuError::Parameter(
+                        "compute target without rasterizer".into(),
+                    ))
+                }
             }
             let interaction = t.interaction();
             t.shader
