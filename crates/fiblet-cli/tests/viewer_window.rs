@@ -287,7 +287,7 @@ fn coverage_matches(g: &Grab, ids: &[u32], w: usize, h: usize) {
             }
         }
     }
-    let fraction = picture_fraction(&g);
+    let fraction = picture_fraction(g);
     assert!(
         fraction > 0.02,
         "only {:.3} of the window shows fibers",
