@@ -261,7 +261,7 @@ impl App {
         let totals = gfx.view.totals();
         let vram = gfx.view.device_bytes();
         let mut actions = Vec::new();
-        let output = self.egui.run_ui(raw, |ui| {
+        let mut output = self.egui.run_ui(raw, |ui| {
             self.ui.show(
                 ui,
                 &mut gfx.view,
@@ -272,6 +272,8 @@ impl App {
             );
         });
         state.handle_platform_output(&window, output.platform_output);
+        let textures =
+            crate::overlay_textures::Textures(std::mem::take(&mut output.textures_delta));
         let primitives = self.egui.tessellate(output.shapes, output.pixels_per_point);
         for a in actions {
             self.act(a);
@@ -282,7 +284,7 @@ impl App {
         let camera = self.camera.map(|c| c.camera(w, h));
         gfx.presenter.wait_previous()?;
         gfx.view.collect_stats()?;
-        gfx.overlay.update_textures(&output.textures_delta)?;
+        gfx.overlay.update_textures(&textures.0)?;
         if let Some(c) = &camera {
             if w > 0 && h > 0 {
                 gfx.view.prepare(c)?;
@@ -320,7 +322,7 @@ impl App {
             },
             |cmd, target| overlay.record(cmd, target.extent, ppp, &primitives),
         )?;
-        overlay.free_textures(&output.textures_delta)?;
+        overlay.free_textures(&textures.0)?;
         if shown == Presented::Skipped && w > 0 && h > 0 {
             window.request_redraw();
         }

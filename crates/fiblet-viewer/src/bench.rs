@@ -145,7 +145,7 @@ pub fn run(path: &Path, o: &BenchOptions) -> Result<BenchResult, ViewError> {
         let totals = view.totals();
         let vram = view.device_bytes();
         let mut actions = Vec::new();
-        let output = egui_ctx.run_ui(raw, |root| {
+        let mut output = egui_ctx.run_ui(raw, |root| {
             ui.show(
                 root,
                 &mut view,
@@ -155,8 +155,10 @@ pub fn run(path: &Path, o: &BenchOptions) -> Result<BenchResult, ViewError> {
                 &mut actions,
             );
         });
+        let textures =
+            crate::overlay_textures::Textures(std::mem::take(&mut output.textures_delta));
         let primitives = egui_ctx.tessellate(output.shapes, output.pixels_per_point);
-        overlay.update_textures(&output.textures_delta)?;
+        overlay.update_textures(&textures.0)?;
         view.prepare(&camera)?;
         let ppp = output.pixels_per_point;
         let ms = timed(&ctx, &ts, |cmd| {
@@ -177,7 +179,7 @@ pub fn run(path: &Path, o: &BenchOptions) -> Result<BenchResult, ViewError> {
         })?;
         view.collect_stats()?;
         viewer_ms.push(ms);
-        overlay.free_textures(&output.textures_delta)?;
+        overlay.free_textures(&textures.0)?;
         let frame =
             baseline.render_camera(scene_of(&view), &baseline_gbuffer, &camera, o.culling)?;
         render_ms.push(frame.gpu_ms);

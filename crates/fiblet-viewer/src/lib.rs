@@ -15,6 +15,7 @@ pub mod bench;
 pub mod camera;
 mod files;
 pub mod loading;
+mod overlay_textures;
 pub mod scene;
 mod ui;
 
