@@ -79,6 +79,20 @@ impl Camera {
         let view = Mat4::look_at_rh(eye, centre, Vec3::Z);
         let z_near = (distance - radius * 1.05).max(radius * 0.01);
         let z_far = distance + radius * 1.05;
+        Camera::perspective(width, height, view, fov_y, z_near, z_far)
+    }
+
+    /// A perspective camera of vertical field `fov_y` (radians) behind `view`, for a
+    /// `width` × `height` image, with the given near and far planes (mm from the eye).
+    pub fn perspective(
+        width: u32,
+        height: u32,
+        view: Mat4,
+        fov_y: f32,
+        z_near: f32,
+        z_far: f32,
+    ) -> Camera {
+        let aspect = width.max(1) as f32 / height.max(1) as f32;
         let mut projection = Mat4::perspective_rh(fov_y, aspect, z_near, z_far);
         // Vulkan's y axis points down.
         projection.y_axis.y = -projection.y_axis.y;

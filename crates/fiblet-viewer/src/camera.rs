@@ -201,18 +201,7 @@ impl OrbitCamera {
         let depth = (self.centre - eye).dot(-back);
         let z_far = (depth + self.radius * 1.05).max(self.radius * 0.02);
         let z_near = (depth - self.radius * 1.05).max(z_far * 1e-4);
-        let aspect = width.max(1) as f32 / height.max(1) as f32;
-        let mut projection = Mat4::perspective_rh(fov, aspect, z_near, z_far);
-        projection.y_axis.y = -projection.y_axis.y;
-        Camera {
-            width,
-            height,
-            view,
-            projection,
-            z_near,
-            z_far,
-            fov_y_rad: fov,
-        }
+        Camera::perspective(width, height, view, fov, z_near, z_far)
     }
 
     /// The state in `fiblet render --camera`'s JSON (width, height, view, projection).
